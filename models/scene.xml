@@ -1,0 +1,30 @@
+<!--
+  The arena: a floor with its origin at one corner (x in [0, size_x], y in [0, size_y]), lights,
+  the overhead camera looking straight down over the arena centre, and the robot.
+  The floor is sized for the contract's default 4 x 3 m arena; a scenario resizes it, moves the
+  camera and adds its obstacles with MjSpec (sim/world.py).
+-->
+<mujoco model="arena">
+  <include file="robot.xml"/>
+
+  <visual>
+    <!-- Offscreen buffer large enough for the largest camera resolution we render. -->
+    <global offwidth="1920" offheight="1440"/>
+    <quality shadowsize="0" offsamples="0"/>
+    <headlight ambient="0.5 0.5 0.5" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
+  </visual>
+
+  <asset>
+    <!-- An untextured floor renders about twice as fast as a checkered one. -->
+    <material name="floor" rgba="0.55 0.58 0.6 1" specular="0" shininess="0" reflectance="0"/>
+    <material name="obstacle" rgba="0.15 0.35 0.8 1" specular="0.1"/>
+  </asset>
+
+  <worldbody>
+    <light name="top" pos="2 1.5 4" dir="0 0 -1" directional="true" castshadow="false"
+           diffuse="0.4 0.4 0.4" specular="0 0 0"/>
+    <geom name="floor" type="plane" pos="2 1.5 0" size="2 1.5 0.05" material="floor"/>
+    <!-- Camera frame: x to the image right, y to the image top, looking along -z. -->
+    <camera name="overhead" pos="2 1.5 3" quat="1 0 0 0" fovy="58"/>
+  </worldbody>
+</mujoco>

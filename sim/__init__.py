@@ -1,0 +1,1 @@
+"""diffbot's simulation side: MuJoCo world, camera, tag decoding, control, logging."""

@@ -1,0 +1,101 @@
+"""The overhead camera: offscreen rendering under EGL, and its pinhole model read from the compiled model."""
+
+import math
+import os
+from dataclasses import dataclass
+
+# Headless by default; a user's own choice of backend wins.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+CAMERA = "overhead"
+# MuJoCo cameras look along their -z with y up; OpenCV's look along +z with y down.
+MJ_TO_CV = np.diag([1.0, -1.0, -1.0])
+
+
+class RenderError(RuntimeError):
+    """No OpenGL context could be made for offscreen rendering."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class CameraConfig:
+    """The overhead camera: resolution (px), frame rate (Hz), height over the floor (m), margin seen around the arena (m)."""
+
+    width: int = 640
+    height: int = 480
+    fps: float = 30.0
+    height_m: float = 3.0
+    margin_m: float = 0.1
+
+
+def camera_fovy(config: CameraConfig, arena_size: tuple[float, float], plate_height: float) -> float:
+    """Vertical field of view (deg) that shows the whole arena, plus margin, at the tag's height."""
+    half_y = max(arena_size[1], arena_size[0] * config.height / config.width) / 2 + config.margin_m
+    return math.degrees(2 * math.atan(half_y / (config.height_m - plate_height)))
+
+
+@dataclass(frozen=True)
+class PinholeModel:
+    """Intrinsics K (3, 3) in OpenCV's pixel convention and the world-to-camera pose (OpenCV axes)."""
+
+    K: np.ndarray
+    rotation: np.ndarray  # (3, 3) world to camera
+    position: np.ndarray  # (3,) camera centre in the world (m)
+    width: int
+    height: int
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """World points (n, 3) to pixels (n, 2)."""
+        cam = (points - self.position) @ self.rotation.T
+        uv = cam @ self.K.T
+        return uv[:, :2] / uv[:, 2:3]
+
+    def rays(self, pixels: np.ndarray) -> np.ndarray:
+        """Unit rays in the world frame (n, 3) through pixels (n, 2)."""
+        homogeneous = np.column_stack([pixels, np.ones(len(pixels))])
+        directions = np.linalg.solve(self.K, homogeneous.T).T @ self.rotation
+        return directions / np.linalg.norm(directions, axis=1, keepdims=True)
+
+    def intersect_plane(self, pixels: np.ndarray, z: float) -> np.ndarray:
+        """World points (n, 3) where the rays through pixels (n, 2) meet the plane at height z."""
+        rays = self.rays(pixels)
+        t = (z - self.position[2]) / rays[:, 2]
+        return self.position + rays * t[:, None]
+
+
+def pinhole_model(model: mujoco.MjModel, data: mujoco.MjData, width: int, height: int) -> PinholeModel:
+    """The overhead camera's model: fovy and pose from MuJoCo, principal point at ((W-1)/2, (H-1)/2)."""
+    camera = model.camera(CAMERA).id
+    focal = 0.5 * height / math.tan(math.radians(model.cam_fovy[camera]) / 2)
+    K = np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2], [0.0, 0.0, 1.0]])
+    cam_to_world = data.cam_xmat[camera].reshape(3, 3)
+    return PinholeModel(
+        K=K, rotation=MJ_TO_CV @ cam_to_world.T, position=data.cam_xpos[camera].copy(), width=width, height=height
+    )
+
+
+class OverheadCamera:
+    """Renders the overhead camera offscreen: no shadows, no multisampling, RGB frames (H, W, 3) uint8."""
+
+    def __init__(self, model: mujoco.MjModel, config: CameraConfig) -> None:
+        self.config = config
+        try:
+            self.renderer = mujoco.Renderer(model, height=config.height, width=config.width)
+        except Exception as error:  # the GL backends raise several unrelated types
+            backend = os.environ.get("MUJOCO_GL", "")
+            raise RenderError(f"cannot make an offscreen OpenGL context (MUJOCO_GL={backend}): {error}") from None
+        self.camera_id = model.camera(CAMERA).id
+        self.frame = np.empty((config.height, config.width, 3), dtype=np.uint8)
+        self.options = mujoco.MjvOption()
+        # Only the world as a camera sees it: no sites, joints or contact markers.
+        self.options.sitegroup[:] = 0
+
+    def render(self, data: mujoco.MjData) -> np.ndarray:
+        """The current frame; the returned array is reused by the next call."""
+        self.renderer.update_scene(data, camera=self.camera_id, scene_option=self.options)
+        return self.renderer.render(out=self.frame)
+
+    def close(self) -> None:
+        self.renderer.close()

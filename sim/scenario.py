@@ -1,0 +1,241 @@
+"""Scenario files (TOML, contract): parsed into frozen dataclasses, every bad input named by field and file."""
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from planner import PlannerConfig
+from sim.camera import CameraConfig
+from sim.controller import ControllerConfig
+from sim.robot import MODELS_DIR
+from sim.world import MotorConfig, RobotConfig, SimConfig
+
+SCENARIOS_DIR = MODELS_DIR / "scenarios"
+DEFAULT_SCENARIO = "paper"
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used; the message names the file and the field."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Pose:
+    """A planar pose in the world frame: metres, and radians counter-clockwise from +x."""
+
+    x: float
+    y: float
+    theta: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Obstacle:
+    """A fixed upright cylinder (m)."""
+
+    x: float
+    y: float
+    radius: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario:
+    name: str
+    source: str  # the file it came from, for messages
+    arena_size: tuple[float, float]
+    start: Pose
+    goal: Pose
+    obstacles: tuple[Obstacle, ...]
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    motors: MotorConfig = field(default_factory=MotorConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+
+
+OPTION_TABLES: dict[str, type] = {
+    "robot": RobotConfig,
+    "motors": MotorConfig,
+    "camera": CameraConfig,
+    "planner": PlannerConfig,
+    "controller": ControllerConfig,
+    "sim": SimConfig,
+}
+REQUIRED = ("name", "arena", "start", "goal")
+
+
+def resolve_path(name_or_path: str) -> Path:
+    """A path to a .toml file, or the name of one in models/scenarios/."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        return path
+    return SCENARIOS_DIR / f"{name_or_path}.toml"
+
+
+def load_scenario(name_or_path: str = DEFAULT_SCENARIO) -> Scenario:
+    """Read and validate a scenario; raises ScenarioError naming the file and field."""
+    path = resolve_path(name_or_path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise ScenarioError(f"{path}: cannot read scenario file ({error.strerror or error})") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError(f"{path}: not valid TOML ({error})") from None
+    return parse_scenario(raw, str(path))
+
+
+def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
+    """Validate a decoded TOML document against the contract's scenario format."""
+    fail = _failer(source)
+    known = set(REQUIRED) | {"obstacles"} | set(OPTION_TABLES)
+    for key in raw:
+        if key not in known:
+            fail(key, f"unknown key (expected one of: {', '.join(sorted(known))})")
+    for key in REQUIRED:
+        if key not in raw:
+            fail(key, "is required")
+    name = raw["name"]
+    if not isinstance(name, str) or not name.strip():
+        fail("name", "must be a non-empty string")
+    arena = _table(raw, "arena", fail)
+    _no_unknown(arena, {"size"}, "arena", fail)
+    if "size" not in arena:
+        fail("arena.size", "is required")
+    size = arena["size"]
+    if not isinstance(size, list) or len(size) != 2:
+        fail("arena.size", "must be a list of two lengths [x, y] in metres")
+    size_x, size_y = (_number(v, f"arena.size[{i}]", fail, positive=True) for i, v in enumerate(size))
+    start, goal = (_pose(_table(raw, key, fail), key, fail) for key in ("start", "goal"))
+    obstacles_raw = raw.get("obstacles", [])
+    if not isinstance(obstacles_raw, list):
+        fail("obstacles", "must be an array of tables ([[obstacles]])")
+    obstacles = tuple(_obstacle(item, f"obstacles[{i}]", fail) for i, item in enumerate(obstacles_raw))
+    options = {
+        key: _config(cls, _table(raw, key, fail) if key in raw else {}, key, fail) for key, cls in OPTION_TABLES.items()
+    }
+    for key, pose in (("start", start), ("goal", goal)):
+        if not (0.0 <= pose.x <= size_x and 0.0 <= pose.y <= size_y):
+            fail(key, f"({pose.x}, {pose.y}) is outside the arena [0, {size_x}] x [0, {size_y}]")
+    return Scenario(
+        name=name, source=source, arena_size=(size_x, size_y), start=start, goal=goal, obstacles=obstacles, **options
+    )
+
+
+def check_clearance(scenario: Scenario, inflation: float, wall_margin: float) -> None:
+    """Start and goal must leave the robot `wall_margin` from the walls and `inflation` from every obstacle edge."""
+    fail = _failer(scenario.source)
+    size_x, size_y = scenario.arena_size
+    for key, pose in (("start", scenario.start), ("goal", scenario.goal)):
+        if min(pose.x, pose.y, size_x - pose.x, size_y - pose.y) < wall_margin:
+            fail(key, f"({pose.x}, {pose.y}) is within the robot's radius {wall_margin:.3f} m of the arena wall")
+        for i, obstacle in enumerate(scenario.obstacles):
+            gap = math.hypot(pose.x - obstacle.x, pose.y - obstacle.y) - obstacle.radius
+            if gap < inflation:
+                fail(key, f"is {gap:.3f} m from the edge of obstacles[{i}], within the clearance {inflation:.3f} m")
+
+
+def _failer(source: str) -> typing.Callable[[str, str], typing.NoReturn]:
+    def fail(where: str, problem: str) -> typing.NoReturn:
+        raise ScenarioError(f"{source}: {where}: {problem}")
+
+    return fail
+
+
+def _table(raw: dict[str, Any], key: str, fail) -> dict[str, Any]:
+    value = raw.get(key)
+    if not isinstance(value, dict):
+        fail(key, "must be a table")
+    return value
+
+
+def _no_unknown(table: dict[str, Any], allowed: set[str], where: str, fail) -> None:
+    for key in table:
+        if key not in allowed:
+            fail(f"{where}.{key}", f"unknown key (expected one of: {', '.join(sorted(allowed))})")
+
+
+def _number(value: Any, where: str, fail, *, positive: bool = False, nonnegative: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        fail(where, f"must be a number, not {type(value).__name__} {value!r}")
+    if not math.isfinite(value):
+        fail(where, f"must be finite, not {value}")
+    if positive and value <= 0:
+        fail(where, f"must be positive, not {value}")
+    if nonnegative and value < 0:
+        fail(where, f"must not be negative, not {value}")
+    return float(value)
+
+
+def _pose(table: dict[str, Any], where: str, fail) -> Pose:
+    _no_unknown(table, {"x", "y", "theta_deg"}, where, fail)
+    for key in ("x", "y", "theta_deg"):
+        if key not in table:
+            fail(f"{where}.{key}", "is required")
+    values = {key: _number(table[key], f"{where}.{key}", fail) for key in ("x", "y", "theta_deg")}
+    return Pose(x=values["x"], y=values["y"], theta=math.radians(values["theta_deg"]))
+
+
+def _obstacle(item: Any, where: str, fail) -> Obstacle:
+    if not isinstance(item, dict):
+        fail(where, "must be a table with x, y, radius")
+    _no_unknown(item, {"x", "y", "radius"}, where, fail)
+    for key in ("x", "y", "radius"):
+        if key not in item:
+            fail(f"{where}.{key}", "is required")
+    return Obstacle(
+        x=_number(item["x"], f"{where}.x", fail),
+        y=_number(item["y"], f"{where}.y", fail),
+        radius=_number(item["radius"], f"{where}.radius", fail, positive=True),
+    )
+
+
+def _config(cls: type, table: dict[str, Any], where: str, fail) -> Any:
+    """Build a config dataclass from a table: known keys only, each of its field's type.
+
+    Numbers must be positive unless the field's metadata says `signed` or `nonnegative`.
+    """
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    _no_unknown(table, set(fields), where, fail)
+    hints = typing.get_type_hints(cls)
+    values = {
+        key: _typed(value, hints[key], fields[key].metadata, f"{where}.{key}", fail) for key, value in table.items()
+    }
+    try:
+        return cls(**values)
+    except ValueError as error:
+        fail(where, str(error))
+
+
+def _typed(value: Any, hint: Any, metadata: typing.Mapping[str, Any], where: str, fail) -> Any:
+    origin = typing.get_origin(hint)
+    if origin is Literal:
+        choices = typing.get_args(hint)
+        if value not in choices:
+            fail(where, f"must be one of {', '.join(map(repr, choices))}, not {value!r}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            fail(where, f"must be true or false, not {value!r}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            fail(where, f"must be a string, not {value!r}")
+        return value
+    if origin in (tuple, types.GenericAlias) or origin is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(value, list) or len(value) != len(args):
+            fail(where, f"must be a list of {len(args)} values")
+        return tuple(_typed(v, a, metadata, f"{where}[{i}]", fail) for i, (v, a) in enumerate(zip(value, args)))
+    positive = not (metadata.get("signed") or metadata.get("nonnegative"))
+    number = _number(value, where, fail, positive=positive, nonnegative=bool(metadata.get("nonnegative")))
+    if hint is int:
+        if isinstance(value, float) and not value.is_integer():
+            fail(where, f"must be a whole number, not {value}")
+        return int(number)
+    return number

@@ -1,0 +1,41 @@
+"""Ground truth read from the simulation state: named queries on MjData (m, rad, s)."""
+
+import math
+
+import mujoco
+import numpy as np
+
+from sim.robot import RobotIds
+
+
+def true_pose(data: mujoco.MjData, ids: RobotIds) -> np.ndarray:
+    """(x, y, theta) of the axle centre; theta is the yaw of the chassis."""
+    q = data.qpos[ids.qpos_root : ids.qpos_root + 7]
+    w, x, y, z = q[3:7]
+    return np.array([q[0], q[1], math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))])
+
+
+def true_velocity(data: mujoco.MjData, ids: RobotIds) -> np.ndarray:
+    """(xdot, ydot, thetadot) of the axle centre in the world frame."""
+    v = data.qvel[ids.qvel_root : ids.qvel_root + 6]
+    # A free joint's angular velocity is in the body frame; rotate it to the world for the yaw rate.
+    omega_world = data.xmat[ids.chassis].reshape(3, 3) @ v[3:6]
+    return np.array([v[0], v[1], omega_world[2]])
+
+
+def wheel_speeds(data: mujoco.MjData, ids: RobotIds) -> tuple[float, float]:
+    """(right, left) wheel speeds from the speed encoders (rad/s)."""
+    left, right = (float(data.sensordata[adr]) for adr in ids.wheel_speeds)
+    return right, left
+
+
+def wheel_angles(data: mujoco.MjData, ids: RobotIds) -> tuple[float, float]:
+    """(right, left) wheel angles from the position encoders (rad)."""
+    left, right = (float(data.sensordata[adr]) for adr in ids.encoders)
+    return right, left
+
+
+def wheel_torques(data: mujoco.MjData, ids: RobotIds) -> tuple[float, float]:
+    """(right, left) net torque from each motor on its wheel, viscous loss included (N m)."""
+    left, right = (float(data.qfrc_actuator[d] + data.qfrc_passive[d]) for d in ids.wheel_dof)
+    return right, left

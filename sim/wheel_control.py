@@ -1,0 +1,51 @@
+"""Wheel-speed PI loop: speed setpoints to motor voltages, with back-EMF feedforward and anti-windup."""
+
+from dataclasses import dataclass
+
+from sim.motor import MotorParams
+
+
+@dataclass(frozen=True, kw_only=True)
+class WheelControlConfig:
+    """PI gains on wheel-speed error: kp in V/(rad/s), ki in V/rad.
+
+    ki = kp / tau puts the PI zero on the lifted wheel's 25 ms mechanical pole. The back-EMF feedforward
+    carries the steady voltage, so the integral only trims load torque and model error: it integrates
+    only within `integral_band` (rad/s) of the setpoint and is clamped to +-integral_limit (V), so a
+    saturated transient cannot wind it up.
+    """
+
+    kp: float = 0.6
+    ki: float = 24.0
+    integral_band: float = 1.0
+    integral_limit: float = 2.0
+    feedforward: bool = True
+
+
+class WheelSpeedPI:
+    """One wheel's PI loop, stepped at the physics rate; the output never leaves the supply range."""
+
+    def __init__(self, config: WheelControlConfig, motor: MotorParams) -> None:
+        self.config = config
+        self.motor = motor
+        self.integral = 0.0  # V
+        # Steady-state volts per rad/s with no load: back-EMF plus the viscous loss through R_a.
+        self.volts_per_speed = (
+            motor.torque_constant**2 + motor.wheel_viscous * motor.resistance
+        ) / motor.torque_constant
+
+    def reset(self) -> None:
+        self.integral = 0.0
+
+    def step(self, setpoint: float, measured: float, dt: float) -> float:
+        """Voltage (V) for one control period of dt seconds."""
+        error = setpoint - measured
+        limit = self.motor.supply_voltage
+        feedforward = self.volts_per_speed * setpoint if self.config.feedforward else 0.0
+        unclamped = feedforward + self.config.kp * error + self.integral + self.config.ki * error * dt
+        voltage = min(max(unclamped, -limit), limit)
+        # Conditional integration: near the setpoint only, and never while saturated.
+        if voltage == unclamped and abs(error) <= self.config.integral_band:
+            bound = self.config.integral_limit
+            self.integral = min(max(self.integral + self.config.ki * error * dt, -bound), bound)
+        return voltage

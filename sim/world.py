@@ -1,0 +1,117 @@
+"""The simulated world of one scenario, composed with MjSpec from models/scene.xml."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Literal
+
+import mujoco
+import numpy as np
+
+from sim import robot as names
+from sim.camera import CAMERA, camera_fovy
+from sim.tag import TagConfig, tag_image
+
+if TYPE_CHECKING:
+    from sim.scenario import Scenario
+
+FLOOR = "floor"
+OBSTACLE_PREFIX = "obstacle_"
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobotConfig:
+    """The robot's tag: AprilTag 36h11 id, black-square side (m), white quiet zone (cells)."""
+
+    tag_id: int = field(default=0, metadata={"nonnegative": True})
+    tag_size_m: float = 0.144
+    tag_border_cells: int = 1
+
+    @property
+    def tag(self) -> TagConfig:
+        return TagConfig(id=self.tag_id, size_m=self.tag_size_m, border_cells=self.tag_border_cells)
+
+
+@dataclass(frozen=True, kw_only=True)
+class MotorConfig:
+    """`eq11` integrates the armature current (inductance on); `eq12` is the reduced model, L_a = 0."""
+
+    model: Literal["eq11", "eq12"] = "eq11"
+    supply_voltage: float = 12.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimConfig:
+    """Physics step (s), obstacle height (m), and the run's timeout: base + per metre of path (s)."""
+
+    timestep: float = 0.002
+    obstacle_height: float = 0.2
+    timeout_base_s: float = 15.0
+    timeout_per_m_s: float = 6.0
+
+
+def build_spec(scenario: Scenario) -> mujoco.MjSpec:
+    """The scene for a scenario: arena size, camera over it, obstacles, the robot at its start pose."""
+    spec = mujoco.MjSpec.from_file(str(names.SCENE_XML))
+    spec.option.timestep = scenario.sim.timestep
+    size_x, size_y = scenario.arena_size
+    floor = spec.geom(FLOOR)
+    floor.pos = [size_x / 2, size_y / 2, 0.0]
+    floor.size = [size_x / 2, size_y / 2, floor.size[2]]
+    _place_camera(spec, scenario)
+    for i, obstacle in enumerate(scenario.obstacles):
+        height = scenario.sim.obstacle_height
+        spec.worldbody.add_geom(
+            name=f"{OBSTACLE_PREFIX}{i}",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[obstacle.radius, height / 2, 0.0],
+            pos=[obstacle.x, obstacle.y, height / 2],
+            material="obstacle",
+        )
+    chassis = spec.body(names.CHASSIS)
+    start = scenario.start
+    chassis.pos = [start.x, start.y, chassis.pos[2]]
+    chassis.quat = [math.cos(start.theta / 2), 0.0, 0.0, math.sin(start.theta / 2)]
+    _set_tag(spec, scenario.robot.tag)
+    _set_motors(spec, scenario.motors)
+    return spec
+
+
+def build_model(scenario: Scenario) -> mujoco.MjModel:
+    return build_spec(scenario).compile()
+
+
+def _place_camera(spec: mujoco.MjSpec, scenario: Scenario) -> None:
+    size_x, size_y = scenario.arena_size
+    camera = spec.camera(CAMERA)
+    config = scenario.camera
+    camera.pos = [size_x / 2, size_y / 2, config.height_m]
+    plate = spec.geom(names.PLATE)
+    plate_height = spec.body(names.CHASSIS).pos[2] + plate.pos[2] + plate.size[2]
+    camera.fovy = camera_fovy(config, scenario.arena_size, plate_height)
+
+
+def _set_tag(spec: mujoco.MjSpec, tag: TagConfig) -> None:
+    image = tag_image(tag)
+    texture = spec.texture(names.TAG_TEXTURE)
+    texture.file = ""
+    texture.width, texture.height, texture.nchannel = image.shape[1], image.shape[0], 3
+    texture.data = np.ascontiguousarray(image).tobytes()
+    plate = spec.geom(names.PLATE)
+    plate.size = [tag.plate_side_m / 2, tag.plate_side_m / 2, plate.size[2]]
+
+
+def _set_motors(spec: mujoco.MjSpec, motors: MotorConfig) -> None:
+    for name in names.MOTORS:
+        actuator = spec.actuator(name)
+        actuator.ctrlrange = [-motors.supply_voltage, motors.supply_voltage]
+        if motors.model == "eq12":
+            actuator.dynprm[0] = 0.0
+            actuator.actdim = 0
+
+
+def obstacle_geoms(model: mujoco.MjModel) -> np.ndarray:
+    """Geom ids of the scenario's obstacles, in scenario order."""
+    ids = [g for g in range(model.ngeom) if (model.geom(g).name or "").startswith(OBSTACLE_PREFIX)]
+    return np.array(sorted(ids, key=lambda g: int(model.geom(g).name[len(OBSTACLE_PREFIX) :])), dtype=int)

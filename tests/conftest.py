@@ -1,0 +1,45 @@
+"""Shared fixtures: scenarios built from dicts, the robot lifted off the floor, a world stepped in place."""
+
+import copy
+
+import mujoco
+import pytest
+
+from sim.robot import ROBOT_XML
+from sim.scenario import Scenario, parse_scenario
+
+BASE = {
+    "name": "unit",
+    "arena": {"size": [4.0, 3.0]},
+    "start": {"x": 1.0, "y": 1.5, "theta_deg": 0.0},
+    "goal": {"x": 3.0, "y": 1.5, "theta_deg": 0.0},
+    "obstacles": [],
+}
+
+
+def scenario_dict(**tables) -> dict:
+    """The base scenario with whole tables replaced by `tables`."""
+    raw = copy.deepcopy(BASE)
+    raw.update(copy.deepcopy(tables))
+    return raw
+
+
+@pytest.fixture
+def make_scenario():
+    def make(**tables) -> Scenario:
+        return parse_scenario(scenario_dict(**tables), "unit.toml")
+
+    return make
+
+
+def lifted_robot(*, timestep: float = 0.002, inductance: bool = True) -> mujoco.MjModel:
+    """The robot bolted half a metre above the floor, wheels free to spin."""
+    spec = mujoco.MjSpec.from_file(str(ROBOT_XML))
+    spec.option.timestep = timestep
+    spec.delete(spec.joint("root"))
+    spec.body("chassis").pos = [0.0, 0.0, 0.5]
+    if not inductance:
+        for actuator in spec.actuators:
+            actuator.dynprm[0] = 0.0
+            actuator.actdim = 0
+    return spec.compile()
