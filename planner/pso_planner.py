@@ -1,0 +1,168 @@
+"""The paper's planner: PSO over the waypoints of a polyline from start to goal, cost = length, clearance a hard rule.
+
+Each particle is a polyline start -> K waypoints -> goal. Feasibility is decided exactly
+(segment-to-circle distances). The cost follows Deb's feasibility rules: a feasible path costs its
+length, an infeasible one costs more than any feasible path could, plus its total penetration,
+so the swarm first finds the free space and then shortens within it. Particles start spread across
+homotopy classes (each bent through a random via point). The best distinct personal bests are then
+refined locally into the shortest path of their class (planner/refine.py), and the shortest wins.
+"""
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.config import PlannerConfig
+from planner.geometry import polyline_length, segment_penetration
+from planner.problem import NoPathError, Problem
+from planner.pso import PSOConfig, PSOResult, pso
+from planner.refine import class_path, is_valid, refine
+
+
+@dataclass(frozen=True)
+class Plan:
+    path: np.ndarray  # (n, 2) from start to goal, <= spacing between points
+    length: float
+    inflation: float
+    plan_time_s: float
+    iterations: int  # over all swarms run
+    evaluations: int
+    cost_history: np.ndarray  # (swarms * (iterations + 1),) gbest cost after each iteration of each swarm
+    swarm: np.ndarray  # (iterations + 1, n_particles, K + 2, 2) the last swarm's polylines per iteration
+
+
+def polylines(problem: Problem, x: np.ndarray) -> np.ndarray:
+    """Particles (n, 2K) to polylines (n, K + 2, 2) from start to goal."""
+    n = len(x)
+    inner = x.reshape(n, -1, 2)
+    ends = np.broadcast_to(problem.start, (n, 1, 2)), np.broadcast_to(problem.goal, (n, 1, 2))
+    return np.concatenate([ends[0], inner, ends[1]], axis=1)
+
+
+def path_cost(problem: Problem, x: np.ndarray) -> np.ndarray:
+    """Deb-rule cost of particles (n, 2K): length if clear, else a bound on any length plus the penetration (m)."""
+    pts = polylines(problem, x)
+    lengths = np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1)
+    circles = problem.inflated
+    if len(circles) == 0:
+        return lengths
+    penetration = segment_penetration(pts[:, :-1], pts[:, 1:], circles).sum(axis=(1, 2))
+    worst_length = (pts.shape[1] - 1) * float(np.hypot(*(problem.bounds[2:] - problem.bounds[:2])))
+    return np.where(penetration > 0.0, worst_length + penetration, lengths)
+
+
+def initial_swarm(problem: Problem, particles: int, waypoints: int, rng: np.random.Generator) -> np.ndarray:
+    """Particles (n, 2K): the straight line, then polylines bent through random via points across the region."""
+    lo, hi = problem.bounds[:2], problem.bounds[2:]
+    vias = rng.uniform(lo, hi, size=(particles, 2))
+    vias[0] = 0.5 * (problem.start + problem.goal)
+    fractions = (np.arange(1, waypoints + 1) / (waypoints + 1))[None, :, None]
+    # Place the waypoints evenly along start -> via -> goal by arc length.
+    first = np.hypot(*(vias - problem.start).T)[:, None, None]
+    second = np.hypot(*(problem.goal - vias).T)[:, None, None]
+    s = fractions * (first + second)
+    on_first = s <= first
+    along_first = problem.start + (vias[:, None] - problem.start) * (s / np.maximum(first, 1e-12))
+    along_second = vias[:, None] + (problem.goal - vias[:, None]) * ((s - first) / np.maximum(second, 1e-12))
+    points = np.where(on_first, along_first, along_second)
+    return points.reshape(particles, -1)
+
+
+def plan_path(problem: Problem, config: PlannerConfig, rng: np.random.Generator) -> Plan:
+    """Plan with PSO, refine the best, and return a valid path; raises NoPathError if none is found."""
+    started = time.perf_counter()
+    pso_config = PSOConfig(
+        particles=config.particles,
+        iterations=config.iterations,
+        inertia=config.inertia,
+        cognitive=config.cognitive,
+        social=config.social,
+        velocity_limit=config.velocity_limit,
+        topology=config.topology,
+        neighbours=config.neighbours,
+    )
+    lower = np.tile(problem.bounds[:2], config.waypoints)
+    upper = np.tile(problem.bounds[2:], config.waypoints)
+    runs = []
+    for _ in range(1 + config.restarts):
+        swarm = initial_swarm(problem, config.particles, config.waypoints, rng)
+        runs.append(pso(lambda x: path_cost(problem, x), lower, upper, swarm, pso_config, rng))
+        if (runs[-1].costs < _worst_length(problem, config)).any():
+            break
+    path = _best_refined(problem, runs, config)
+    if path is None:
+        raise NoPathError(f"PSO found no path keeping {problem.inflation:.3f} m from the obstacles")
+    last = runs[-1]
+    return Plan(
+        path=path,
+        length=polyline_length(path),
+        inflation=problem.inflation,
+        plan_time_s=time.perf_counter() - started,
+        iterations=config.iterations * len(runs),
+        evaluations=sum(run.evaluations for run in runs),
+        cost_history=np.concatenate([run.cost_history for run in runs]),
+        swarm=polylines(problem, last.positions.reshape(-1, last.positions.shape[-1])).reshape(
+            *last.positions.shape[:2], -1, 2
+        ),
+    )
+
+
+# Ranks classes by their nearest approach to feasibility: a metre of penetration weighs ten of length.
+PENETRATION_WEIGHT = 10.0
+
+
+def homotopy_signature(problem: Problem, paths: np.ndarray) -> np.ndarray:
+    """Winding numbers (m, n_obstacles) of each path (m, k, 2) closed by the straight line back from goal to start.
+
+    Two paths from start to goal go the same way round every obstacle exactly when their signatures agree.
+    """
+    centres = problem.obstacles[:, :2]
+    loop = np.concatenate([paths, paths[:, :1]], axis=1)
+    rel = loop[:, :, None, :] - centres[None, None, :, :]
+    angles = np.arctan2(rel[..., 1], rel[..., 0])
+    turns = (np.diff(angles, axis=1) + np.pi) % (2 * np.pi) - np.pi
+    return np.rint(turns.sum(axis=1) / (2 * np.pi)).astype(int)
+
+
+def _worst_length(problem: Problem, config: PlannerConfig) -> float:
+    """No polyline of the planner is longer: the cost floor of an infeasible particle (m)."""
+    return (config.waypoints + 1) * float(np.hypot(*(problem.bounds[2:] - problem.bounds[:2])))
+
+
+def _best_refined(problem: Problem, runs: list[PSOResult], config: PlannerConfig) -> np.ndarray | None:
+    """The shortest valid path among the taut paths of the best homotopy classes the swarm visited.
+
+    Every position of every iteration is an archive. Each class is scored by the best
+    length + penetration any of its polylines reached (an infeasible polyline still names a class:
+    which side of each obstacle it passes), and the best classes are rebuilt as taut paths. The best
+    feasible polyline is also pulled taut, so a feasible swarm always yields a valid path.
+    """
+    dims = runs[0].positions.shape[-1]
+    paths = polylines(problem, np.concatenate([run.positions.reshape(-1, dims) for run in runs]))
+    lengths = np.linalg.norm(np.diff(paths, axis=1), axis=2).sum(axis=1)
+    circles = problem.inflated
+    penetration = (
+        segment_penetration(paths[:, :-1], paths[:, 1:], circles).sum(axis=(1, 2)) if len(circles) else 0 * lengths
+    )
+    candidates = []
+    feasible = np.flatnonzero(penetration == 0)
+    if len(feasible):
+        candidates.append(refine(problem, paths[feasible[np.argmin(lengths[feasible])]], config.spacing_m))
+    if len(circles):
+        score = lengths + PENETRATION_WEIGHT * penetration
+        signatures = homotopy_signature(problem, paths)
+        classes, inverse = np.unique(signatures, axis=0, return_inverse=True)
+        best_score = np.full(len(classes), np.inf)
+        np.minimum.at(best_score, inverse.reshape(-1), score)
+        built = 0
+        # A class can be impossible (between two circles that overlap): try the next, a bounded number of times.
+        for k in np.argsort(best_score)[: 3 * config.refine_candidates]:
+            path = class_path(problem, classes[k], config.spacing_m)
+            if path is not None:
+                candidates.append(path)
+                built += 1
+                if built == config.refine_candidates:
+                    break
+    valid = [c for c in candidates if is_valid(problem, c)]
+    return min(valid, key=polyline_length) if valid else None

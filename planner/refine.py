@@ -1,0 +1,195 @@
+"""Local refinement of a PSO path: pull it taut, then replace its bends by exact tangents and arcs.
+
+The swarm decides which way round each obstacle the path goes (its homotopy class); this step finds the
+shortest path of that class. It pulls the polyline taut (each vertex sees as far ahead as it can),
+reads off which grown circle each remaining bend wraps and in which direction, and rebuilds the path
+from the tangents and arcs of that wrap sequence, adding a circle the rebuilt path would cut and
+dropping one it no longer touches.
+"""
+
+import numpy as np
+
+from planner.geometry import (
+    arc_points,
+    arc_sweep,
+    circle_tangent,
+    polyline_length,
+    segment_penetration,
+    segments_clear,
+    tangent_from_point,
+    tangent_to_point,
+)
+from planner.problem import Problem
+
+Wrap = tuple[int, int]  # (circle index, turn: +1 counter-clockwise, -1 clockwise)
+# A wrap that would sweep more than this is one the path no longer touches (its true sweep is negative).
+MAX_SWEEP = 1.5 * np.pi
+
+
+def densify(points: np.ndarray, spacing: float) -> np.ndarray:
+    """The same polyline with extra points so that no two consecutive ones are more than spacing apart."""
+    out = [points[:1]]
+    for a, b in zip(points[:-1], points[1:]):
+        n = max(1, int(np.ceil(np.hypot(*(b - a)) / spacing)))
+        out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
+    return np.concatenate(out)
+
+
+def is_valid(problem: Problem, points: np.ndarray) -> bool:
+    """Every segment keeps the clearance from every obstacle, and every point lies within the bounds."""
+    circles = problem.inflated
+    return bool(problem.inside(points).all() and segments_clear(points[:-1], points[1:], circles).all())
+
+
+def pull_taut(problem: Problem, points: np.ndarray) -> np.ndarray:
+    """From each kept vertex, jump to the farthest point of the (dense) polyline it can see."""
+    circles = problem.inflated
+    kept, i, last = [0], 0, len(points) - 1
+    while i < last:
+        ahead = points[i + 1 :]
+        clear = segments_clear(np.broadcast_to(points[i], ahead.shape), ahead, circles)
+        i = i + 1 + int(np.flatnonzero(clear)[-1]) if clear.any() else i + 1
+        kept.append(i)
+    return points[kept]
+
+
+def bends_to_wraps(problem: Problem, vertices: np.ndarray) -> list[Wrap]:
+    """For each bend of a taut polyline, the grown circle that stops it from being cut, and the turn."""
+    circles = problem.inflated
+    wraps: list[Wrap] = []
+    for prev, here, nxt in zip(vertices[:-2], vertices[1:-1], vertices[2:]):
+        depth = segment_penetration(prev, nxt, circles)
+        if depth.max() > 0:
+            circle = int(np.argmax(depth))
+        else:
+            circle = int(np.argmin(np.hypot(*(circles[:, :2] - here).T) - circles[:, 2]))
+        u, w = here - prev, nxt - here
+        turn = 1 if u[0] * w[1] - u[1] * w[0] > 0 else -1
+        if not wraps or wraps[-1] != (circle, turn):
+            wraps.append((circle, turn))
+    return wraps
+
+
+def wrap_path(problem: Problem, wraps: list[Wrap]) -> tuple[list, float] | None:
+    """Pieces and exact length of the tangent-and-arc path through the wraps, or None if a tangent does not exist."""
+    circles = problem.inflated
+    centres, radii = circles[:, :2], circles[:, 2]
+    joints = []  # (leave point, arrive point) of each straight piece
+    for k, (circle, turn) in enumerate(wraps):
+        if k == 0:
+            arrive = tangent_from_point(problem.start, centres[circle], radii[circle], turn)
+            if arrive is None:
+                return None
+            joints.append((problem.start, arrive))
+        if k + 1 < len(wraps):
+            nxt, nturn = wraps[k + 1]
+            pair = circle_tangent(centres[circle], radii[circle], turn, centres[nxt], radii[nxt], nturn)
+            if pair is None:
+                return None
+            joints.append(pair)
+        else:
+            leave = tangent_to_point(centres[circle], radii[circle], turn, problem.goal)
+            if leave is None:
+                return None
+            joints.append((leave, problem.goal))
+    if not wraps:
+        joints.append((problem.start, problem.goal))
+    pieces, length = [("line", *joints[0])], float(np.hypot(*(joints[0][1] - joints[0][0])))
+    for k, (circle, turn) in enumerate(wraps):
+        entry, exit_ = joints[k][1], joints[k + 1][0]
+        sweep = arc_sweep(centres[circle], entry, exit_, turn)
+        pieces.append(("arc", circle, turn, entry, sweep))
+        pieces.append(("line", *joints[k + 1]))
+        length += radii[circle] * sweep + float(np.hypot(*(joints[k + 1][1] - joints[k + 1][0])))
+    return pieces, length
+
+
+def pieces_to_polyline(problem: Problem, pieces: list, spacing: float) -> np.ndarray:
+    """The path as a polyline no more than spacing between points, its arcs never cutting inside their circles."""
+    circles = problem.inflated
+    points = [problem.start[None]]
+    for piece in pieces:
+        if piece[0] == "line":
+            points.append(piece[2][None])
+        else:
+            _, circle, turn, entry, sweep = piece
+            points.append(arc_points(circles[circle, :2], circles[circle, 2], entry, sweep, turn, spacing)[1:])
+    return densify(np.concatenate(points), spacing)
+
+
+def _deepest_cut(problem: Problem, pieces: list) -> tuple[int, int, int] | None:
+    """(line piece index, circle, turn that passes it on the side the piece is already on) of the deepest cut."""
+    circles = problem.inflated
+    lines = pieces[0::2]
+    a = np.array([line[1] for line in lines])
+    b = np.array([line[2] for line in lines])
+    depth = segment_penetration(a, b, circles)
+    if depth.max() <= 1e-9:
+        return None
+    k, circle = np.unravel_index(int(np.argmax(depth)), depth.shape)
+    u, c = b[k] - a[k], circles[circle, :2] - a[k]
+    return int(k), int(circle), 1 if u[0] * c[1] - u[1] * c[0] > 0 else -1
+
+
+def class_path(problem: Problem, signature: np.ndarray, spacing: float, max_rounds: int = 40) -> np.ndarray | None:
+    """The taut path of a homotopy class given by its winding numbers (see homotopy_signature), or None.
+
+    Start from the straight line; while a straight piece cuts a grown circle, wrap that circle on the
+    side the class passes it: a circle the class leaves where the straight line does (winding 0) is
+    passed as the line passes it, any other the other way.
+    """
+    axis = problem.goal - problem.start
+    rel = problem.obstacles[:, :2] - problem.start
+    left_of_line = np.where(axis[0] * rel[:, 1] - axis[1] * rel[:, 0] > 0, 1, -1)
+    turns = np.where(signature == 0, left_of_line, -left_of_line)
+    wraps: list[Wrap] = []
+    for _ in range(max_rounds):
+        built = wrap_path(problem, wraps)
+        if built is None:
+            return None
+        pieces = built[0]
+        loose = [k for k, piece in enumerate(pieces[1::2]) if piece[4] > MAX_SWEEP]
+        if loose:
+            wraps.pop(loose[0])
+            continue
+        cut = _deepest_cut(problem, pieces)
+        if cut is None:
+            candidate = pieces_to_polyline(problem, pieces, spacing)
+            return candidate if is_valid(problem, candidate) else None
+        k, circle, _ = cut
+        wraps.insert(k, (circle, int(turns[circle])))
+    return None
+
+
+def refine(problem: Problem, polyline: np.ndarray, spacing: float, max_rounds: int = 30) -> np.ndarray:
+    """The shortest valid path found from a valid polyline (n, 2): never longer than the taut polyline."""
+    taut = pull_taut(problem, densify(polyline, spacing))
+    best = densify(taut, spacing)
+    wraps = bends_to_wraps(problem, taut)
+    seen = set()
+    for _ in range(max_rounds):
+        key = tuple(wraps)
+        if key in seen:
+            break
+        seen.add(key)
+        built = wrap_path(problem, wraps)
+        if built is None:
+            break
+        pieces, _ = built
+        sweeps = [(k, p[4]) for k, p in enumerate(pieces[1::2])]
+        loose = [k for k, sweep in sweeps if sweep > MAX_SWEEP]
+        if loose:
+            wraps = wraps[: loose[0]] + wraps[loose[0] + 1 :]
+            continue
+        candidate = pieces_to_polyline(problem, pieces, spacing)
+        if is_valid(problem, candidate):
+            if polyline_length(candidate) < polyline_length(best):
+                best = candidate
+            break
+        # Add the circle that a straight piece cuts deepest, on the side the piece passes it.
+        cut = _deepest_cut(problem, pieces)
+        if cut is None:
+            break  # the arcs, not the lines, leave the free space: keep the taut polyline
+        k, circle, turn = cut
+        wraps = wraps[:k] + [(circle, turn)] + wraps[k:]
+    return best
