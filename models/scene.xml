@@ -16,7 +16,7 @@
 
   <asset>
     <!-- An untextured floor renders about twice as fast as a checkered one. -->
-    <material name="floor" rgba="0.55 0.58 0.6 1" specular="0" shininess="0" reflectance="0"/>
+    <material name="floor" rgba="0.32 0.34 0.36 1" specular="0" shininess="0" reflectance="0"/>
     <material name="obstacle" rgba="0.15 0.35 0.8 1" specular="0.1"/>
   </asset>
 

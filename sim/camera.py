@@ -4,11 +4,8 @@ import math
 import os
 from dataclasses import dataclass
 
-# Headless by default; a user's own choice of backend wins.
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+import mujoco
+import numpy as np
 
 CAMERA = "overhead"
 # MuJoCo cameras look along their -z with y up; OpenCV's look along +z with y down.
@@ -85,7 +82,10 @@ class OverheadCamera:
             self.renderer = mujoco.Renderer(model, height=config.height, width=config.width)
         except Exception as error:  # the GL backends raise several unrelated types
             backend = os.environ.get("MUJOCO_GL", "")
-            raise RenderError(f"cannot make an offscreen OpenGL context (MUJOCO_GL={backend}): {error}") from None
+            raise RenderError(
+                f"cannot make an offscreen OpenGL context (MUJOCO_GL={backend!r}; it must be set before mujoco "
+                f"is first imported, and EGL needs libEGL, e.g. Debian's libegl1): {error}"
+            ) from None
         self.camera_id = model.camera(CAMERA).id
         self.frame = np.empty((config.height, config.width, 3), dtype=np.uint8)
         self.options = mujoco.MjvOption()

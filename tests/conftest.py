@@ -1,12 +1,17 @@
 """Shared fixtures: scenarios built from dicts, the robot lifted off the floor, a world stepped in place."""
 
-import copy
+import os
 
-import mujoco
-import pytest
+# MuJoCo fixes its GL backend on first import: headless EGL unless the user chose otherwise.
+os.environ.setdefault("MUJOCO_GL", "egl")
 
-from sim.robot import ROBOT_XML
-from sim.scenario import Scenario, parse_scenario
+import copy  # noqa: E402
+
+import mujoco  # noqa: E402
+import pytest  # noqa: E402
+
+from sim.robot import ROBOT_XML  # noqa: E402
+from sim.scenario import Scenario, parse_scenario  # noqa: E402
 
 BASE = {
     "name": "unit",

@@ -1,0 +1,203 @@
+"""Decoding the robot's tag in an overhead frame: cv2.aruco on a region of interest, then the planar pose.
+
+At 640 x 480 over a 4 x 3 m arena the tag's cells are about 2.7 px wide, too few for the decoder,
+so the region around the tag is upsampled before decoding. The robot pose comes from the four refined
+corners: each pixel's ray meets the plate's plane at its known height, and a rigid 2-D fit of the
+tag's corner layout to those points gives (x, y, theta) of the axle centre.
+"""
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from sim.camera import PinholeModel
+from sim.tag import TagConfig, dictionary
+
+
+@dataclass(frozen=True, kw_only=True)
+class DetectorConfig:
+    """upscale: ROI magnification before decoding; roi_scale: ROI side in plate widths around the prediction;
+    method: "plane" (rays meet the plate's plane, rigid 2-D fit) or "ippe" (OpenCV's IPPE-square PnP)."""
+
+    upscale: int = 4
+    roi_scale: float = 2.5
+    method: Literal["plane", "ippe"] = "plane"
+    # Plate blobs in the full frame are found by brightness; the floor and obstacles are darker.
+    plate_threshold: int = 235
+    # Edge refinement: samples per side (0 turns it off) and how far across the edge to look (px).
+    edge_samples: int = 16
+    edge_reach_px: float = 2.0
+
+
+@dataclass(frozen=True)
+class Detection:
+    corners: np.ndarray  # (4, 2) pixel corners in the marker's own order
+    pose: np.ndarray  # (x, y, theta) of the axle centre in the world (m, rad)
+    residual_m: float  # RMS misfit of the corner layout on the plate's plane (m)
+    full_frame: bool  # found by the full-frame search rather than around the prediction
+
+
+def tag_layout(tag: TagConfig) -> np.ndarray:
+    """The marker's corners (4, 2) in the robot's frame (m): x forward, y left; centred on the axle.
+
+    The marker's top edge (corners 0 -> 1) runs along the robot's heading, on its left side.
+    """
+    h = tag.size_m / 2
+    return np.array([[-h, h], [h, h], [h, -h], [-h, -h]])
+
+
+def rigid_fit(body: np.ndarray, world: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Least-squares (x, y, theta) with world = R(theta) body + (x, y), for points (n, 2); also the RMS residual."""
+    bc, wc = body.mean(axis=0), world.mean(axis=0)
+    b, w = body - bc, world - wc
+    theta = math.atan2(float(np.sum(b[:, 0] * w[:, 1] - b[:, 1] * w[:, 0])), float(np.sum(b * w)))
+    rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+    t = wc - rot @ bc
+    residual = float(np.sqrt(np.mean(np.sum((body @ rot.T + t - world) ** 2, axis=1))))
+    return np.array([t[0], t[1], theta]), theta, residual
+
+
+class TagDetector:
+    """Finds the robot's tag (one id) in grey frames and returns its pose, or None for a missed frame."""
+
+    def __init__(self, pinhole: PinholeModel, tag: TagConfig, plate_height: float, config: DetectorConfig) -> None:
+        self.pinhole = pinhole
+        self.tag = tag
+        self.plate_height = plate_height
+        self.config = config
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        params.cornerRefinementWinSize = max(3, config.upscale)
+        params.cornerRefinementMaxIterations = 50
+        params.cornerRefinementMinAccuracy = 0.01
+        self.detector = cv2.aruco.ArucoDetector(dictionary(), params)
+        self.layout = tag_layout(tag)
+        # The plate's side in pixels at the plate's height, from the camera model.
+        self.plate_px = pinhole.K[0, 0] * tag.plate_side_m / (pinhole.position[2] - plate_height)
+
+    def detect(self, gray: np.ndarray, predicted: np.ndarray | None) -> Detection | None:
+        """Decode around the predicted (x, y) if given, else (or if that fails) search the whole frame."""
+        if predicted is not None:
+            centre = self.pinhole.project(np.array([[predicted[0], predicted[1], self.plate_height]]))[0]
+            found = self._decode_around(gray, centre)
+            if found is not None:
+                return self._pose(found, full_frame=False)
+        for centre in self._plate_candidates(gray):
+            found = self._decode_around(gray, centre)
+            if found is not None:
+                return self._pose(found, full_frame=True)
+        return None
+
+    def _decode_around(self, gray: np.ndarray, centre: np.ndarray) -> np.ndarray | None:
+        half = int(math.ceil(self.config.roi_scale * self.plate_px / 2))
+        x0, y0 = int(round(centre[0])) - half, int(round(centre[1])) - half
+        h, w = gray.shape
+        xa, ya, xb, yb = max(x0, 0), max(y0, 0), min(x0 + 2 * half, w), min(y0 + 2 * half, h)
+        if xb - xa < 8 or yb - ya < 8:
+            return None
+        s = self.config.upscale
+        roi = cv2.resize(gray[ya:yb, xa:xb], None, fx=s, fy=s, interpolation=cv2.INTER_CUBIC)
+        corners, ids, _ = self.detector.detectMarkers(roi)
+        if ids is None:
+            return None
+        for marker, marker_id in zip(corners, ids.reshape(-1)):
+            if marker_id == self.tag.id:
+                # Pixel centres map as (u + 0.5) / s - 0.5 under cv2.resize's half-pixel alignment.
+                found = (marker.reshape(4, 2) + 0.5) / s - 0.5 + np.array([xa, ya])
+                return self.refine_edges(gray, found) if self.config.edge_samples else found
+        return None
+
+    def _plate_candidates(self, gray: np.ndarray) -> list[np.ndarray]:
+        """Centres of bright blobs about the plate's size, largest first."""
+        _, mask = cv2.threshold(gray, self.config.plate_threshold, 255, cv2.THRESH_BINARY)
+        count, _, stats, centroids = cv2.connectedComponentsWithStats(mask)
+        expected = self.plate_px**2
+        keep = [i for i in range(1, count) if 0.25 * expected <= stats[i, cv2.CC_STAT_AREA] <= 3.0 * expected]
+        keep.sort(key=lambda i: -stats[i, cv2.CC_STAT_AREA])
+        return [centroids[i] for i in keep]
+
+    def refine_edges(self, gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
+        """Corners re-estimated as intersections of lines fitted to each side's sub-pixel edge (4, 2).
+
+        Along each side of the marker's black square, the grey profile across the edge (black inside,
+        white quiet zone outside) is sampled bilinearly; its half-way crossing is an edge point. A line
+        through each side's points, intersected with its neighbours, gives the corners. The texture's
+        filtering makes those edges smooth, so this resolves far below a pixel.
+        """
+        centre = corners.mean(axis=0)
+        # Work on a float crop just around the tag: remap needs float input for sub-grey-level profiles.
+        reach = self.config.edge_reach_px + 2
+        x0, y0 = np.maximum(np.floor(corners.min(axis=0) - reach).astype(int), 0)
+        x1, y1 = np.ceil(corners.max(axis=0) + reach).astype(int) + 1
+        patch = gray[y0:y1, x0:x1].astype(np.float32)
+        origin = np.array([x0, y0])
+        t = np.linspace(0.12, 0.88, self.config.edge_samples)
+        offsets = np.arange(-self.config.edge_reach_px, self.config.edge_reach_px + 1e-9, 0.25)
+        lines = []
+        for i in range(4):
+            a, b = corners[i], corners[(i + 1) % 4]
+            along = (b - a) / np.linalg.norm(b - a)
+            normal = np.array([along[1], -along[0]])
+            if normal @ (0.5 * (a + b) - centre) < 0:
+                normal = -normal
+            base = a + t[:, None] * (b - a)
+            points = (base[:, None, :] + offsets[None, :, None] * normal - origin).astype(np.float32)
+            profile = cv2.remap(
+                patch, points[..., 0], points[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+            )
+            edge = base + _half_way(profile, offsets)[:, None] * normal
+            lines.append(_fit_line(edge[np.isfinite(edge).all(axis=1)]))
+        return np.array([_intersect(lines[(i - 1) % 4], lines[i]) for i in range(4)])
+
+    def _pose(self, corners: np.ndarray, full_frame: bool) -> Detection:
+        if self.config.method == "ippe":
+            world = self._ippe_world(corners)
+        else:
+            world = self.pinhole.intersect_plane(corners, self.plate_height)[:, :2]
+        pose, _, residual = rigid_fit(self.layout, world)
+        return Detection(corners=corners, pose=pose, residual_m=residual, full_frame=full_frame)
+
+    def _ippe_world(self, corners: np.ndarray) -> np.ndarray:
+        """Corner positions on the plate from OpenCV's IPPE-square solution, in the world (4, 2)."""
+        h = self.tag.size_m / 2
+        object_points = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=np.float64)
+        ok, rvec, tvec = cv2.solvePnP(
+            object_points, corners.astype(np.float64), self.pinhole.K, None, flags=cv2.SOLVEPNP_IPPE_SQUARE
+        )
+        if not ok:
+            return self.pinhole.intersect_plane(corners, self.plate_height)[:, :2]
+        rot, _ = cv2.Rodrigues(rvec)
+        in_camera = object_points @ rot.T + tvec.reshape(1, 3)
+        in_world = (in_camera @ self.pinhole.rotation) + self.pinhole.position
+        return in_world[:, :2]
+
+
+def _half_way(profile: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Offset (n,) where each profile (n, m), dark to bright, first crosses half-way between its extremes."""
+    lo, hi = profile.min(axis=1, keepdims=True), profile.max(axis=1, keepdims=True)
+    level = 0.5 * (lo + hi)
+    above = profile >= level
+    k = np.argmax(above, axis=1)
+    valid = (k > 0) & ((hi - lo)[:, 0] > 40)
+    k = np.clip(k, 1, profile.shape[1] - 1)
+    rows = np.arange(len(profile))
+    p0, p1 = profile[rows, k - 1], profile[rows, k]
+    frac = (level[:, 0] - p0) / np.where(p1 != p0, p1 - p0, 1.0)
+    crossing = offsets[k - 1] + frac * (offsets[1] - offsets[0])
+    return np.where(valid, crossing, np.nan)
+
+
+def _fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Total-least-squares line through points (n, 2): (a point on it, unit direction)."""
+    centre = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - centre)
+    return centre, vt[0]
+
+
+def _intersect(first: tuple[np.ndarray, np.ndarray], second: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    (p, u), (q, v) = first, second
+    t = np.linalg.solve(np.column_stack([u, -v]), q - p)
+    return p + t[0] * u

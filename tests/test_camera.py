@@ -1,0 +1,136 @@
+"""The overhead camera: its pinhole model against MuJoCo's render, and tag decoding against ground truth."""
+
+import math
+
+import cv2
+import mujoco
+import numpy as np
+import pytest
+from conftest import scenario_dict
+
+from sim.camera import OverheadCamera, pinhole_model
+from sim.estimator import EstimatorConfig, PoseTracker
+from sim.robot import resolve_ids, robot_params
+from sim.scenario import parse_scenario
+from sim.state import true_pose
+from sim.tag_detect import DetectorConfig, TagDetector, tag_layout
+from sim.world import build_model
+
+
+class Rig:
+    """A scenario's world with its camera and detector, and the robot placed by hand."""
+
+    def __init__(self, **tables) -> None:
+        self.scenario = parse_scenario(scenario_dict(**tables), "unit.toml")
+        self.model = build_model(self.scenario)
+        self.data = mujoco.MjData(self.model)
+        self.ids = resolve_ids(self.model)
+        self.params = robot_params(self.model)
+        mujoco.mj_forward(self.model, self.data)
+        config = self.scenario.camera
+        self.camera = OverheadCamera(self.model, config)
+        self.pinhole = pinhole_model(self.model, self.data, config.width, config.height)
+        self.detector = TagDetector(self.pinhole, self.scenario.robot.tag, self.params.plate_height, DetectorConfig())
+
+    def place(self, x: float, y: float, theta: float) -> np.ndarray:
+        """Put the robot at a pose, standing on the floor, and return the grey frame the camera sees."""
+        q = self.ids.qpos_root
+        self.data.qpos[q : q + 7] = [x, y, self.params.wheel_radius, math.cos(theta / 2), 0, 0, math.sin(theta / 2)]
+        mujoco.mj_forward(self.model, self.data)
+        return cv2.cvtColor(self.camera.render(self.data), cv2.COLOR_RGB2GRAY)
+
+    def tag_corners_world(self) -> np.ndarray:
+        """The marker's corners (4, 3) on the plate's top surface, from MuJoCo's state."""
+        pose = true_pose(self.data, self.ids)
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        xy = tag_layout(self.scenario.robot.tag) @ np.array([[c, s], [-s, c]]) + pose[:2]
+        return np.column_stack([xy, np.full(4, self.params.plate_height)])
+
+
+@pytest.fixture(scope="module")
+def rig() -> Rig:
+    return Rig()
+
+
+def poses(count: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.column_stack(
+        [rng.uniform(0.2, 3.8, count), rng.uniform(0.2, 2.8, count), rng.uniform(-math.pi, math.pi, count)]
+    )
+
+
+def test_projection_lands_where_mujoco_renders(rig):
+    """Projected tag corners match the corners found in the rendered frame to a quarter pixel."""
+    for x, y, theta in poses(10, 1):
+        gray = rig.place(x, y, theta)
+        found = rig.detector.detect(gray, (x, y))
+        assert found is not None
+        assert np.abs(rig.pinhole.project(rig.tag_corners_world()) - found.corners).max() < 0.25
+
+
+def test_camera_sees_the_whole_arena(rig):
+    corners = np.array([[0, 0, 0], [4, 0, 0], [4, 3, 0], [0, 3, 0]], dtype=float)
+    uv = rig.pinhole.project(corners)
+    assert np.all((uv >= 0) & (uv <= [rig.pinhole.width - 1, rig.pinhole.height - 1]))
+
+
+def test_decoded_poses_match_ground_truth(rig):
+    """Across the arena at 640 x 480: position <= 1 mm RMS, heading <= 0.5 deg RMS, every frame decoded."""
+    errors, headings = [], []
+    for x, y, theta in poses(40, 2):
+        found = rig.detector.detect(rig.place(x, y, theta), (x + 0.02, y - 0.02))
+        assert found is not None
+        truth = true_pose(rig.data, rig.ids)
+        errors.append(np.hypot(*(found.pose[:2] - truth[:2])))
+        headings.append((found.pose[2] - truth[2] + math.pi) % (2 * math.pi) - math.pi)
+    assert np.sqrt(np.mean(np.square(errors))) <= 0.001
+    assert math.degrees(np.sqrt(np.mean(np.square(headings)))) <= 0.5
+
+
+def test_full_frame_search_finds_the_tag_without_a_prediction(rig):
+    found = rig.detector.detect(rig.place(3.1, 0.7, 2.0), None)
+    assert found is not None and found.full_frame
+    assert found.pose[:2] == pytest.approx([3.1, 0.7], abs=0.002)
+
+
+def test_out_of_view_frame_is_missing(rig):
+    assert rig.detector.detect(rig.place(6.0, 1.5, 0.0), (6.0, 1.5)) is None
+    assert rig.detector.detect(rig.place(6.0, 1.5, 0.0), None) is None
+
+
+def test_wrong_tag_id_is_missing():
+    """A robot wearing tag 7 is not the robot the detector looks for (id 0)."""
+    rig = Rig(robot={"tag_id": 7})
+    detector = TagDetector(
+        rig.pinhole, rig.scenario.robot.tag.__class__(id=0), rig.params.plate_height, DetectorConfig()
+    )
+    gray = rig.place(2.0, 1.5, 0.3)
+    assert rig.detector.detect(gray, (2.0, 1.5)) is not None
+    assert detector.detect(gray, (2.0, 1.5)) is None
+
+
+def test_tag_hidden_behind_an_obstacle_in_perspective_is_missing_never_wrong():
+    """Moving out from behind a 0.5 m obstacle, away from the camera: missing while hidden, then right."""
+    centre = np.array([3.0, 2.0])
+    outward = (centre - [2.0, 1.5]) / np.linalg.norm(centre - [2.0, 1.5])
+    rig = Rig(obstacles=[{"x": 3.0, "y": 2.0, "radius": 0.15}], sim={"obstacle_height": 0.5})
+    outcomes = []
+    for distance in np.linspace(0.25, 0.85, 13):
+        x, y = centre + distance * outward
+        found = rig.detector.detect(rig.place(x, y, 0.5), (x, y))
+        outcomes.append(found is not None)
+        assert found is None or np.hypot(*(found.pose[:2] - [x, y])) < 0.001
+    assert not outcomes[0] and outcomes[-1]
+
+
+def test_tracker_velocity_matches_constant_motion():
+    """Poses along a known arc give back its velocity; a long gap restarts the fit."""
+    tracker = PoseTracker(EstimatorConfig(), max_gap_s=0.2)
+    v, omega = 0.3, 0.5
+    for k in range(6):
+        t = k / 30
+        theta = omega * t
+        estimate = tracker.update(t, np.array([v / omega * math.sin(theta), v / omega * (1 - math.cos(theta)), theta]))
+    assert estimate.speed == pytest.approx(v, rel=0.01)
+    assert estimate.yaw_rate == pytest.approx(omega, rel=0.01)
+    assert np.allclose(tracker.update(2.0, np.zeros(3)).velocity, 0)
