@@ -10,7 +10,9 @@
   <visual>
     <!-- Offscreen buffer large enough for the largest camera resolution we render. -->
     <global offwidth="1920" offheight="1440"/>
-    <quality shadowsize="0" offsamples="0"/>
+    <!-- No shadows, no multisampling, coarser cylinders: about half the render time under llvmpipe;
+         the tag is a textured box, so decoding does not change. -->
+    <quality shadowsize="0" offsamples="0" numslices="16" numstacks="8"/>
     <headlight ambient="0.5 0.5 0.5" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
   </visual>
 
@@ -23,7 +25,8 @@
   <worldbody>
     <light name="top" pos="2 1.5 4" dir="0 0 -1" directional="true" castshadow="false"
            diffuse="0.4 0.4 0.4" specular="0 0 0"/>
-    <geom name="floor" type="plane" pos="2 1.5 0" size="2 1.5 0.05" material="floor"/>
+    <!-- A plane's third size is its rendering grid: one tile per metre keeps the triangle count low. -->
+    <geom name="floor" type="plane" pos="2 1.5 0" size="2 1.5 1" material="floor"/>
     <!-- Camera frame: x to the image right, y to the image top, looking along -z. -->
     <camera name="overhead" pos="2 1.5 3" quat="1 0 0 0" fovy="58"/>
   </worldbody>

@@ -1,8 +1,159 @@
-"""Path-tracking controller."""
+"""Tracking controller: turn onto the path, follow it, stop on the goal, turn to the goal heading.
 
+Following uses the path-following law of Samson (1995) in its linearised form: with cross-track
+error e_y (left positive) and heading error e_theta against the path's tangent and curvature kappa,
+    omega = v kappa - k_y v e_y - k_theta v sin(e_theta),
+which makes e_y obey e_y'' + k_theta e_y' + k_y e_y = 0 per metre travelled. The speed follows a
+profile limited by cruise speed, acceleration, lateral acceleration on curves, and the distance left.
+"""
+
+import math
 from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+
+class Phase(Enum):
+    ALIGN = "align"
+    TRACK = "track"
+    TURN = "turn"
+    DONE = "done"
 
 
 @dataclass(frozen=True, kw_only=True)
 class ControllerConfig:
-    cruise_speed: float = 0.3
+    """Speeds in m/s and rad/s, accelerations per second, gains per metre; tolerances in m and degrees."""
+
+    cruise_speed: float = 0.35
+    acceleration: float = 0.6
+    lateral_acceleration: float = 0.5
+    turn_rate: float = 2.0
+    turn_acceleration: float = 6.0
+    k_y: float = 64.0  # 1/m^2: 8 per metre natural spatial frequency
+    k_theta: float = 14.0  # 1/m: damping ratio 0.9
+    align_tolerance_deg: float = 3.0
+    goal_tolerance_m: float = 0.003
+    heading_tolerance_deg: float = 0.3
+    rate_hz: float = 100.0
+
+
+@dataclass(frozen=True)
+class PathGeometry:
+    """The path as dense points (n, 2) with arc length s (n,), tangent headings (n,) and signed curvature (n,)."""
+
+    points: np.ndarray
+    s: np.ndarray
+    heading: np.ndarray
+    curvature: np.ndarray
+
+    @property
+    def length(self) -> float:
+        return float(self.s[-1])
+
+
+def path_geometry(points: np.ndarray) -> PathGeometry:
+    """Arc length, tangent heading and curvature of a polyline, curvature from heading change per metre."""
+    seg = np.diff(points, axis=0)
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    keep = np.concatenate([[True], seg_len > 1e-9])
+    points = points[keep]
+    seg = np.diff(points, axis=0)
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    s = np.concatenate([[0.0], np.cumsum(seg_len)])
+    seg_heading = np.unwrap(np.arctan2(seg[:, 1], seg[:, 0]))
+    heading = np.concatenate([seg_heading, seg_heading[-1:]])
+    # Curvature at vertex i from the turn between its two segments over their mean length.
+    turn = np.diff(seg_heading)
+    mean_len = 0.5 * (seg_len[:-1] + seg_len[1:])
+    curvature = np.concatenate([[0.0], turn / mean_len, [0.0]])
+    # Smooth over a few centimetres: polygonal arcs concentrate their turning at vertices.
+    kernel = np.ones(5) / 5
+    curvature = np.convolve(np.pad(curvature, 2, mode="edge"), kernel, mode="valid")
+    return PathGeometry(points=points, s=s, heading=heading, curvature=curvature)
+
+
+def wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def path_errors(path: PathGeometry, pose: np.ndarray, hint: int) -> tuple[int, float, float, float, float]:
+    """(segment index, arc length s, cross-track e_y, heading error, curvature) of the pose's nearest path point.
+
+    Searches a window ahead of and behind `hint` so the robot never jumps to a far part of the path.
+    """
+    lo, hi = max(hint - 25, 0), min(hint + 100, len(path.points) - 1)
+    a, b = path.points[lo:hi], path.points[lo + 1 : hi + 1]
+    ab = b - a
+    t = np.clip(np.sum((pose[:2] - a) * ab, axis=1) / np.sum(ab * ab, axis=1), 0.0, 1.0)
+    closest = a + t[:, None] * ab
+    k = int(np.argmin(np.sum((closest - pose[:2]) ** 2, axis=1)))
+    i = lo + k
+    heading = path.heading[i]
+    d = pose[:2] - closest[k]
+    e_y = -math.sin(heading) * d[0] + math.cos(heading) * d[1]
+    s = path.s[i] + t[k] * (path.s[i + 1] - path.s[i])
+    curvature = path.curvature[i] + t[k] * (path.curvature[i + 1] - path.curvature[i])
+    return i, float(s), float(e_y), wrap(pose[2] - heading), float(curvature)
+
+
+class PathController:
+    """Stateful tracker stepped at `rate_hz`: pose estimate in, (v, omega) command out."""
+
+    def __init__(self, config: ControllerConfig, path: np.ndarray, goal_heading: float) -> None:
+        self.config = config
+        self.path = path_geometry(path)
+        self.goal = self.path.points[-1]
+        self.goal_heading = goal_heading
+        self.phase = Phase.ALIGN
+        self.index = 0
+        self.v = 0.0
+        self.omega = 0.0
+        self.cross_track = 0.0
+
+    def step(self, pose: np.ndarray, dt: float) -> tuple[float, float]:
+        """Command (v m/s, omega rad/s) for the next period."""
+        c = self.config
+        if self.phase is Phase.ALIGN:
+            error = wrap(self.path.heading[0] - pose[2])
+            if abs(error) < math.radians(c.align_tolerance_deg) and abs(self.omega) < 0.2:
+                self.phase = Phase.TRACK
+            else:
+                return self._turn(error, dt)
+        if self.phase is Phase.TRACK:
+            self.index, s, e_y, e_theta, kappa = path_errors(self.path, pose, self.index)
+            self.cross_track = e_y
+            to_goal = math.hypot(*(self.goal - pose[:2]))
+            remaining = max(self.path.length - s, 0.0)
+            if remaining < c.goal_tolerance_m or (remaining < 0.02 and to_goal < c.goal_tolerance_m):
+                self.phase = Phase.TURN
+                self.v = 0.0
+            else:
+                v_target = min(
+                    c.cruise_speed,
+                    math.sqrt(2 * c.acceleration * remaining),
+                    math.sqrt(c.lateral_acceleration / max(abs(kappa), 1e-6)),
+                )
+                self.v = min(v_target, self.v + c.acceleration * dt) if v_target > self.v else v_target
+                self.omega = self.v * (kappa - c.k_y * e_y - c.k_theta * math.sin(e_theta))
+                return self.v, self.omega
+        if self.phase is Phase.TURN:
+            error = wrap(self.goal_heading - pose[2])
+            if abs(error) < math.radians(c.heading_tolerance_deg) and abs(self.omega) < 0.05:
+                self.phase = Phase.DONE
+            else:
+                return self._turn(error, dt)
+        self.v = self.omega = 0.0
+        return 0.0, 0.0
+
+    def _turn(self, error: float, dt: float) -> tuple[float, float]:
+        """Turn in place toward error (rad) with a trapezoidal rate profile that stops on it."""
+        c = self.config
+        # Cruise, then brake to stop on the target; the last few degrees close linearly so it settles.
+        target = math.copysign(
+            min(c.turn_rate, math.sqrt(2 * c.turn_acceleration * abs(error)), 4.0 * abs(error)), error
+        )
+        step = c.turn_acceleration * dt
+        self.omega = min(max(target, self.omega - step), self.omega + step)
+        self.v = 0.0
+        return 0.0, self.omega

@@ -133,23 +133,20 @@ class TagDetector:
         x0, y0 = np.maximum(np.floor(corners.min(axis=0) - reach).astype(int), 0)
         x1, y1 = np.ceil(corners.max(axis=0) + reach).astype(int) + 1
         patch = gray[y0:y1, x0:x1].astype(np.float32)
-        origin = np.array([x0, y0])
         t = np.linspace(0.12, 0.88, self.config.edge_samples)
         offsets = np.arange(-self.config.edge_reach_px, self.config.edge_reach_px + 1e-9, 0.25)
-        lines = []
-        for i in range(4):
-            a, b = corners[i], corners[(i + 1) % 4]
-            along = (b - a) / np.linalg.norm(b - a)
-            normal = np.array([along[1], -along[0]])
-            if normal @ (0.5 * (a + b) - centre) < 0:
-                normal = -normal
-            base = a + t[:, None] * (b - a)
-            points = (base[:, None, :] + offsets[None, :, None] * normal - origin).astype(np.float32)
-            profile = cv2.remap(
-                patch, points[..., 0], points[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
-            )
-            edge = base + _half_way(profile, offsets)[:, None] * normal
-            lines.append(_fit_line(edge[np.isfinite(edge).all(axis=1)]))
+        a, b = corners, np.roll(corners, -1, axis=0)
+        along = (b - a) / np.linalg.norm(b - a, axis=1, keepdims=True)
+        normal = np.column_stack([along[:, 1], -along[:, 0]])
+        outward = np.sum(normal * (0.5 * (a + b) - centre), axis=1) < 0
+        normal[outward] *= -1
+        base = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]  # (4, samples, 2)
+        points = base[:, :, None, :] + offsets[None, None, :, None] * normal[:, None, None, :] - [x0, y0]
+        points = points.reshape(-1, len(offsets), 2).astype(np.float32)
+        profile = cv2.remap(patch, points[..., 0], points[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        crossing = _half_way(profile, offsets).reshape(4, -1)
+        edges = base + crossing[..., None] * normal[:, None, :]
+        lines = [_fit_line(side[np.isfinite(side).all(axis=1)]) for side in edges]
         return np.array([_intersect(lines[(i - 1) % 4], lines[i]) for i in range(4)])
 
     def _pose(self, corners: np.ndarray, full_frame: bool) -> Detection:
@@ -191,13 +188,16 @@ def _half_way(profile: np.ndarray, offsets: np.ndarray) -> np.ndarray:
 
 
 def _fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Total-least-squares line through points (n, 2): (a point on it, unit direction)."""
+    """Total-least-squares line through points (n, 2): (a point on it, unit direction), the scatter's major axis."""
     centre = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - centre)
-    return centre, vt[0]
+    d = points - centre
+    sxx, syy, sxy = float(d[:, 0] @ d[:, 0]), float(d[:, 1] @ d[:, 1]), float(d[:, 0] @ d[:, 1])
+    angle = 0.5 * math.atan2(2 * sxy, sxx - syy)
+    return centre, np.array([math.cos(angle), math.sin(angle)])
 
 
 def _intersect(first: tuple[np.ndarray, np.ndarray], second: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     (p, u), (q, v) = first, second
-    t = np.linalg.solve(np.column_stack([u, -v]), q - p)
-    return p + t[0] * u
+    cross = u[0] * v[1] - u[1] * v[0]
+    w = q - p
+    return p + ((w[0] * v[1] - w[1] * v[0]) / cross) * u

@@ -1,0 +1,287 @@
+"""The run's Rerun recording: one log_<thing> per concept on an explicit RecordingStream, entity paths as in the contract.
+
+Timelines: `step` (physics steps) and `sim_time` on everything logged during the run, `pso_iter`
+for the planner; no wall-clock timeline, so the same scenario and seed give the same content.
+High-rate scalars are buffered and sent as columns; camera frames go out as JPEG.
+"""
+
+import math
+import uuid
+from collections import defaultdict
+from concurrent.futures import Future, ThreadPoolExecutor
+
+import cv2
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+APPLICATION = "diffbot"
+SCALAR_FLUSH_STEPS = 500  # send buffered scalars every second of sim time at 2 ms
+TRAIL_EVERY = 15  # poses between re-logging a trail (twice a second at 30 Hz)
+
+OBSTACLE_COLOUR = (38, 89, 204)
+PLAN_COLOUR = (20, 20, 20)
+TRUE_COLOUR = (40, 170, 60)
+ESTIMATE_COLOUR = (230, 120, 20)
+
+
+def blueprint() -> rrb.Blueprint:
+    """The default layout: the world in 3-D, the camera's view, motors, errors and PSO convergence."""
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial3DView(name="World", origin="/world"),
+                rrb.Spatial2DView(name="Overhead camera", origin="/world/camera/image"),
+                row_shares=[3, 2],
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(name="Left motor", origin="/motors/left"),
+                rrb.TimeSeriesView(name="Right motor", origin="/motors/right"),
+                rrb.TimeSeriesView(name="Errors", origin="/errors"),
+                rrb.TimeSeriesView(name="PSO convergence", origin="/planner/pso/gbest_cost"),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=False,
+    )
+
+
+def open_recording(path: str, scenario: str, seed: int) -> rr.RecordingStream:
+    """A recording saved to path, its id derived from scenario and seed so reruns compare equal."""
+    recording_id = uuid.uuid5(uuid.NAMESPACE_URL, f"diffbot/{scenario}/{seed}")
+    rec = rr.RecordingStream(APPLICATION, recording_id=recording_id, send_properties=False)
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    rec.save(path, default_blueprint=blueprint())
+    rec.send_recording_name(f"{scenario} (seed {seed})")
+    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    return rec
+
+
+def close_recording(rec: rr.RecordingStream) -> None:
+    """Flush and close the file so its footer is written, whatever ended the run."""
+    rec.flush()
+    rec.disconnect()
+
+
+def log_world(rec: rr.RecordingStream, arena: tuple[float, float], obstacles: np.ndarray, height: float) -> None:
+    """Arena floor outline and obstacles as cylinders, static. obstacles: (n, 3) of x, y, radius."""
+    sx, sy = arena
+    outline = [[0, 0, 0], [sx, 0, 0], [sx, sy, 0], [0, sy, 0], [0, 0, 0]]
+    rec.log("/world/arena", rr.LineStrips3D([outline], colors=[(120, 120, 120)]), static=True)
+    if len(obstacles):
+        rec.log(
+            "/world/obstacles",
+            rr.Cylinders3D(
+                lengths=np.full(len(obstacles), height),
+                radii=obstacles[:, 2],
+                centers=np.column_stack([obstacles[:, :2], np.full(len(obstacles), height / 2)]),
+                colors=[OBSTACLE_COLOUR],
+            ),
+            static=True,
+        )
+    else:
+        rec.log("/world/obstacles", rr.Cylinders3D(lengths=[], radii=[], centers=np.zeros((0, 3))), static=True)
+
+
+def log_plan(rec: rr.RecordingStream, path: np.ndarray, start: np.ndarray, goal: np.ndarray) -> None:
+    """The planned path as a line a centimetre over the floor, with start and goal, static."""
+    lifted = np.column_stack([path, np.full(len(path), 0.01)])
+    rec.log("/world/plan", rr.LineStrips3D([lifted], colors=[PLAN_COLOUR], radii=[0.006]), static=True)
+    rec.log(
+        "/world/plan/endpoints",
+        rr.Points3D(
+            [[*start, 0.01], [*goal, 0.01]],
+            labels=["start", "goal"],
+            colors=[(30, 60, 220), (220, 40, 40)],
+            radii=[0.03],
+        ),
+        static=True,
+    )
+
+
+def log_pso(rec: rr.RecordingStream, cost_history: np.ndarray, swarm: np.ndarray) -> None:
+    """gbest cost per iteration, and every particle's polyline per iteration of the last swarm, on `pso_iter`."""
+    iterations = np.arange(len(cost_history))
+    rr.send_columns(
+        "/planner/pso/gbest_cost",
+        indexes=[rr.TimeColumn("pso_iter", sequence=iterations)],
+        columns=rr.Scalars.columns(scalars=cost_history),
+        recording=rec,
+    )
+    for k, polylines in enumerate(swarm):
+        rec.set_time("pso_iter", sequence=k)
+        strips = [np.column_stack([p, np.full(len(p), 0.02)]) for p in polylines]
+        rec.log("/planner/pso/particles", rr.LineStrips3D(strips, radii=[0.002], colors=[(150, 150, 220, 120)]))
+    rec.reset_time()
+
+
+def log_camera(
+    rec: rr.RecordingStream, K: np.ndarray, width: int, height: int, rotation: np.ndarray, position: np.ndarray
+) -> None:
+    """The camera's pose and pinhole (OpenCV axes: x right, y down, z forward), static."""
+    rec.log("/world/camera", rr.Transform3D(translation=position, mat3x3=rotation.T), static=True)
+    rec.log(
+        "/world/camera/image",
+        rr.Pinhole(
+            image_from_camera=K, resolution=[width, height], camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.3
+        ),
+        static=True,
+    )
+
+
+def robot_shape(rec: rr.RecordingStream, entity: str, colour: tuple[int, int, int], plate_side: float) -> None:
+    """The robot drawn under its pose entity: the plate and an arrow along the heading, static."""
+    half = plate_side / 2
+    rec.log(
+        f"{entity}/body",
+        rr.Boxes3D(centers=[[0, 0, 0.07]], half_sizes=[[half, half, 0.035]], colors=[colour]),
+        static=True,
+    )
+    rec.log(
+        f"{entity}/heading",
+        rr.Arrows3D(origins=[[0, 0, 0.11]], vectors=[[half * 1.5, 0, 0]], colors=[colour]),
+        static=True,
+    )
+
+
+def nanoseconds(seconds):
+    """Sim time as whole nanoseconds, rounded, so rows logged one by one and in columns share timestamps."""
+    return np.round(np.asarray(seconds, dtype=float) * 1e9).astype("timedelta64[ns]")
+
+
+def encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
+    """JPEG bytes of an RGB frame; a contiguous BGR copy encodes four times faster than a reversed view."""
+    _, jpeg = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
+    return jpeg.tobytes()
+
+
+def pose_transform(pose: np.ndarray) -> rr.Transform3D:
+    half = 0.5 * float(pose[2])
+    return rr.Transform3D(translation=[pose[0], pose[1], 0.0], quaternion=[0.0, 0.0, math.sin(half), math.cos(half)])
+
+
+class RunLog:
+    """Per-run logging state: everything but the frames is buffered and sent as columns once a second.
+
+    JPEG encoding (cv2 releases the GIL) runs on a worker thread, so it overlaps the single-threaded
+    physics and control on the second core. The worker runs no Python beyond the call: the encoded frame
+    is logged from the main thread at the next frame, so the GIL never waits on it; every row carries
+    explicit times, so the order of rows does not matter.
+    """
+
+    def __init__(self, rec: rr.RecordingStream, jpeg_quality: int = 90, raw_images: bool = False) -> None:
+        self.rec = rec
+        self.jpeg_quality = jpeg_quality
+        self.raw_images = raw_images
+        self.scalars: dict[str, tuple[list[int], list[float], list[float]]] = defaultdict(lambda: ([], [], []))
+        self.poses: dict[str, tuple[list[int], list[float], list[np.ndarray]]] = defaultdict(lambda: ([], [], []))
+        self.tags: tuple[list[int], list[float], list[np.ndarray]] = ([], [], [])
+        self.trails: dict[str, list[np.ndarray]] = defaultdict(list)
+        self.motor_rows: list[tuple] = []  # (step, time, 8 values) per wheel-control step
+        self.encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="jpeg")
+        self.encoding: list[tuple[int, float, Future]] = []
+
+    def scalar(self, entity: str, step: int, time: float, value: float) -> None:
+        steps, times, values = self.scalars[entity]
+        steps.append(step)
+        times.append(time)
+        values.append(value)
+
+    def motors(self, step: int, time: float, volts: tuple, currents: tuple, speeds: tuple, setpoints: tuple) -> None:
+        """One wheel-control step of both motors: (left, right) voltage (V), current (A), speed and setpoint (rad/s)."""
+        self.motor_rows.append((step, time, *volts, *currents, *speeds, *setpoints))
+        if len(self.motor_rows) >= SCALAR_FLUSH_STEPS:
+            self.flush()
+
+    def pose(self, entity: str, trail: str, step: int, time: float, pose: np.ndarray) -> None:
+        """A robot pose (true or estimated, m and rad), and a point of its trail."""
+        steps, times, values = self.poses[entity]
+        steps.append(step)
+        times.append(time)
+        values.append(np.array(pose, dtype=float))
+        self.trails[trail].append(np.array([pose[0], pose[1], 0.005]))
+
+    def frame(self, step: int, time: float, image: np.ndarray, corners: np.ndarray | None) -> None:
+        """One rendered frame under the pinhole, with the decoded tag outline; a miss is marked."""
+        self._send_images(wait=False)
+        if self.raw_images:
+            self._at(step, time)
+            self.rec.log("/world/camera/image", rr.Image(image))
+        else:
+            self.encoding.append((step, time, self.encoder.submit(encode_jpeg, image.copy(), self.jpeg_quality)))
+        if corners is not None:
+            steps, times, strips = self.tags
+            steps.append(step)
+            times.append(time)
+            strips.append(np.vstack([corners, corners[:1]]))
+        else:
+            self._at(step, time)
+            self.rec.log("/camera/events", rr.TextLog("tag not decoded", level=rr.TextLogLevel.WARN))
+        self.scalar("/camera/detected", step, time, 0.0 if corners is None else 1.0)
+
+    def errors_estimate(self, step: int, time: float, position: float, heading_deg: float) -> None:
+        """The decoded pose against the truth: position (m) and heading (deg)."""
+        self.scalar("/errors/pose_position", step, time, position)
+        self.scalar("/errors/pose_heading", step, time, heading_deg)
+
+    def errors_tracking(self, step: int, time: float, cross_track: float, heading_deg: float) -> None:
+        """The true pose against the plan: cross-track (m, left positive) and heading error (deg)."""
+        self.scalar("/errors/cross_track", step, time, cross_track)
+        self.scalar("/errors/heading", step, time, heading_deg)
+
+    def flush(self) -> None:
+        """Send every buffered series as columns, and the trails as they stand."""
+        if self.motor_rows:
+            rows = np.array(self.motor_rows)
+            steps, times = rows[:, 0].astype(np.int64), rows[:, 1]
+            for k, quantity in enumerate(("voltage", "current", "speed", "speed_setpoint")):
+                for side_index, side in enumerate(("left", "right")):
+                    values = rows[:, 2 + 2 * k + side_index]
+                    self._columns(f"/motors/{side}/{quantity}", steps, times, rr.Scalars.columns(scalars=values))
+            self.motor_rows = []
+        for entity, (steps, times, values) in self.scalars.items():
+            if steps:
+                self._columns(entity, steps, times, rr.Scalars.columns(scalars=values))
+        for entity, (steps, times, poses) in self.poses.items():
+            if steps:
+                poses_array = np.array(poses)
+                half = 0.5 * poses_array[:, 2]
+                quaternions = np.column_stack([np.zeros((len(half), 2)), np.sin(half), np.cos(half)])
+                translations = np.column_stack([poses_array[:, :2], np.zeros(len(half))])
+                self._columns(
+                    entity, steps, times, rr.Transform3D.columns(translation=translations, quaternion=quaternions)
+                )
+        steps, times, strips = self.tags
+        if steps:
+            self._columns("/world/camera/image/tag", steps, times, rr.LineStrips2D.columns(strips=strips))
+        for trail, points in self.trails.items():
+            colour = TRUE_COLOUR if trail.endswith("true") else ESTIMATE_COLOUR
+            last_steps = self.poses["/world/robot/true"][0]
+            if points and last_steps:
+                self._at(last_steps[-1], self.poses["/world/robot/true"][1][-1])
+                self.rec.log(trail, rr.LineStrips3D([np.array(points)], colors=[colour], radii=[0.003]))
+        self.scalars.clear()
+        self.poses.clear()
+        self.tags = ([], [], [])
+
+    def _columns(self, entity: str, steps, times, columns) -> None:
+        indexes = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=nanoseconds(times))]
+        rr.send_columns(entity, indexes=indexes, columns=columns, recording=self.rec)
+
+    def _at(self, step: int, time: float) -> None:
+        self.rec.set_time("step", sequence=step)
+        self.rec.set_time("sim_time", duration=nanoseconds(time))
+
+    def _send_images(self, wait: bool) -> None:
+        """Log the frames whose encoding is done (all of them if wait), oldest first."""
+        while self.encoding and (wait or self.encoding[0][2].done()):
+            step, time, job = self.encoding.pop(0)
+            self._at(step, time)
+            self.rec.log("/world/camera/image", rr.EncodedImage(contents=job.result(), media_type="image/jpeg"))
+
+    def close(self) -> None:
+        """Send what is buffered, once the frames still being encoded are done."""
+        self._send_images(wait=True)
+        self.encoder.shutdown(wait=True)
+        self.flush()
