@@ -219,7 +219,7 @@ class ClosedLoop:
         if progress:
             sys.stderr.write("\r" + " " * 60 + "\r")
         t0 = time.perf_counter()
-        log.close()
+        log.close()  # the frames still encoding, and the last buffered second
         timing.log_s += time.perf_counter() - t0
         return Outcome(
             reached_goal=reached and not collision,

@@ -281,7 +281,7 @@ class RunLog:
             self.rec.log("/world/camera/image", rr.EncodedImage(contents=job.result(), media_type="image/jpeg"))
 
     def close(self) -> None:
-        """Send what is buffered, once the frames still being encoded are done."""
+        """Send what is buffered, once the frames still being encoded are done; closing twice is harmless."""
         self._send_images(wait=True)
         self.encoder.shutdown(wait=True)
         self.flush()

@@ -27,6 +27,7 @@ def run_scenario(scenario: Scenario, out_dir: str, seed: int, progress: bool = T
     robot = robot_params(model)
     plan = plan_scenario(scenario, seed, robot)
     rec = open_recording(str(out / RECORDING), scenario.name, seed)
+    log = RunLog(rec)
     try:
         obstacles = np.array([[o.x, o.y, o.radius] for o in scenario.obstacles]).reshape(-1, 3)
         start = np.array([scenario.start.x, scenario.start.y])
@@ -34,7 +35,7 @@ def run_scenario(scenario: Scenario, out_dir: str, seed: int, progress: bool = T
         log_world(rec, scenario.arena_size, obstacles, scenario.sim.obstacle_height)
         log_plan(rec, plan.path, start, goal)
         log_pso(rec, plan.cost_history, plan.swarm)
-        loop = ClosedLoop(scenario, model, robot, plan, RunLog(rec))
+        loop = ClosedLoop(scenario, model, robot, plan, log)
         log_camera(
             rec, loop.pinhole.K, loop.pinhole.width, loop.pinhole.height, loop.pinhole.rotation, loop.pinhole.position
         )
@@ -43,6 +44,8 @@ def run_scenario(scenario: Scenario, out_dir: str, seed: int, progress: bool = T
         robot_shape(rec, "/world/robot/estimated", (230, 120, 20), plate)
         outcome = loop.run(progress)
     finally:
+        # Whatever ended the run (done, an error, Ctrl-C): send what is buffered and write the footer.
+        log.close()
         close_recording(rec)
     if outcome.last_frame is not None:
         draw_plan_figure(outcome.last_frame, loop.pinhole, plan.path, outcome.driven, start, goal, out / FIGURE)

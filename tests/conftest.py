@@ -48,3 +48,21 @@ def lifted_robot(*, timestep: float = 0.002, inductance: bool = True) -> mujoco.
             actuator.dynprm[0] = 0.0
             actuator.actdim = 0
     return spec.compile()
+
+
+SHORT = dict(
+    name="short",
+    start={"x": 0.6, "y": 1.0, "theta_deg": 90.0},
+    goal={"x": 2.0, "y": 1.4, "theta_deg": -45.0},
+    obstacles=[{"x": 1.3, "y": 1.2, "radius": 0.15}],
+)
+
+
+@pytest.fixture(scope="session")
+def short_run(tmp_path_factory):
+    """A short scenario run end to end once per session: (output directory, summary)."""
+    from sim.run import run_scenario
+
+    out = tmp_path_factory.mktemp("short")
+    scenario = parse_scenario(scenario_dict(**SHORT), "short.toml")
+    return out, run_scenario(scenario, str(out), seed=1, progress=False)

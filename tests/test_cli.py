@@ -1,0 +1,124 @@
+"""The command line as users meet it: bad input, exit codes, one-line errors, determinism."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import SHORT, scenario_dict
+
+from sim.cli import plan_json
+from sim.planning import plan_scenario
+from sim.run import run_scenario
+from sim.scenario import load_scenario, parse_scenario
+
+DIFFBOT = [sys.executable, "-m", "sim.cli"]
+VALID = """name = "t"
+[arena]
+size = [4.0, 3.0]
+[start]
+x = 0.5
+y = 0.5
+theta_deg = 0.0
+[goal]
+x = 3.5
+y = 2.5
+theta_deg = 90.0
+"""
+ENCLOSED = VALID + "".join(
+    f"[[obstacles]]\nx = {3.5 + 0.45 * c:.4f}\ny = {2.5 + 0.45 * s:.4f}\nradius = 0.1\n"
+    for c, s in [
+        (1, 0),
+        (0.7071, 0.7071),
+        (0, 1),
+        (-0.7071, 0.7071),
+        (-1, 0),
+        (-0.7071, -0.7071),
+        (0, -1),
+        (0.7071, -0.7071),
+    ]
+)
+
+# (id, file text or None for a missing file, expected exit code, text the last stderr line must contain)
+BAD = [
+    ("malformed_toml", "name = 't'\n[arena\nsize = [4, 3]\n", 2, "not valid TOML"),
+    ("empty_file", "", 2, "name: is required"),
+    ("missing_table", VALID.replace("[goal]\nx = 3.5\ny = 2.5\ntheta_deg = 90.0\n", ""), 2, "goal: is required"),
+    ("angle_as_string", VALID.replace("theta_deg = 90.0", 'theta_deg = "90"'), 2, "goal.theta_deg"),
+    ("nan", VALID.replace("x = 3.5", "x = nan"), 2, "goal.x: must be finite"),
+    ("zero_size", VALID.replace("[4.0, 3.0]", "[0.0, 3.0]"), 2, "arena.size[0]: must be positive"),
+    ("negative_radius", VALID + "[[obstacles]]\nx = 2.0\ny = 1.5\nradius = -0.2\n", 2, "obstacles[0].radius"),
+    ("zero_radius", VALID + "[[obstacles]]\nx = 2.0\ny = 1.5\nradius = 0\n", 2, "obstacles[0].radius"),
+    ("arena_wrong_length", VALID.replace("[4.0, 3.0]", "[4.0]"), 2, "arena.size"),
+    ("unknown_key_typo", VALID + "[[obstacle]]\nx = 2.0\ny = 1.5\nradius = 0.2\n", 2, "obstacle: unknown key"),
+    ("start_outside", VALID.replace("x = 0.5", "x = -1.0"), 2, "start:"),
+    ("goal_near_obstacle", VALID + "[[obstacles]]\nx = 3.5\ny = 2.2\nradius = 0.2\n", 2, "goal: is"),
+    ("missing_file", None, 2, "cannot read scenario file"),
+    ("unreachable_goal", ENCLOSED, 1, "no path"),
+]
+
+
+def diffbot(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([*DIFFBOT, *args], capture_output=True, text=True, cwd=cwd, timeout=120)
+
+
+@pytest.mark.parametrize("text,code,message", [b[1:] for b in BAD], ids=[b[0] for b in BAD])
+@pytest.mark.parametrize("command", ["plan", "run"])
+def test_bad_input_gets_its_exit_code_and_a_one_line_error(tmp_path, command, text, code, message):
+    """Documented exit code, the last stderr line names the problem, no traceback, no summary claiming success."""
+    scenario = tmp_path / "scenario.toml"
+    if text is not None:
+        scenario.write_text(text)
+    out = tmp_path / "out"
+    args = [command, str(scenario)] + (["--out", str(out), "--quiet"] if command == "run" else [])
+    result = diffbot(*args, cwd=tmp_path)
+    assert result.returncode == code, result.stderr
+    last = result.stderr.strip().splitlines()[-1]
+    assert message in last
+    assert "Traceback" not in result.stderr
+    assert result.stdout.strip() == ""
+    assert not (out / "summary.json").exists()
+
+
+def test_bad_option_is_exit_2(tmp_path):
+    result = diffbot("plan", "paper", "--seed", "many", cwd=tmp_path)
+    assert result.returncode == 2 and "--seed" in result.stderr.strip().splitlines()[-1]
+
+
+def test_plan_prints_the_contract_json(tmp_path):
+    result = diffbot("plan", "paper", "--seed", "3", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    plan = json.loads(result.stdout)
+    assert set(plan) == {
+        "scenario",
+        "seed",
+        "length_m",
+        "inflation_m",
+        "plan_time_s",
+        "iterations",
+        "evaluations",
+        "cost_history",
+        "path",
+    }
+    assert plan["scenario"] == "paper" and plan["seed"] == 3
+    assert plan["path"][0] == [0.4, 0.4] and plan["path"][-1] == [3.6, 2.6]
+
+
+def without_timing(document: dict) -> dict:
+    drop = {"plan_time_s", "wall_time_s", "real_time_factor", "timing"}
+    return {k: (without_timing(v) if isinstance(v, dict) else v) for k, v in document.items() if k not in drop}
+
+
+def test_same_seed_same_plan_json():
+    scenario = load_scenario("cluttered")
+    first, second = (plan_json(scenario.name, 4, plan_scenario(scenario, 4)) for _ in range(2))
+    assert without_timing(first) == without_timing(second)
+    assert without_timing(first) != without_timing(plan_json(scenario.name, 5, plan_scenario(scenario, 5)))
+
+
+def test_same_seed_same_summary(short_run, tmp_path):
+    """A second run of the same scenario and seed gives the same summary.json, number for number, timings aside."""
+    _, first = short_run
+    second = run_scenario(parse_scenario(scenario_dict(**SHORT), "short.toml"), str(tmp_path), seed=1, progress=False)
+    assert without_timing(first) == without_timing(second)

@@ -1,0 +1,101 @@
+"""The run's .rrd read back with the Rerun SDK: contract entities, one image per frame, blueprint, complete on interrupt."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import rrd
+from conftest import SHORT, scenario_dict
+
+import sim.loop
+from sim.run import run_scenario
+from sim.scenario import parse_scenario
+
+CONTRACT_ENTITIES = {
+    "/world/obstacles",
+    "/world/plan",
+    "/world/robot/true",
+    "/world/robot/estimated",
+    "/world/camera",
+    "/world/camera/image",
+    "/motors/left/voltage",
+    "/motors/left/current",
+    "/motors/left/speed",
+    "/motors/right/voltage",
+    "/motors/right/current",
+    "/motors/right/speed",
+    "/planner/pso/gbest_cost",
+    "/planner/pso/particles",
+}
+MOTOR_SERIES = [
+    f"/motors/{side}/{q}" for side in ("left", "right") for q in ("voltage", "current", "speed", "speed_setpoint")
+]
+
+
+def rerun_cli() -> str:
+    """The `rerun` executable of the pinned SDK, beside this interpreter."""
+    beside = Path(sys.executable).parent / "rerun"
+    return str(beside) if beside.exists() else shutil.which("rerun")
+
+
+def verify(path: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([rerun_cli(), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+
+
+def test_contract_entities_and_blueprint_are_in_the_file(short_run):
+    out, _ = short_run
+    path = out / "run.rrd"
+    assert CONTRACT_ENTITIES <= rrd.entities(path)
+    assert rrd.has_blueprint(path)
+
+
+def test_one_image_per_rendered_frame(short_run):
+    out, summary = short_run
+    rows = rrd.temporal_rows(out / "run.rrd")
+    assert rows["/world/camera/image"] == summary["pose_estimate"]["frames"]
+    assert rows["/world/robot/true"] == summary["pose_estimate"]["frames"]
+    assert rows["/world/robot/estimated"] == summary["pose_estimate"]["detected"]
+
+
+def test_motor_series_have_one_value_per_control_step(short_run):
+    """Every motor series holds the wheel loop's steps 0..N-1, N = sim time / 2 ms."""
+    out, summary = short_run
+    expected = round(summary["sim_time_s"] / 0.002)
+    for entity in MOTOR_SERIES:
+        steps, _ = rrd.scalars(out / "run.rrd", entity)
+        assert len(steps) == pytest.approx(expected, abs=1)
+        assert (steps == range(len(steps))).all()
+
+
+def test_pso_convergence_is_on_its_own_timeline(short_run):
+    out, summary = short_run
+    steps, costs = rrd.scalars_on(out / "run.rrd", "/planner/pso/gbest_cost", "pso_iter")
+    assert len(costs) == len(steps) > 1 and costs[-1] <= costs[0]
+
+
+def test_rrd_verify_passes(short_run):
+    out, _ = short_run
+    result = verify(out / "run.rrd")
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_interrupted_run_leaves_a_complete_recording_and_no_summary(tmp_path, monkeypatch):
+    """Ctrl-C in the middle of the loop: the stream is closed, the file verifies, no summary claims success."""
+    calls = {"n": 0}
+    real = sim.loop.is_touching
+
+    def interrupt_later(*args):
+        calls["n"] += 1
+        if calls["n"] == 600:
+            raise KeyboardInterrupt
+        return real(*args)
+
+    monkeypatch.setattr(sim.loop, "is_touching", interrupt_later)
+    scenario = parse_scenario(scenario_dict(**SHORT), "short.toml")
+    with pytest.raises(KeyboardInterrupt):
+        run_scenario(scenario, str(tmp_path), seed=1, progress=False)
+    assert not (tmp_path / "summary.json").exists()
+    assert verify(tmp_path / "run.rrd").returncode == 0
+    assert rrd.temporal_rows(tmp_path / "run.rrd")["/world/camera/image"] > 0

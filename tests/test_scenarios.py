@@ -1,0 +1,25 @@
+"""Every shipped scenario, end to end and headless, meets the closed-loop figures."""
+
+import pytest
+
+from sim.run import run_scenario
+from sim.scenario import SCENARIOS_DIR, load_scenario
+
+SHIPPED = sorted(path.stem for path in SCENARIOS_DIR.glob("*.toml"))
+REQUIRED = {"paper", "cluttered", "narrow_gap", "behind_wall", "reverse_heading", "near_boundary", "open"}
+
+
+def test_the_contract_scenarios_are_shipped():
+    assert REQUIRED <= set(SHIPPED)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_scenario_reaches_its_goal_pose(name, tmp_path):
+    """Goal within 1 cm and 2 deg, no contact with any obstacle, cross-track <= 1 cm RMS."""
+    summary = run_scenario(load_scenario(name), str(tmp_path), seed=0, progress=False)
+    assert summary["reached_goal"], summary
+    assert not summary["collision"]
+    assert summary["final_error"]["position_m"] <= 0.01
+    assert summary["final_error"]["heading_deg"] <= 2.0
+    assert summary["tracking"]["cross_track_rms_m"] <= 0.01
+    assert summary["pose_estimate"]["detected"] >= 0.95 * summary["pose_estimate"]["frames"]
