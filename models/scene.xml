@@ -10,21 +10,21 @@
   <visual>
     <!-- Offscreen buffer large enough for the largest camera resolution we render. -->
     <global offwidth="1920" offheight="1440"/>
-    <!-- No shadows, no multisampling, coarser cylinders: about half the render time under llvmpipe;
-         the tag is a textured box, so decoding does not change. -->
-    <quality shadowsize="0" offsamples="0" numslices="16" numstacks="8"/>
-    <headlight ambient="0.5 0.5 0.5" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
+    <!-- Rendering is the loop's floor (llvmpipe on the CPU): no shadows, no multisampling, 12-sided
+         cylinders, and the headlight as the only light; together about 40 % of the default's time.
+         The tag is a textured box, so decoding does not change. The overhead camera's headlight
+         shines straight down, as a ring light on a tracking camera would. -->
+    <quality shadowsize="0" offsamples="0" numslices="12" numstacks="4"/>
+    <headlight ambient="0.45 0.45 0.45" diffuse="0.55 0.55 0.55" specular="0 0 0"/>
   </visual>
 
   <asset>
-    <!-- An untextured floor renders about twice as fast as a checkered one. -->
+    <!-- An untextured floor renders about twice as fast as a checkered one; dark, so the white plate stands out. -->
     <material name="floor" rgba="0.32 0.34 0.36 1" specular="0" shininess="0" reflectance="0"/>
     <material name="obstacle" rgba="0.15 0.35 0.8 1" specular="0.1"/>
   </asset>
 
   <worldbody>
-    <light name="top" pos="2 1.5 4" dir="0 0 -1" directional="true" castshadow="false"
-           diffuse="0.4 0.4 0.4" specular="0 0 0"/>
     <!-- A plane's third size is its rendering grid: one tile per metre keeps the triangle count low. -->
     <geom name="floor" type="plane" pos="2 1.5 0" size="2 1.5 1" material="floor"/>
     <!-- Camera frame: x to the image right, y to the image top, looking along -z. -->

@@ -16,8 +16,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 APPLICATION = "diffbot"
-SCALAR_FLUSH_STEPS = 500  # send buffered scalars every second of sim time at 2 ms
-TRAIL_EVERY = 15  # poses between re-logging a trail (twice a second at 30 Hz)
+SCALAR_FLUSH_STEPS = 1500  # send buffered series every 3 s of sim time at 2 ms: few, large chunks
+IMAGE_BATCH = 45  # encoded frames sent together (1.5 s at 30 Hz)
 
 OBSTACLE_COLOUR = (38, 89, 204)
 PLAN_COLOUR = (20, 20, 20)
@@ -204,7 +204,8 @@ class RunLog:
 
     def frame(self, step: int, time: float, image: np.ndarray, corners: np.ndarray | None) -> None:
         """One rendered frame under the pinhole, with the decoded tag outline; a miss is marked."""
-        self._send_images(wait=False)
+        if len(self.encoding) >= IMAGE_BATCH:
+            self._send_images(wait=False)
         if self.raw_images:
             self._at(step, time)
             self.rec.log("/world/camera/image", rr.Image(image))
@@ -274,11 +275,19 @@ class RunLog:
         self.rec.set_time("sim_time", duration=nanoseconds(time))
 
     def _send_images(self, wait: bool) -> None:
-        """Log the frames whose encoding is done (all of them if wait), oldest first."""
-        while self.encoding and (wait or self.encoding[0][2].done()):
-            step, time, job = self.encoding.pop(0)
-            self._at(step, time)
-            self.rec.log("/world/camera/image", rr.EncodedImage(contents=job.result(), media_type="image/jpeg"))
+        """Send the frames whose encoding is done (all of them if wait) as one column batch."""
+        done = 0
+        while done < len(self.encoding) and (wait or self.encoding[done][2].done()):
+            done += 1
+        if done == 0:
+            return
+        batch, self.encoding = self.encoding[:done], self.encoding[done:]
+        steps = np.array([step for step, _, _ in batch])
+        times = np.array([time for _, time, _ in batch])
+        blobs = [job.result() for _, _, job in batch]
+        self._columns(
+            "/world/camera/image", steps, times, rr.EncodedImage.columns(blob=blobs, media_type=["image/jpeg"] * done)
+        )
 
     def close(self) -> None:
         """Send what is buffered, once the frames still being encoded are done; closing twice is harmless."""

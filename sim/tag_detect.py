@@ -30,6 +30,13 @@ class DetectorConfig:
     # Edge refinement: samples per side (0 turns it off) and how far across the edge to look (px).
     edge_samples: int = 16
     edge_reach_px: float = 2.0
+    # Tracking between decodes: with a full predicted pose, the edges are fitted around the predicted
+    # corners without decoding; every `verify_every` frames the marker is decoded again (1: always).
+    verify_every: int = 10
+    # A tracked fit is kept only if the corners moved less than this from the prediction (px) and the
+    # square's layout fits the plane points this well (m); otherwise the frame is decoded.
+    track_max_shift_px: float = 1.0
+    track_max_residual_m: float = 0.0005
 
 
 @dataclass(frozen=True)
@@ -77,9 +84,24 @@ class TagDetector:
         self.layout = tag_layout(tag)
         # The plate's side in pixels at the plate's height, from the camera model.
         self.plate_px = pinhole.K[0, 0] * tag.plate_side_m / (pinhole.position[2] - plate_height)
+        self.since_decode = 0  # frames since the marker was last decoded; 0 when it was lost
 
     def detect(self, gray: np.ndarray, predicted: np.ndarray | None) -> Detection | None:
-        """Decode around the predicted (x, y) if given, else (or if that fails) search the whole frame."""
+        """The tag's pose in this frame, or None. predicted: (x, y) or (x, y, theta) of the robot, if known.
+
+        With a full predicted pose and a recent decode, the edges are tracked; else the marker is decoded
+        around the predicted position, and failing that in the whole frame.
+        """
+        if predicted is not None and len(predicted) == 3 and 0 < self.since_decode < self.config.verify_every:
+            tracked = self._track(gray, np.asarray(predicted, dtype=float))
+            if tracked is not None:
+                self.since_decode += 1
+                return tracked
+        found = self._decode(gray, predicted)
+        self.since_decode = 0 if found is None else 1
+        return found
+
+    def _decode(self, gray: np.ndarray, predicted: np.ndarray | None) -> Detection | None:
         if predicted is not None:
             centre = self.pinhole.project(np.array([[predicted[0], predicted[1], self.plate_height]]))[0]
             found = self._decode_around(gray, centre)
@@ -90,6 +112,17 @@ class TagDetector:
             if found is not None:
                 return self._pose(found, full_frame=True)
         return None
+
+    def _track(self, gray: np.ndarray, predicted: np.ndarray) -> Detection | None:
+        """Fit the edges around the corners the predicted pose projects to; None unless the fit is clean."""
+        c, s = math.cos(predicted[2]), math.sin(predicted[2])
+        xy = self.layout @ np.array([[c, s], [-s, c]]) + predicted[:2]
+        expected = self.pinhole.project(np.column_stack([xy, np.full(4, self.plate_height)]))
+        corners = self.refine_edges(gray, expected, strict=True)
+        if corners is None or np.abs(corners - expected).max() > self.config.track_max_shift_px:
+            return None
+        found = self._pose(corners, full_frame=False)
+        return found if found.residual_m <= self.config.track_max_residual_m else None
 
     def _decode_around(self, gray: np.ndarray, centre: np.ndarray) -> np.ndarray | None:
         half = int(math.ceil(self.config.roi_scale * self.plate_px / 2))
@@ -119,13 +152,15 @@ class TagDetector:
         keep.sort(key=lambda i: -stats[i, cv2.CC_STAT_AREA])
         return [centroids[i] for i in keep]
 
-    def refine_edges(self, gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    def refine_edges(self, gray: np.ndarray, corners: np.ndarray, strict: bool = False) -> np.ndarray | None:
         """Corners re-estimated as intersections of lines fitted to each side's sub-pixel edge (4, 2).
 
         Along each side of the marker's black square, the grey profile across the edge (black inside,
         white quiet zone outside) is sampled bilinearly; its half-way crossing is an edge point. A line
         through each side's points, intersected with its neighbours, gives the corners. The texture's
-        filtering makes those edges smooth, so this resolves far below a pixel.
+        filtering makes those edges smooth, so this resolves far below a pixel. strict (tracking without a
+        decode): every profile must run from the marker's black to the quiet zone's white, on 3/4 of each
+        side's samples, or the result is None.
         """
         centre = corners.mean(axis=0)
         # Work on a float crop just around the tag: remap needs float input for sub-grey-level profiles.
@@ -144,7 +179,9 @@ class TagDetector:
         points = base[:, :, None, :] + offsets[None, None, :, None] * normal[:, None, None, :] - [x0, y0]
         points = points.reshape(-1, len(offsets), 2).astype(np.float32)
         profile = cv2.remap(patch, points[..., 0], points[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        crossing = _half_way(profile, offsets).reshape(4, -1)
+        crossing = _half_way(profile, offsets, strict).reshape(4, -1)
+        if strict and (np.isfinite(crossing).sum(axis=1) < 0.75 * len(t)).any():
+            return None
         edges = base + crossing[..., None] * normal[:, None, :]
         lines = [_fit_line(side[np.isfinite(side).all(axis=1)]) for side in edges]
         return np.array([_intersect(lines[(i - 1) % 4], lines[i]) for i in range(4)])
@@ -172,13 +209,21 @@ class TagDetector:
         return in_world[:, :2]
 
 
-def _half_way(profile: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Offset (n,) where each profile (n, m), dark to bright, first crosses half-way between its extremes."""
+# Grey levels a profile must span: the marker's black below DARK, the quiet zone's white above BRIGHT.
+DARK, BRIGHT, MIN_CONTRAST = 90, 170, 40
+
+
+def _half_way(profile: np.ndarray, offsets: np.ndarray, strict: bool = False) -> np.ndarray:
+    """Offset (n,) where each profile (n, m), dark to bright, first crosses half-way between its extremes; NaN if none."""
     lo, hi = profile.min(axis=1, keepdims=True), profile.max(axis=1, keepdims=True)
     level = 0.5 * (lo + hi)
     above = profile >= level
     k = np.argmax(above, axis=1)
-    valid = (k > 0) & ((hi - lo)[:, 0] > 40)
+    valid = (k > 0) & ((hi - lo)[:, 0] > MIN_CONTRAST)
+    if strict:
+        valid &= (
+            (lo[:, 0] < DARK) & (hi[:, 0] > BRIGHT) & (profile[:, 0] < level[:, 0]) & (profile[:, -1] > level[:, 0])
+        )
     k = np.clip(k, 1, profile.shape[1] - 1)
     rows = np.arange(len(profile))
     p0, p1 = profile[rows, k - 1], profile[rows, k]

@@ -1,0 +1,237 @@
+"""`diffbot bench`: the planner against the exact optimum, the camera's accuracy and cost, the loop's real-time factor.
+
+Every figure comes from a run of this module on the machine at hand; scenarios and seeds are fixed.
+"""
+
+import dataclasses
+import math
+import statistics
+import tempfile
+import time
+
+import cv2
+import mujoco
+import numpy as np
+
+from planner.exact import exact_shortest_path
+from planner.pso_planner import path_cost, polylines
+from planner.refine import is_valid
+from sim.camera import CameraConfig, OverheadCamera, pinhole_model
+from sim.planning import default_robot, plan_scenario, problem_for
+from sim.random_scenarios import benchmark_scenarios
+from sim.robot import resolve_ids, robot_params
+from sim.run import run_scenario
+from sim.scenario import load_scenario
+from sim.state import true_pose
+from sim.tag_detect import DetectorConfig, TagDetector
+from sim.world import build_model
+
+PLANNER_SEEDS = (0, 1, 2)
+LOOP_SCENARIOS = ("paper", "cluttered", "narrow_gap", "behind_wall")
+
+
+def table(title: str, header: list[str], rows: list[list]) -> str:
+    """A plain-text table with right-aligned columns."""
+    cells = [header] + [[_fmt(v) for v in row] for row in rows]
+    widths = [max(len(row[i]) for row in cells) for i in range(len(header))]
+    lines = [title, "  ".join(h.rjust(w) for h, w in zip(header, widths)), "  ".join("-" * w for w in widths)]
+    lines += ["  ".join(c.rjust(w) for c, w in zip(row, widths)) for row in cells[1:]]
+    return "\n".join(lines)
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}" if abs(value) < 1e4 else f"{value:.0f}"
+    return str(value)
+
+
+def bench_planner(quick: bool) -> str:
+    """PSO (this planner) and pyswarms' GlobalBestPSO on the same cost, both against the exact tangent-graph optimum."""
+    robot = default_robot()
+    scenarios = benchmark_scenarios(robot, count=6 if quick else 18)
+    ours, theirs = [], []
+    for scenario in scenarios:
+        problem = problem_for(scenario, robot)
+        optimum = exact_shortest_path(problem).length
+        for seed in PLANNER_SEEDS:
+            plan = plan_scenario(scenario, seed, robot)
+            ours.append((plan.length / optimum, not is_valid(problem, plan.path), plan.plan_time_s))
+            theirs.append(_pyswarms_plan(problem, scenario.planner, seed, optimum))
+    rows = [_planner_row("diffbot PSO (clusters + archive + taut refinement)", ours)]
+    if theirs[0] is not None:
+        rows.append(_planner_row("pyswarms GlobalBestPSO, same cost and budget", theirs))
+    header = [
+        "planner",
+        "plans",
+        "ratio median",
+        "ratio worst",
+        "no path",
+        "violations",
+        "time median ms",
+        "time max ms",
+    ]
+    note = (
+        "" if theirs[0] is not None else "\n(pyswarms not installed: pip install -e '.[bench]' for the comparison row)"
+    )
+    title = f"Planner: {len(scenarios)} random 4 x 3 m scenarios (4-16 obstacles) x {len(PLANNER_SEEDS)} seeds, ratio = length / exact optimum"
+    return table(title, header, rows) + note
+
+
+def _planner_row(name: str, results: list) -> list:
+    found = [r for r in results if np.isfinite(r[0])]
+    ratios = [r[0] for r in found]
+    times = [1e3 * r[2] for r in results]
+    return [
+        name,
+        len(results),
+        f"{statistics.median(ratios):.5f}" if ratios else "-",
+        f"{max(ratios):.5f}" if ratios else "-",
+        len(results) - len(found),
+        sum(r[1] for r in found),
+        statistics.median(times),
+        max(times),
+    ]
+
+
+def _pyswarms_plan(problem, config, seed: int, optimum: float):
+    """(ratio, violated, seconds) of GlobalBestPSO minimising diffbot's cost with the same particles and iterations."""
+    try:
+        import pyswarms
+    except ImportError:
+        return None
+    np.random.seed(seed)  # pyswarms draws from numpy's global generator
+    lower = np.tile(problem.bounds[:2], config.waypoints)
+    upper = np.tile(problem.bounds[2:], config.waypoints)
+    optimizer = pyswarms.single.GlobalBestPSO(
+        n_particles=config.particles,
+        dimensions=2 * config.waypoints,
+        options={"c1": config.cognitive, "c2": config.social, "w": config.inertia},
+        bounds=(lower, upper),
+    )
+    started = time.perf_counter()
+    _, best = optimizer.optimize(lambda x: path_cost(problem, x), iters=config.iterations, verbose=False)
+    elapsed = time.perf_counter() - started
+    path = polylines(problem, best[None])[0]
+    valid = is_valid(problem, path)
+    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    return (length / optimum if valid else math.inf, False, elapsed)
+
+
+def bench_camera(quick: bool) -> str:
+    """Decoded pose against ground truth over poses across the arena, and milliseconds per frame, at two resolutions."""
+    rows = []
+    count = 40 if quick else 150
+    for width, height in ((640, 480), (1280, 960)):
+        scenario = dataclasses.replace(load_scenario("open"), camera=CameraConfig(width=width, height=height))
+        model = build_model(scenario)
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        ids, params = resolve_ids(model), robot_params(model)
+        camera = OverheadCamera(model, scenario.camera)
+        pinhole = pinhole_model(model, data, width, height)
+        detector = TagDetector(pinhole, scenario.robot.tag, params.plate_height, DetectorConfig())
+        rng = np.random.default_rng(7)
+        errors, headings, render_ms, detect_ms, missed = [], [], [], [], 0
+        for _ in range(count):
+            x, y, theta = rng.uniform([0.2, 0.2, -math.pi], [3.8, 2.8, math.pi])
+            data.qpos[ids.qpos_root : ids.qpos_root + 7] = [
+                x,
+                y,
+                params.wheel_radius,
+                math.cos(theta / 2),
+                0,
+                0,
+                math.sin(theta / 2),
+            ]
+            mujoco.mj_forward(model, data)
+            t0 = time.perf_counter()
+            gray = cv2.cvtColor(camera.render(data), cv2.COLOR_RGB2GRAY)
+            t1 = time.perf_counter()
+            found = detector.detect(gray, (x + rng.normal(0, 0.01), y + rng.normal(0, 0.01)))
+            t2 = time.perf_counter()
+            render_ms.append(1e3 * (t1 - t0))
+            detect_ms.append(1e3 * (t2 - t1))
+            if found is None:
+                missed += 1
+                continue
+            truth = true_pose(data, ids)
+            errors.append(math.hypot(*(found.pose[:2] - truth[:2])))
+            headings.append(math.remainder(found.pose[2] - truth[2], 2 * math.pi))
+        camera.close()
+        rows.append(
+            [
+                f"{width} x {height}",
+                count,
+                100.0 * (count - missed) / count,
+                1e3 * math.sqrt(np.mean(np.square(errors))),
+                1e3 * max(errors),
+                math.degrees(math.sqrt(np.mean(np.square(headings)))),
+                statistics.median(render_ms),
+                statistics.median(detect_ms),
+            ]
+        )
+    header = [
+        "resolution",
+        "poses",
+        "decoded %",
+        "position RMS mm",
+        "position max mm",
+        "heading RMS deg",
+        "render ms",
+        "decode ms",
+    ]
+    return table(
+        "Camera: random poses over a 4 x 3 m arena, camera 3 m up, against MuJoCo's ground truth", header, rows
+    )
+
+
+def bench_loop(quick: bool) -> str:
+    """Closed-loop runs of shipped scenarios: outcome, errors, real-time factor and the wall-time split."""
+    rows = []
+    names = LOOP_SCENARIOS[:2] if quick else LOOP_SCENARIOS
+    with tempfile.TemporaryDirectory() as out:
+        for name in names:
+            s = run_scenario(load_scenario(name), out, seed=0, progress=False)
+            t = s["timing"]
+            per_frame = 1e3 / s["pose_estimate"]["frames"]
+            rows.append(
+                [
+                    name,
+                    "yes" if s["reached_goal"] else "NO",
+                    s["sim_time_s"],
+                    s["real_time_factor"],
+                    1e3 * s["final_error"]["position_m"],
+                    s["final_error"]["heading_deg"],
+                    1e3 * s["tracking"]["cross_track_rms_m"],
+                    per_frame * t["render_s"],
+                    per_frame * t["detect_s"],
+                    t["physics_s"],
+                    t["control_s"],
+                    t["log_s"],
+                ]
+            )
+    header = [
+        "scenario",
+        "goal",
+        "sim s",
+        "x real time",
+        "final mm",
+        "final deg",
+        "cross-track RMS mm",
+        "render ms/frame",
+        "detect ms/frame",
+        "physics s",
+        "control s",
+        "log s",
+    ]
+    return table("Closed loop: 640 x 480 at 30 Hz in the loop, physics 2 ms, seed 0", header, rows)
+
+
+PARTS = {"planner": bench_planner, "camera": bench_camera, "loop": bench_loop}
+
+
+def run_benchmarks(only: list[str] | None, quick: bool = False) -> None:
+    for name in only or list(PARTS):
+        started = time.perf_counter()
+        print(PARTS[name](quick))
+        print(f"({name}: {time.perf_counter() - started:.0f} s)\n", flush=True)
