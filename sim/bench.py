@@ -28,6 +28,7 @@ from sim.world import build_model
 
 PLANNER_SEEDS = (0, 1, 2)
 LOOP_SCENARIOS = ("paper", "cluttered", "narrow_gap", "behind_wall")
+LOOP_RANDOM_EVERY = 3  # every third of the planner's random scenarios runs in the loop too
 
 
 def table(title: str, header: list[str], rows: list[list]) -> str:
@@ -188,10 +189,12 @@ def bench_camera(quick: bool) -> str:
 def bench_loop(quick: bool) -> str:
     """Closed-loop runs of shipped scenarios: outcome, errors, real-time factor and the wall-time split."""
     rows = []
-    names = LOOP_SCENARIOS[:2] if quick else LOOP_SCENARIOS
+    scenarios = [load_scenario(name) for name in (LOOP_SCENARIOS[:2] if quick else LOOP_SCENARIOS)]
+    if not quick:
+        scenarios += benchmark_scenarios(default_robot())[::LOOP_RANDOM_EVERY]
     with tempfile.TemporaryDirectory() as out:
-        for name in names:
-            s = run_scenario(load_scenario(name), out, seed=0, progress=False)
+        for scenario in scenarios:
+            s = run_scenario(scenario, out, seed=0, progress=False)
             t = s["timing"]
             per_frame = 1e3 / s["pose_estimate"]["frames"]
             rows.append(
@@ -224,7 +227,7 @@ def bench_loop(quick: bool) -> str:
         "control s",
         "log s",
     ]
-    return table("Closed loop: 640 x 480 at 30 Hz in the loop, physics 2 ms, seed 0", header, rows)
+    return table("Closed loop: shipped and random scenarios, 640 x 480 at 30 Hz in the loop, physics 2 ms, seed 0", header, rows)
 
 
 PARTS = {"planner": bench_planner, "camera": bench_camera, "loop": bench_loop}

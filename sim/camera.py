@@ -18,13 +18,22 @@ class RenderError(RuntimeError):
 
 @dataclass(frozen=True, kw_only=True)
 class CameraConfig:
-    """The overhead camera: resolution (px), frame rate (Hz), height over the floor (m), margin seen around the arena (m)."""
+    """The overhead camera: resolution (px), frame rate (Hz), height over the floor (m), margin seen around the arena (m).
+
+    How its frames are recorded: JPEG at jpeg_quality (1-100), or raw RGB when raw_images is true.
+    """
 
     width: int = 640
     height: int = 480
     fps: float = 30.0
     height_m: float = 3.0
     margin_m: float = 0.1
+    jpeg_quality: int = 90
+    raw_images: bool = False
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality must lie in 1..100, not {self.jpeg_quality}")
 
 
 def camera_fovy(config: CameraConfig, arena_size: tuple[float, float], plate_height: float) -> float:

@@ -6,6 +6,7 @@ import sys
 from collections.abc import Callable
 
 from planner.problem import NoPathError
+from sim.camera import RenderError
 from sim.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -96,6 +97,8 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(f"bad scenario: {error}", EXIT_BAD_INPUT)
     except NoPathError as error:
         return _fail(f"no path: {error}", EXIT_FAILED)
+    except RenderError as error:
+        return _fail(f"cannot render: {error}", EXIT_FAILED)
     except KeyboardInterrupt:
         return _fail("interrupted", EXIT_FAILED)
 

@@ -107,133 +107,167 @@ class ClosedLoop:
         return left, right
 
     def run(self, progress: bool) -> Outcome:
-        m, d, ids, log = self.model, self.data, self.ids, self.log
-        dt = m.opt.timestep
-        timing = Timing()
-        frame_period = 1.0 / self.scenario.camera.fps
+        """Simulate until the robot stops on the goal, touches an obstacle, or runs out of time."""
+        d, dt = self.data, self.model.opt.timestep
         control_every = max(1, round(1.0 / (self.scenario.controller.rate_hz * dt)))
         timeout = self.scenario.sim.timeout_base_s + self.scenario.sim.timeout_per_m_s * self.plan.length
-        enc_left, enc_right = ids.encoders
-        spd_left, spd_right = ids.wheel_speeds
-        act_left, act_right = ids.motor_act
-        motor_left, motor_right = ids.motors
-        estimate = None
-        last_angles, last_odometry = (d.sensordata[enc_left], d.sensordata[enc_right]), 0.0
-        setpoints = (0.0, 0.0)
-        next_frame, step, frames, detected = 0.0, 0, 0, 0
-        cross_track, estimate_errors, driven = [], [], []
-        collision = reached = False
-        path_hint = 0
-        last_frame = None
+        self.state = _RunState(last_angles=self._encoders())
         started = last_report = time.perf_counter()
-        while True:
-            now = d.time
-            if now + 1e-9 >= next_frame:
-                next_frame += frame_period
-                frames += 1
-                t0 = time.perf_counter()
-                rgb = self.camera.render(d)
-                t1 = time.perf_counter()
-                gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
-                found = self.detector.detect(gray, None if estimate is None else estimate)
-                t2 = time.perf_counter()
-                timing.render_s += t1 - t0
-                timing.detect_s += t2 - t1
-                truth = true_pose(d, ids)
-                if found is not None:
-                    detected += 1
-                    # The decoded pose is the estimate as of now; odometry continues from here.
-                    estimate = found.pose.copy()
-                    last_angles, last_odometry = (d.sensordata[enc_left], d.sensordata[enc_right]), now
-                    self.tracker.update(now, found.pose)
-                    error = (math.hypot(*(found.pose[:2] - truth[:2])), wrap(found.pose[2] - truth[2]))
-                    estimate_errors.append(error)
-                    log.pose("/world/robot/estimated", "/world/trail/estimated", step, now, found.pose)
-                    log.errors_estimate(step, now, error[0], math.degrees(error[1]))
-                log.frame(step, now, rgb, None if found is None else found.corners)
-                log.pose("/world/robot/true", "/world/trail/true", step, now, truth)
-                timing.log_s += time.perf_counter() - t2
-                last_frame = rgb
-            if step % control_every == 0:
-                t0 = time.perf_counter()
-                angles = (d.sensordata[enc_left], d.sensordata[enc_right])
-                if estimate is not None:
-                    # Dead-reckon from the encoders since the last estimate (a decoded frame or the last step).
-                    span = now - last_odometry
-                    if span > 0:
-                        v_odo, w_odo = body_velocity(
-                            (angles[1] - last_angles[1]) / span,
-                            (angles[0] - last_angles[0]) / span,
-                            self.robot.wheel_radius,
-                            self.robot.half_track,
-                        )
-                        estimate = integrate_odometry(estimate, v_odo, w_odo, span)
-                    v, omega = self.controller.step(estimate, control_every * dt)
-                    setpoints = self.wheel_setpoints(v, omega)
-                last_angles, last_odometry = angles, now
-                truth = true_pose(d, ids)
-                driven.append(truth[:2].copy())
-                if self.controller.phase is Phase.TRACK:
-                    path_hint, _, e_y, e_theta, _ = path_errors(self.controller.path, truth, path_hint)
-                    cross_track.append(e_y)
-                    log.errors_tracking(step, now, e_y, math.degrees(e_theta))
-                timing.control_s += time.perf_counter() - t0
-                if self.controller.phase is Phase.DONE:
-                    velocity = true_velocity(d, ids)
-                    if math.hypot(velocity[0], velocity[1]) < STOPPED_SPEED and abs(velocity[2]) < STOPPED_YAW:
-                        reached = True
-                        break
-            t0 = time.perf_counter()
-            speed_left, speed_right = d.sensordata[spd_left], d.sensordata[spd_right]
-            d.ctrl[motor_left] = self.wheel_loops[0].step(setpoints[0], speed_left, dt)
-            d.ctrl[motor_right] = self.wheel_loops[1].step(setpoints[1], speed_right, dt)
-            t1 = time.perf_counter()
-            mujoco.mj_step(m, d)
-            t2 = time.perf_counter()
-            timing.control_s += t1 - t0
-            timing.physics_s += t2 - t1
-            if is_touching(d, self.robot_geoms, self.obstacle_geoms):
+        reached = collision = False
+        while d.time <= timeout:
+            if d.time + 1e-9 >= self.state.next_frame:
+                self._frame()
+            if self.state.step % control_every == 0:
+                self._control(control_every * dt)
+                if self.controller.phase is Phase.DONE and self._stopped():
+                    reached = True
+                    break
+            if self._physics_step():
                 collision = True
-                break
-            log.motors(
-                step,
-                now,
-                (float(d.ctrl[motor_left]), float(d.ctrl[motor_right])),
-                (
-                    float(d.act[act_left]) if act_left >= 0 else math.nan,
-                    float(d.act[act_right]) if act_right >= 0 else math.nan,
-                ),
-                (float(speed_left), float(speed_right)),
-                setpoints,
-            )
-            timing.log_s += time.perf_counter() - t2
-            step += 1
-            if d.time > timeout:
                 break
             if progress and time.perf_counter() - last_report > 0.5:
                 last_report = time.perf_counter()
-                rtf = d.time / (last_report - started)
-                sys.stderr.write(f"\r  sim {d.time:6.2f} s  {rtf:5.1f}x real time  {self.controller.phase.value:<6}")
-                sys.stderr.flush()
+                _report(d.time, d.time / (last_report - started), self.controller.phase)
         wall = time.perf_counter() - started
         if progress:
             sys.stderr.write("\r" + " " * 60 + "\r")
         t0 = time.perf_counter()
-        log.close()  # the frames still encoding, and the last buffered second
-        timing.log_s += time.perf_counter() - t0
+        self.log.close()  # the frames still encoding, and the last buffered seconds
+        self.state.timing.log_s += time.perf_counter() - t0
+        return self._outcome(reached, collision, wall)
+
+    def _encoders(self) -> tuple[float, float]:
+        """(left, right) wheel angles (rad)."""
+        left, right = self.ids.encoders
+        return float(self.data.sensordata[left]), float(self.data.sensordata[right])
+
+    def _frame(self) -> None:
+        """Render, decode, update the estimate; score it against the truth and log the frame."""
+        st, d, log = self.state, self.data, self.log
+        st.next_frame += 1.0 / self.scenario.camera.fps
+        st.frames += 1
+        t0 = time.perf_counter()
+        rgb = self.camera.render(d)
+        t1 = time.perf_counter()
+        found = self.detector.detect(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), st.estimate)
+        t2 = time.perf_counter()
+        st.timing.render_s += t1 - t0
+        st.timing.detect_s += t2 - t1
+        now, truth = d.time, true_pose(d, self.ids)
+        if found is not None:
+            st.detected += 1
+            # The decoded pose is the estimate as of now; odometry continues from here.
+            st.estimate = found.pose.copy()
+            st.last_angles, st.last_odometry = self._encoders(), now
+            moving = self.tracker.update(now, found.pose)
+            velocity = true_velocity(d, self.ids)
+            true_speed = velocity[0] * math.cos(truth[2]) + velocity[1] * math.sin(truth[2])
+            error = (math.hypot(*(found.pose[:2] - truth[:2])), wrap(found.pose[2] - truth[2]))
+            st.estimate_errors.append(error)
+            log.velocity(st.step, now, (moving.speed, moving.yaw_rate), (true_speed, velocity[2]))
+            log.pose("/world/robot/estimated", "/world/trail/estimated", st.step, now, found.pose)
+            log.errors_estimate(st.step, now, error[0], math.degrees(error[1]))
+        log.frame(st.step, now, rgb, None if found is None else found.corners)
+        log.pose("/world/robot/true", "/world/trail/true", st.step, now, truth)
+        st.timing.log_s += time.perf_counter() - t2
+        st.last_frame = rgb
+
+    def _control(self, period: float) -> None:
+        """Dead-reckon the estimate from the encoders, step the path controller, score the true cross-track."""
+        st, d = self.state, self.data
+        t0 = time.perf_counter()
+        angles = self._encoders()
+        if st.estimate is not None:
+            span = d.time - st.last_odometry
+            if span > 0:
+                v_odo, w_odo = body_velocity(
+                    (angles[1] - st.last_angles[1]) / span,
+                    (angles[0] - st.last_angles[0]) / span,
+                    self.robot.wheel_radius,
+                    self.robot.half_track,
+                )
+                st.estimate = integrate_odometry(st.estimate, v_odo, w_odo, span)
+            st.setpoints = self.wheel_setpoints(*self.controller.step(st.estimate, period))
+        st.last_angles, st.last_odometry = angles, d.time
+        truth = true_pose(d, self.ids)
+        st.driven.append(truth[:2].copy())
+        if self.controller.phase is Phase.TRACK:
+            st.path_hint, _, e_y, e_theta, _ = path_errors(self.controller.path, truth, st.path_hint)
+            st.cross_track.append(e_y)
+            self.log.errors_tracking(st.step, d.time, e_y, math.degrees(e_theta))
+        st.timing.control_s += time.perf_counter() - t0
+
+    def _stopped(self) -> bool:
+        velocity = true_velocity(self.data, self.ids)
+        return math.hypot(velocity[0], velocity[1]) < STOPPED_SPEED and abs(velocity[2]) < STOPPED_YAW
+
+    def _physics_step(self) -> bool:
+        """Wheel PI to voltages, one physics step, the motors logged; whether a robot geom touched an obstacle."""
+        st, d, ids = self.state, self.data, self.ids
+        (motor_left, motor_right), (speed_left, speed_right) = ids.motors, ids.wheel_speeds
+        (act_left, act_right), dt = ids.motor_act, self.model.opt.timestep
+        now = d.time
+        t0 = time.perf_counter()
+        left, right = float(d.sensordata[speed_left]), float(d.sensordata[speed_right])
+        d.ctrl[motor_left] = self.wheel_loops[0].step(st.setpoints[0], left, dt)
+        d.ctrl[motor_right] = self.wheel_loops[1].step(st.setpoints[1], right, dt)
+        t1 = time.perf_counter()
+        mujoco.mj_step(self.model, d)
+        t2 = time.perf_counter()
+        touching = is_touching(d, self.robot_geoms, self.obstacle_geoms)
+        currents = (
+            float(d.act[act_left]) if act_left >= 0 else math.nan,
+            float(d.act[act_right]) if act_right >= 0 else math.nan,
+        )
+        self.log.motors(
+            st.step, now, (float(d.ctrl[motor_left]), float(d.ctrl[motor_right])), currents, (left, right), st.setpoints
+        )
+        st.step += 1
+        st.timing.control_s += t1 - t0
+        st.timing.physics_s += t2 - t1
+        st.timing.log_s += time.perf_counter() - t2
+        return touching
+
+    def _outcome(self, reached: bool, collision: bool, wall: float) -> Outcome:
+        st = self.state
         return Outcome(
             reached_goal=reached and not collision,
             collision=collision,
             timed_out=not reached and not collision,
-            sim_time_s=float(d.time),
+            sim_time_s=float(self.data.time),
             wall_time_s=wall,
-            steps=step,
-            final_pose=true_pose(d, ids),
-            cross_track=np.array(cross_track),
-            frames=frames,
-            detected=detected,
-            estimate_errors=np.array(estimate_errors).reshape(-1, 2),
-            timing=timing,
-            last_frame=last_frame,
-            driven=np.array(driven),
+            steps=st.step,
+            final_pose=true_pose(self.data, self.ids),
+            cross_track=np.array(st.cross_track),
+            frames=st.frames,
+            detected=st.detected,
+            estimate_errors=np.array(st.estimate_errors).reshape(-1, 2),
+            timing=st.timing,
+            last_frame=st.last_frame,
+            driven=np.array(st.driven),
         )
+
+
+@dataclass
+class _RunState:
+    """What changes over one run of the loop."""
+
+    last_angles: tuple[float, float]
+    last_odometry: float = 0.0
+    estimate: np.ndarray | None = None
+    setpoints: tuple[float, float] = (0.0, 0.0)
+    next_frame: float = 0.0
+    step: int = 0
+    frames: int = 0
+    detected: int = 0
+    path_hint: int = 0
+    cross_track: list = field(default_factory=list)
+    estimate_errors: list = field(default_factory=list)
+    driven: list = field(default_factory=list)
+    timing: Timing = field(default_factory=Timing)
+    last_frame: np.ndarray | None = None
+
+
+def _report(sim_time: float, real_time_factor: float, phase: Phase) -> None:
+    sys.stderr.write(f"\r  sim {sim_time:6.2f} s  {real_time_factor:5.1f}x real time  {phase.value:<6}")
+    sys.stderr.flush()

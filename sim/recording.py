@@ -170,8 +170,11 @@ class RunLog:
     explicit times, so the order of rows does not matter.
     """
 
-    def __init__(self, rec: rr.RecordingStream, jpeg_quality: int = 90, raw_images: bool = False) -> None:
+    def __init__(
+        self, rec: rr.RecordingStream, jpeg_quality: int = 90, raw_images: bool = False, tag_id: int = 0
+    ) -> None:
         self.rec = rec
+        self.tag_label = f"tag {tag_id}"
         self.jpeg_quality = jpeg_quality
         self.raw_images = raw_images
         self.scalars: dict[str, tuple[list[int], list[float], list[float]]] = defaultdict(lambda: ([], [], []))
@@ -226,6 +229,13 @@ class RunLog:
         self.scalar("/errors/pose_position", step, time, position)
         self.scalar("/errors/pose_heading", step, time, heading_deg)
 
+    def velocity(self, step: int, time: float, estimated: tuple[float, float], true: tuple[float, float]) -> None:
+        """Forward speed (m/s) and yaw rate (rad/s) from successive frames, beside the truth."""
+        self.scalar("/estimate/speed", step, time, estimated[0])
+        self.scalar("/estimate/yaw_rate", step, time, estimated[1])
+        self.scalar("/estimate/true_speed", step, time, true[0])
+        self.scalar("/estimate/true_yaw_rate", step, time, true[1])
+
     def errors_tracking(self, step: int, time: float, cross_track: float, heading_deg: float) -> None:
         """The true pose against the plan: cross-track (m, left positive) and heading error (deg)."""
         self.scalar("/errors/cross_track", step, time, cross_track)
@@ -255,7 +265,12 @@ class RunLog:
                 )
         steps, times, strips = self.tags
         if steps:
-            self._columns("/world/camera/image/tag", steps, times, rr.LineStrips2D.columns(strips=strips))
+            self._columns(
+                "/world/camera/image/tag",
+                steps,
+                times,
+                rr.LineStrips2D.columns(strips=strips, labels=[self.tag_label] * len(strips)),
+            )
         for trail, points in self.trails.items():
             colour = TRUE_COLOUR if trail.endswith("true") else ESTIMATE_COLOUR
             last_steps = self.poses["/world/robot/true"][0]

@@ -27,7 +27,12 @@ def run_scenario(scenario: Scenario, out_dir: str, seed: int, progress: bool = T
     robot = robot_params(model)
     plan = plan_scenario(scenario, seed, robot)
     rec = open_recording(str(out / RECORDING), scenario.name, seed)
-    log = RunLog(rec)
+    log = RunLog(
+        rec,
+        jpeg_quality=scenario.camera.jpeg_quality,
+        raw_images=scenario.camera.raw_images,
+        tag_id=scenario.robot.tag.id,
+    )
     try:
         obstacles = np.array([[o.x, o.y, o.radius] for o in scenario.obstacles]).reshape(-1, 3)
         start = np.array([scenario.start.x, scenario.start.y])

@@ -23,3 +23,18 @@ def test_shipped_scenario_reaches_its_goal_pose(name, tmp_path):
     assert summary["final_error"]["heading_deg"] <= 2.0
     assert summary["tracking"]["cross_track_rms_m"] <= 0.01
     assert summary["pose_estimate"]["detected"] >= 0.95 * summary["pose_estimate"]["frames"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("index", range(0, 18, 3))
+def test_random_scenario_reaches_its_goal_pose(index, tmp_path):
+    """The planner benchmark's random scenarios (4-16 obstacles), end to end: the same figures. `pytest -m slow`."""
+    from sim.planning import default_robot
+    from sim.random_scenarios import benchmark_scenarios
+
+    scenario = benchmark_scenarios(default_robot())[index]
+    summary = run_scenario(scenario, str(tmp_path), seed=0, progress=False)
+    assert summary["reached_goal"] and not summary["collision"]
+    assert summary["final_error"]["position_m"] <= 0.01
+    assert summary["final_error"]["heading_deg"] <= 2.0
+    assert summary["tracking"]["cross_track_rms_m"] <= 0.01
