@@ -199,7 +199,7 @@ def bench_loop(quick: bool) -> str:
             per_frame = 1e3 / s["pose_estimate"]["frames"]
             rows.append(
                 [
-                    name,
+                    scenario.name,
                     "yes" if s["reached_goal"] else "NO",
                     s["sim_time_s"],
                     s["real_time_factor"],
@@ -227,7 +227,9 @@ def bench_loop(quick: bool) -> str:
         "control s",
         "log s",
     ]
-    return table("Closed loop: shipped and random scenarios, 640 x 480 at 30 Hz in the loop, physics 2 ms, seed 0", header, rows)
+    return table(
+        "Closed loop: shipped and random scenarios, 640 x 480 at 30 Hz in the loop, physics 2 ms, seed 0", header, rows
+    )
 
 
 PARTS = {"planner": bench_planner, "camera": bench_camera, "loop": bench_loop}
