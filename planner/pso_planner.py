@@ -16,7 +16,7 @@ import numpy as np
 from planner.config import PlannerConfig
 from planner.geometry import polyline_length, segment_penetration
 from planner.problem import NoPathError, Problem
-from planner.pso import PSOConfig, PSOResult, pso
+from planner.pso import PSOResult, pso
 from planner.refine import class_path, is_valid, refine
 
 
@@ -72,22 +72,12 @@ def initial_swarm(problem: Problem, particles: int, waypoints: int, rng: np.rand
 def plan_path(problem: Problem, config: PlannerConfig, rng: np.random.Generator) -> Plan:
     """Plan with PSO, refine the best, and return a valid path; raises NoPathError if none is found."""
     started = time.perf_counter()
-    pso_config = PSOConfig(
-        particles=config.particles,
-        iterations=config.iterations,
-        inertia=config.inertia,
-        cognitive=config.cognitive,
-        social=config.social,
-        velocity_limit=config.velocity_limit,
-        topology=config.topology,
-        neighbours=config.neighbours,
-    )
     lower = np.tile(problem.bounds[:2], config.waypoints)
     upper = np.tile(problem.bounds[2:], config.waypoints)
     runs = []
     for _ in range(1 + config.restarts):
-        swarm = initial_swarm(problem, config.particles, config.waypoints, rng)
-        runs.append(pso(lambda x: path_cost(problem, x), lower, upper, swarm, pso_config, rng))
+        swarm = initial_swarm(problem, config.pso.particles, config.waypoints, rng)
+        runs.append(pso(lambda x: path_cost(problem, x), lower, upper, swarm, config.pso, rng))
         if (runs[-1].costs < _worst_length(problem, config)).any():
             break
     path = _best_refined(problem, runs, config)
@@ -99,7 +89,7 @@ def plan_path(problem: Problem, config: PlannerConfig, rng: np.random.Generator)
         length=polyline_length(path),
         inflation=problem.inflation,
         plan_time_s=time.perf_counter() - started,
-        iterations=config.iterations * len(runs),
+        iterations=config.pso.iterations * len(runs),
         evaluations=sum(run.evaluations for run in runs),
         cost_history=np.concatenate([run.cost_history for run in runs]),
         swarm=polylines(problem, last.positions.reshape(-1, last.positions.shape[-1])).reshape(

@@ -104,13 +104,13 @@ def _pyswarms_plan(problem, config, seed: int, optimum: float):
     lower = np.tile(problem.bounds[:2], config.waypoints)
     upper = np.tile(problem.bounds[2:], config.waypoints)
     optimizer = pyswarms.single.GlobalBestPSO(
-        n_particles=config.particles,
+        n_particles=config.pso.particles,
         dimensions=2 * config.waypoints,
-        options={"c1": config.cognitive, "c2": config.social, "w": config.inertia},
+        options={"c1": config.pso.cognitive, "c2": config.pso.social, "w": config.pso.inertia},
         bounds=(lower, upper),
     )
     started = time.perf_counter()
-    _, best = optimizer.optimize(lambda x: path_cost(problem, x), iters=config.iterations, verbose=False)
+    _, best = optimizer.optimize(lambda x: path_cost(problem, x), iters=config.pso.iterations, verbose=False)
     elapsed = time.perf_counter() - started
     path = polylines(problem, best[None])[0]
     valid = is_valid(problem, path)

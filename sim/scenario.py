@@ -117,7 +117,8 @@ def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
         fail("obstacles", "must be an array of tables ([[obstacles]])")
     obstacles = tuple(_obstacle(item, f"obstacles[{i}]", fail) for i, item in enumerate(obstacles_raw))
     options = {
-        key: _config(cls, _table(raw, key, fail) if key in raw else {}, key, fail) for key, cls in OPTION_TABLES.items()
+        key: _config(cls(), _table(raw, key, fail) if key in raw else {}, key, fail)
+        for key, cls in OPTION_TABLES.items()
     }
     for key, pose in (("start", start), ("goal", goal)):
         if not (0.0 <= pose.x <= size_x and 0.0 <= pose.y <= size_y):
@@ -195,19 +196,26 @@ def _obstacle(item: Any, where: str, fail) -> Obstacle:
     )
 
 
-def _config(cls: type, table: dict[str, Any], where: str, fail) -> Any:
-    """Build a config dataclass from a table: known keys only, each of its field's type.
+def _config(base: Any, table: dict[str, Any], where: str, fail) -> Any:
+    """The config dataclass `base` with the table's values replacing its own: known keys only, each of its type.
 
+    A nested config (a field that is itself a dataclass) is a sub-table, applied over base's own value.
     Numbers must be positive unless the field's metadata says `signed` or `nonnegative`.
     """
+    cls = type(base)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     _no_unknown(table, set(fields), where, fail)
     hints = typing.get_type_hints(cls)
-    values = {
-        key: _typed(value, hints[key], fields[key].metadata, f"{where}.{key}", fail) for key, value in table.items()
-    }
+    values = {}
+    for key, value in table.items():
+        if dataclasses.is_dataclass(hints[key]):
+            if not isinstance(value, dict):
+                fail(f"{where}.{key}", "must be a table")
+            values[key] = _config(getattr(base, key), value, f"{where}.{key}", fail)
+        else:
+            values[key] = _typed(value, hints[key], fields[key].metadata, f"{where}.{key}", fail)
     try:
-        return cls(**values)
+        return dataclasses.replace(base, **values)
     except ValueError as error:
         fail(where, str(error))
 

@@ -31,6 +31,8 @@ BAD = [
     ("wrong_choice", {"motors": {"model": "eq13"}}, "motors.model"),
     ("bool_for_number", {"camera": {"fps": True}}, "camera.fps"),
     ("empty_name", {"name": ""}, "name"),
+    ("pso_out_of_range", {"planner": {"pso": {"inertia": 1.5}}}, "planner.pso"),
+    ("pso_not_a_table", {"planner": {"pso": 3}}, "planner.pso"),
 ]
 
 
@@ -113,3 +115,12 @@ def test_tag_texture_is_regenerated_from_its_parameters():
     pixels = model.tex_data[texture.adr[0] : texture.adr[0] + texture.width[0] * texture.height[0] * 3]
     expected = tag_image(TagConfig(id=7))
     assert np.array_equal(pixels.reshape(expected.shape), expected)
+
+
+def test_a_partial_nested_table_keeps_the_rest_of_its_defaults():
+    """[planner.pso] particles = 60 changes the swarm size only: topology and iterations stay the planner's."""
+    scenario = parse_scenario(scenario_dict(planner={"pso": {"particles": 60}}), "u.toml")
+    default = parse_scenario(scenario_dict(), "u.toml").planner.pso
+    assert scenario.planner.pso.particles == 60
+    assert scenario.planner.pso.topology == default.topology == "clusters"
+    assert scenario.planner.pso.iterations == default.iterations
