@@ -9,9 +9,15 @@ import numpy as np
 
 @dataclass(frozen=True, kw_only=True)
 class EstimatorConfig:
-    """Velocity is the slope of a straight-line fit over the last `window` decoded frames (>= 2)."""
+    """Velocity at the newest frame from a least-squares polynomial over the last `window` decoded frames.
 
-    window: int = 4
+    A straight line's slope is the mean velocity over the window, half a window late while accelerating;
+    a quadratic's derivative at the newest frame is unbiased under constant acceleration, and the
+    decoded poses are precise enough (tens of micrometres) that its extra noise is small.
+    """
+
+    window: int = 5
+    degree: int = 2
 
 
 @dataclass(frozen=True)
@@ -50,10 +56,13 @@ class PoseTracker:
         self.history.append((time, unwrapped))
         velocity = np.zeros(3)
         if len(self.history) >= 2:
-            times = np.array([t for t, _ in self.history])
+            times = np.array([t for t, _ in self.history]) - time
             poses = np.array([p for _, p in self.history])
-            centred = times - times.mean()
-            velocity = centred @ (poses - poses.mean(axis=0)) / (centred @ centred)
+            degree = min(self.config.degree, len(self.history) - 1)
+            # Columns 1, t, t^2 ... about the newest frame: the t coefficient is the velocity now.
+            basis = np.vander(times, degree + 1, increasing=True)
+            coefficients, *_ = np.linalg.lstsq(basis, poses, rcond=None)
+            velocity = coefficients[1]
         pose_out = unwrapped.copy()
         pose_out[2] = (pose_out[2] + math.pi) % (2 * math.pi) - math.pi
         self.latest = Estimate(time=time, pose=pose_out, velocity=velocity)

@@ -95,3 +95,16 @@ def test_contact_with_an_obstacle_is_reported(tmp_path):
             close_recording(rec)
     assert outcome.collision and not outcome.reached_goal
     assert 1.45 < outcome.final_pose[0] < 1.75  # stopped at the obstacle's near side, not past it
+
+
+def test_velocity_from_successive_frames_follows_the_truth(short_run):
+    """The TUIO-style velocity (quadratic fit over five frames) against MuJoCo's: <= 10 mm/s and 5 deg/s RMS."""
+    out, _ = short_run
+    path = out / "run.rrd"
+    _, speed = rrd.scalars(path, "/estimate/speed")
+    _, true_speed = rrd.scalars(path, "/estimate/true_speed")
+    _, yaw_rate = rrd.scalars(path, "/estimate/yaw_rate")
+    _, true_yaw_rate = rrd.scalars(path, "/estimate/true_yaw_rate")
+    assert len(speed) > 100 and np.abs(true_speed).max() > 0.2
+    assert np.sqrt(np.mean((speed - true_speed) ** 2)) <= 0.010
+    assert math.degrees(np.sqrt(np.mean((yaw_rate - true_yaw_rate) ** 2))) <= 5.0
