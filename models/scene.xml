@@ -8,8 +8,9 @@
   <include file="robot.xml"/>
 
   <visual>
-    <!-- Offscreen buffer large enough for the largest camera resolution we render. -->
-    <global offwidth="1920" offheight="1440"/>
+    <!-- The offscreen buffer is the camera's own size (a scenario resizes both): llvmpipe pays for
+         every pixel of the buffer, not just the viewport, so a larger one costs 20 % more per frame. -->
+    <global offwidth="640" offheight="480"/>
     <!-- Rendering is the loop's floor (llvmpipe on the CPU): no shadows, no multisampling, 12-sided
          cylinders, and the headlight as the only light; together about 40 % of the default's time.
          The tag is a textured box, so decoding does not change. The overhead camera's headlight

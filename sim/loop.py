@@ -64,12 +64,21 @@ class Outcome:
     driven: np.ndarray | None = None  # (n, 2) true axle-centre positions at each control step
 
 
-def is_touching(data: mujoco.MjData, robot: np.ndarray, obstacle: np.ndarray) -> bool:
-    """Whether any robot geom touches any obstacle geom in the current contacts."""
+def is_touching(data: mujoco.MjData, touching_pairs: np.ndarray) -> bool:
+    """Whether any current contact is one of touching_pairs (ngeom, ngeom), a robot geom with an obstacle geom."""
     if data.ncon == 0:
         return False
     pairs = data.contact.geom
-    return bool(np.any((robot[pairs[:, 0]] & obstacle[pairs[:, 1]]) | (robot[pairs[:, 1]] & obstacle[pairs[:, 0]])))
+    return bool(touching_pairs[pairs[:, 0], pairs[:, 1]].any())
+
+
+def robot_obstacle_pairs(model: mujoco.MjModel, robot: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
+    """(ngeom, ngeom) bool: true where one geom is the robot's and the other an obstacle, either way round."""
+    is_robot = np.zeros(model.ngeom, dtype=bool)
+    is_robot[robot] = True
+    is_obstacle = np.zeros(model.ngeom, dtype=bool)
+    is_obstacle[obstacles] = True
+    return np.outer(is_robot, is_obstacle) | np.outer(is_obstacle, is_robot)
 
 
 class ClosedLoop:
@@ -93,10 +102,7 @@ class ClosedLoop:
         motors = [motor_params(model, a) for a in self.ids.motors]
         self.wheel_loops = [WheelSpeedPI(WheelControlConfig(), m) for m in motors]  # (left, right)
         self.max_wheel_speed = WHEEL_SPEED_MARGIN * min(m.no_load_speed(m.supply_voltage) for m in motors)
-        self.robot_geoms = np.zeros(model.ngeom, dtype=bool)
-        self.robot_geoms[self.ids.geoms] = True
-        self.obstacle_geoms = np.zeros(model.ngeom, dtype=bool)
-        self.obstacle_geoms[obstacle_geoms(model)] = True
+        self.touching_pairs = robot_obstacle_pairs(model, self.ids.geoms, obstacle_geoms(model))
 
     def wheel_setpoints(self, v: float, omega: float) -> tuple[float, float]:
         """(left, right) wheel speeds for (v, omega), scaled down together to stay under the wheel limit."""
@@ -214,7 +220,7 @@ class ClosedLoop:
         t1 = time.perf_counter()
         mujoco.mj_step(self.model, d)
         t2 = time.perf_counter()
-        touching = is_touching(d, self.robot_geoms, self.obstacle_geoms)
+        touching = is_touching(d, self.touching_pairs)
         currents = (
             float(d.act[act_left]) if act_left >= 0 else math.nan,
             float(d.act[act_right]) if act_right >= 0 else math.nan,

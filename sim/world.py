@@ -87,6 +87,7 @@ def _place_camera(spec: mujoco.MjSpec, scenario: Scenario) -> None:
     camera = spec.camera(CAMERA)
     config = scenario.camera
     camera.pos = [size_x / 2, size_y / 2, config.height_m]
+    spec.visual.global_.offwidth, spec.visual.global_.offheight = config.width, config.height
     plate = spec.geom(names.PLATE)
     plate_height = spec.body(names.CHASSIS).pos[2] + plate.pos[2] + plate.size[2]
     camera.fovy = camera_fovy(config, scenario.arena_size, plate_height)
