@@ -54,7 +54,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from sim.run import run_scenario
 
     scenario = load_scenario(args.scenario)
-    summary = run_scenario(scenario, args.out, args.seed, progress=not args.quiet)
+    # The progress bar redraws one line: only on a terminal, never into a CI log.
+    summary = run_scenario(scenario, args.out, args.seed, progress=not args.quiet and sys.stderr.isatty())
     return EXIT_OK if summary["reached_goal"] and not summary["collision"] else EXIT_FAILED
 
 
