@@ -134,13 +134,12 @@ class ClosedLoop:
             if progress and time.perf_counter() - last_report > 0.5:
                 last_report = time.perf_counter()
                 _report(d.time, d.time / (last_report - started), self.controller.phase)
-        wall = time.perf_counter() - started
         if progress:
             sys.stderr.write("\r" + " " * 60 + "\r")
         t0 = time.perf_counter()
         self.log.close()  # the frames still encoding, and the last buffered seconds
         self.state.timing.log_s += time.perf_counter() - t0
-        return self._outcome(reached, collision, wall)
+        return self._outcome(reached, collision, time.perf_counter() - started)
 
     def _encoders(self) -> tuple[float, float]:
         """(left, right) wheel angles (rad)."""

@@ -28,11 +28,6 @@ class MotorParams:
         """nu at the wheel (N m s/rad): MuJoCo reflects actuator damping through gear^2."""
         return self.viscous * self.gear**2
 
-    @property
-    def reflected_inertia(self) -> float:
-        """Rotor inertia seen at the wheel (kg m^2)."""
-        return self.rotor_inertia * self.gear**2
-
     def no_load_speed(self, voltage: float) -> float:
         """Wheel speed at which back-EMF and friction balance `voltage` with no load (rad/s)."""
         kt = self.torque_constant

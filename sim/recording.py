@@ -5,7 +5,6 @@ for the planner; no wall-clock timeline, so the same scenario and seed give the 
 High-rate scalars are buffered and sent as columns; camera frames go out as JPEG.
 """
 
-import math
 import uuid
 from collections import defaultdict
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -156,18 +155,14 @@ def encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
     return jpeg.tobytes()
 
 
-def pose_transform(pose: np.ndarray) -> rr.Transform3D:
-    half = 0.5 * float(pose[2])
-    return rr.Transform3D(translation=[pose[0], pose[1], 0.0], quaternion=[0.0, 0.0, math.sin(half), math.cos(half)])
-
-
 class RunLog:
-    """Per-run logging state: everything but the frames is buffered and sent as columns once a second.
+    """Per-run logging state: series, poses and tag outlines are buffered and sent as columns every
+    SCALAR_FLUSH_STEPS physics steps, frames in batches of IMAGE_BATCH.
 
     JPEG encoding (cv2 releases the GIL) runs on a worker thread, so it overlaps the single-threaded
-    physics and control on the second core. The worker runs no Python beyond the call: the encoded frame
-    is logged from the main thread at the next frame, so the GIL never waits on it; every row carries
-    explicit times, so the order of rows does not matter.
+    physics and control. The worker runs no Python beyond the call: encoded frames are sent from the
+    main thread, so the GIL never waits on it; every row carries explicit times, so the order in which
+    rows are sent does not matter.
     """
 
     def __init__(

@@ -29,12 +29,6 @@ def wheel_speeds(data: mujoco.MjData, ids: RobotIds) -> tuple[float, float]:
     return right, left
 
 
-def wheel_angles(data: mujoco.MjData, ids: RobotIds) -> tuple[float, float]:
-    """(right, left) wheel angles from the position encoders (rad)."""
-    left, right = (float(data.sensordata[adr]) for adr in ids.encoders)
-    return right, left
-
-
 def wheel_torques(data: mujoco.MjData, ids: RobotIds) -> tuple[float, float]:
     """(right, left) net torque from each motor on its wheel, viscous loss included (N m)."""
     left, right = (float(data.qfrc_actuator[d] + data.qfrc_passive[d]) for d in ids.wheel_dof)

@@ -34,9 +34,6 @@ class WheelSpeedPI:
             motor.torque_constant**2 + motor.wheel_viscous * motor.resistance
         ) / motor.torque_constant
 
-    def reset(self) -> None:
-        self.integral = 0.0
-
     def step(self, setpoint: float, measured: float, dt: float) -> float:
         """Voltage (V) for one control period of dt seconds."""
         error = setpoint - measured

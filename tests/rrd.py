@@ -26,16 +26,7 @@ def entities(path: Path) -> set[str]:
 
 def scalars(path: Path, entity: str) -> tuple[np.ndarray, np.ndarray]:
     """(steps, values) of a scalar series, sorted by step."""
-    steps, values = [], []
-    for chunk in chunks(path):
-        if chunk.entity_path != entity or chunk.is_static:
-            continue
-        batch = chunk.to_record_batch()
-        names = batch.schema.names
-        steps.extend(batch.column(names.index("step")).to_pylist())
-        values.extend(v[0] for v in batch.column(names.index("Scalars:scalars")).to_pylist())
-    order = np.argsort(steps, kind="stable")
-    return np.array(steps)[order], np.array(values)[order]
+    return scalars_on(path, entity, "step")
 
 
 def has_blueprint(path: Path) -> bool:

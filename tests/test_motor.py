@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from conftest import lifted_robot
 
-from sim.motor import eq11_step_response, eq12_step_response, eq12_time_constant, motor_params
+from sim.motor import eq11_derivatives, eq11_step_response, eq12_step_response, eq12_time_constant, motor_params
 from sim.robot import ROBOT_XML, robot_params
 
 VOLTAGE = 12.0
@@ -71,3 +71,22 @@ def test_motor_constants_read_back_from_model():
     assert motor.gear == 30 and motor.supply_voltage == 12
     # No-load wheel speed at 12 V is the datasheet's 10000 rpm / 30, less the viscous loss.
     assert motor.no_load_speed(12.0) == pytest.approx(10000 / 30 * 2 * np.pi / 60, rel=0.05)
+
+
+def test_eq11_closed_form_is_a_solution_of_the_ode(wheel_inertia):
+    """Integrating eq. 11 numerically (RK4, 10 us) from rest lands on the exact solution used above."""
+    motor = motor_params(mujoco.MjModel.from_xml_path(str(ROBOT_XML)), 0)
+    dt, steps = 1e-5, 20000
+    state = np.zeros(2)
+    for _ in range(steps):
+
+        def f(s):
+            return np.array(eq11_derivatives(motor, wheel_inertia, s[0], s[1], VOLTAGE, 0.0))
+
+        k1 = f(state)
+        k2 = f(state + 0.5 * dt * k1)
+        k3 = f(state + 0.5 * dt * k2)
+        k4 = f(state + dt * k3)
+        state = state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    current, speed = eq11_step_response(motor, wheel_inertia, VOLTAGE, np.array([steps * dt]))
+    assert state == pytest.approx([current[0], speed[0]], rel=1e-6)
