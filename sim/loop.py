@@ -220,10 +220,7 @@ class ClosedLoop:
         mujoco.mj_step(self.model, d)
         t2 = time.perf_counter()
         touching = is_touching(d, self.touching_pairs)
-        currents = (
-            float(d.act[act_left]) if act_left >= 0 else math.nan,
-            float(d.act[act_right]) if act_right >= 0 else math.nan,
-        )
+        currents = (self._current(0, act_left, left), self._current(1, act_right, right))
         self.log.motors(
             st.step, now, (float(d.ctrl[motor_left]), float(d.ctrl[motor_right])), currents, (left, right), st.setpoints
         )
@@ -232,6 +229,14 @@ class ClosedLoop:
         st.timing.physics_s += t2 - t1
         st.timing.log_s += time.perf_counter() - t2
         return touching
+
+    def _current(self, wheel: int, act: int, speed: float) -> float:
+        """Armature current (A): MuJoCo's state with inductance (eq. 11), else eq. 12's (V - K_t phi_dot) / R_a."""
+        if act >= 0:
+            return float(self.data.act[act])
+        motor = self.wheel_loops[wheel].motor
+        voltage = float(self.data.ctrl[self.ids.motors[wheel]])
+        return (voltage - motor.torque_constant * speed) / motor.resistance
 
     def _outcome(self, reached: bool, collision: bool, wall: float) -> Outcome:
         st = self.state

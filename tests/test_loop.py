@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 import rrd
-from conftest import scenario_dict
+from conftest import SHORT, scenario_dict
 
 from planner.pso_planner import Plan
 from sim.controller import ControllerConfig, PathController, Phase
@@ -108,3 +108,20 @@ def test_velocity_from_successive_frames_follows_the_truth(short_run):
     assert len(speed) > 100 and np.abs(true_speed).max() > 0.2
     assert np.sqrt(np.mean((speed - true_speed) ** 2)) <= 0.010
     assert math.degrees(np.sqrt(np.mean((yaw_rate - true_yaw_rate) ** 2))) <= 5.0
+
+
+def test_eq12_motors_log_the_algebraic_current(tmp_path):
+    """With L_a = 0 there is no current state: the log carries eq. 12's (V - K_t phi_dot) / R_a, finite throughout."""
+    from sim.motor import motor_params
+    from sim.run import run_scenario
+
+    scenario = parse_scenario(scenario_dict(**{**SHORT, "motors": {"model": "eq12"}}), "short.toml")
+    summary = run_scenario(scenario, str(tmp_path), seed=1, progress=False)
+    assert summary["reached_goal"]
+    motor = motor_params(build_model(scenario), 0)
+    path = tmp_path / "run.rrd"
+    _, current = rrd.scalars(path, "/motors/left/current")
+    _, volts = rrd.scalars(path, "/motors/left/voltage")
+    _, speed = rrd.scalars(path, "/motors/left/speed")
+    assert np.isfinite(current).all() and np.abs(current).max() > 0.1
+    assert current == pytest.approx((volts - motor.torque_constant * speed) / motor.resistance, abs=1e-9)
