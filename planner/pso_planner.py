@@ -4,8 +4,9 @@ Each particle is a polyline start -> K waypoints -> goal. Feasibility is decided
 (segment-to-circle distances). The cost follows Deb's feasibility rules: a feasible path costs its
 length, an infeasible one costs more than any feasible path could, plus its total penetration,
 so the swarm first finds the free space and then shortens within it. Particles start spread across
-homotopy classes (each bent through a random via point). The best distinct personal bests are then
-refined locally into the shortest path of their class (planner/refine.py), and the shortest wins.
+homotopy classes (each bent through a random via point), and the swarm is split into clusters that
+never talk, so several classes stay alive. Every position the swarms visit is an archive: the best
+homotopy classes in it are rebuilt as taut paths (planner/refine.py), and the shortest valid one wins.
 """
 
 import time
@@ -40,6 +41,11 @@ def polylines(problem: Problem, x: np.ndarray) -> np.ndarray:
     return np.concatenate([ends[0], inner, ends[1]], axis=1)
 
 
+def worst_length(problem: Problem, waypoints: int) -> float:
+    """No polyline with this many waypoints inside the bounds is longer: the cost floor of an infeasible particle (m)."""
+    return (waypoints + 1) * float(np.hypot(*(problem.bounds[2:] - problem.bounds[:2])))
+
+
 def path_cost(problem: Problem, x: np.ndarray) -> np.ndarray:
     """Deb-rule cost of particles (n, 2K): length if clear, else a bound on any length plus the penetration (m)."""
     pts = polylines(problem, x)
@@ -48,8 +54,7 @@ def path_cost(problem: Problem, x: np.ndarray) -> np.ndarray:
     if len(circles) == 0:
         return lengths
     penetration = segment_penetration(pts[:, :-1], pts[:, 1:], circles).sum(axis=(1, 2))
-    worst_length = (pts.shape[1] - 1) * float(np.hypot(*(problem.bounds[2:] - problem.bounds[:2])))
-    return np.where(penetration > 0.0, worst_length + penetration, lengths)
+    return np.where(penetration > 0.0, worst_length(problem, pts.shape[1] - 2) + penetration, lengths)
 
 
 def initial_swarm(problem: Problem, particles: int, waypoints: int, rng: np.random.Generator) -> np.ndarray:
@@ -78,7 +83,7 @@ def plan_path(problem: Problem, config: PlannerConfig, rng: np.random.Generator)
     for _ in range(1 + config.restarts):
         swarm = initial_swarm(problem, config.pso.particles, config.waypoints, rng)
         runs.append(pso(lambda x: path_cost(problem, x), lower, upper, swarm, config.pso, rng))
-        if (runs[-1].costs < _worst_length(problem, config)).any():
+        if (runs[-1].costs < worst_length(problem, config.waypoints)).any():
             break
     path = _best_refined(problem, runs, config)
     if path is None:
@@ -113,11 +118,6 @@ def homotopy_signature(problem: Problem, paths: np.ndarray) -> np.ndarray:
     angles = np.arctan2(rel[..., 1], rel[..., 0])
     turns = (np.diff(angles, axis=1) + np.pi) % (2 * np.pi) - np.pi
     return np.rint(turns.sum(axis=1) / (2 * np.pi)).astype(int)
-
-
-def _worst_length(problem: Problem, config: PlannerConfig) -> float:
-    """No polyline of the planner is longer: the cost floor of an infeasible particle (m)."""
-    return (config.waypoints + 1) * float(np.hypot(*(problem.bounds[2:] - problem.bounds[:2])))
 
 
 def _best_refined(problem: Problem, runs: list[PSOResult], config: PlannerConfig) -> np.ndarray | None:
