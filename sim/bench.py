@@ -16,7 +16,7 @@ import numpy as np
 from planner.exact import exact_shortest_path
 from planner.pso_planner import path_cost, polylines
 from planner.refine import is_valid
-from sim.camera import CameraConfig, OverheadCamera, pinhole_model
+from sim.camera import CameraConfig, OverheadCamera, SensorNoise, pinhole_model
 from sim.planning import default_robot, plan_scenario, problem_for
 from sim.random_scenarios import benchmark_scenarios
 from sim.robot import resolve_ids, robot_params
@@ -27,6 +27,8 @@ from sim.tag_detect import DetectorConfig, TagDetector
 from sim.world import build_model
 
 PLANNER_SEEDS = (0, 1, 2)
+# (width, height, read-noise std in grey levels) for the camera benchmark.
+CAMERA_CASES = ((640, 480, 0.0), (640, 480, 3.0), (640, 480, 8.0), (1280, 960, 0.0), (1280, 960, 3.0))
 LOOP_SCENARIOS = ("paper", "cluttered", "narrow_gap", "behind_wall")
 LOOP_RANDOM_EVERY = 3  # every third of the planner's random scenarios runs in the loop too
 
@@ -122,8 +124,9 @@ def bench_camera(quick: bool) -> str:
     """Decoded pose against ground truth over poses across the arena, and milliseconds per frame, at two resolutions."""
     rows = []
     count = 40 if quick else 150
-    for width, height in ((640, 480), (1280, 960)):
-        scenario = dataclasses.replace(load_scenario("open"), camera=CameraConfig(width=width, height=height))
+    for width, height, noise_std in CAMERA_CASES:
+        camera_config = CameraConfig(width=width, height=height, noise_std=noise_std)
+        scenario = dataclasses.replace(load_scenario("open"), camera=camera_config)
         model = build_model(scenario)
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)
@@ -132,6 +135,7 @@ def bench_camera(quick: bool) -> str:
         pinhole = pinhole_model(model, data, width, height)
         detector = TagDetector(pinhole, scenario.robot.tag, params.plate_height, DetectorConfig())
         rng = np.random.default_rng(7)
+        noise = SensorNoise(noise_std, height, width, np.random.default_rng(8))
         errors, headings, render_ms, detect_ms, missed = [], [], [], [], 0
         for _ in range(count):
             x, y, theta = rng.uniform([0.2, 0.2, -math.pi], [3.8, 2.8, math.pi])
@@ -148,6 +152,7 @@ def bench_camera(quick: bool) -> str:
             t0 = time.perf_counter()
             gray = cv2.cvtColor(camera.render(data), cv2.COLOR_RGB2GRAY)
             t1 = time.perf_counter()
+            gray = noise.apply(gray)
             found = detector.detect(gray, (x + rng.normal(0, 0.01), y + rng.normal(0, 0.01)))
             t2 = time.perf_counter()
             render_ms.append(1e3 * (t1 - t0))
@@ -162,6 +167,7 @@ def bench_camera(quick: bool) -> str:
         rows.append(
             [
                 f"{width} x {height}",
+                noise_std,
                 count,
                 100.0 * (count - missed) / count,
                 1e3 * math.sqrt(np.mean(np.square(errors))),
@@ -173,6 +179,7 @@ def bench_camera(quick: bool) -> str:
         )
     header = [
         "resolution",
+        "noise std",
         "poses",
         "decoded %",
         "position RMS mm",

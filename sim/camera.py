@@ -2,7 +2,7 @@
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -21,6 +21,7 @@ class CameraConfig:
     """The overhead camera: resolution (px), frame rate (Hz), height over the floor (m), margin seen around the arena (m).
 
     How its frames are recorded: JPEG at jpeg_quality (1-100), or raw RGB when raw_images is true.
+    noise_std: Gaussian read noise (grey levels, std) added to the grey image the decoder sees; 0: none.
     """
 
     width: int = 640
@@ -30,6 +31,7 @@ class CameraConfig:
     margin_m: float = 0.1
     jpeg_quality: int = 90
     raw_images: bool = False
+    noise_std: float = field(default=0.0, metadata={"nonnegative": True})
 
     def __post_init__(self) -> None:
         if not 1 <= self.jpeg_quality <= 100:
@@ -80,6 +82,34 @@ def pinhole_model(model: mujoco.MjModel, data: mujoco.MjData, width: int, height
     return PinholeModel(
         K=K, rotation=MJ_TO_CV @ cam_to_world.T, position=data.cam_xpos[camera].copy(), width=width, height=height
     )
+
+
+class SensorNoise:
+    """Gaussian read noise on grey frames (H, W) uint8, drawn once into a bank of fields and cut at random offsets.
+
+    Drawing 300 000 normals a frame costs more than rendering it; a bank of 8 fields with 32 x 32 offsets
+    gives 8192 distinct fields at the cost of an add. Seeded by the rng passed in.
+    """
+
+    FIELDS, PAD = 8, 32
+
+    def __init__(self, std: float, height: int, width: int, rng: np.random.Generator) -> None:
+        self.std = std
+        self.rng = rng
+        self.shape = (height, width)
+        if std > 0:
+            bank = rng.standard_normal((self.FIELDS, height + self.PAD, width + self.PAD), dtype=np.float32) * std
+            self.bank = np.round(bank).astype(np.int16)
+
+    def apply(self, gray: np.ndarray) -> np.ndarray:
+        """The frame with noise added, clipped to 0..255; the frame itself when std is 0."""
+        if self.std <= 0:
+            return gray
+        k = int(self.rng.integers(self.FIELDS))
+        dy, dx = (int(v) for v in self.rng.integers(0, self.PAD, 2))
+        h, w = self.shape
+        noisy = gray.astype(np.int16) + self.bank[k, dy : dy + h, dx : dx + w]
+        return np.clip(noisy, 0, 255).astype(np.uint8)
 
 
 class OverheadCamera:

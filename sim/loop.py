@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 
 from planner.pso_planner import Plan
-from sim.camera import OverheadCamera, pinhole_model
+from sim.camera import OverheadCamera, SensorNoise, pinhole_model
 from sim.controller import PathController, Phase, path_errors, wrap
 from sim.estimator import EstimatorConfig, PoseTracker
 from sim.kinematics import body_velocity, integrate_odometry, wheel_speeds
@@ -84,7 +84,15 @@ def robot_obstacle_pairs(model: mujoco.MjModel, robot: np.ndarray, obstacles: np
 class ClosedLoop:
     """One run of a scenario's world tracking a plan."""
 
-    def __init__(self, scenario: Scenario, model: mujoco.MjModel, robot: RobotParams, plan: Plan, log: RunLog) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        model: mujoco.MjModel,
+        robot: RobotParams,
+        plan: Plan,
+        log: RunLog,
+        rng: np.random.Generator,
+    ) -> None:
         self.scenario = scenario
         self.model = model
         self.data = mujoco.MjData(model)
@@ -95,6 +103,7 @@ class ClosedLoop:
         self.log = log
         camera = scenario.camera
         self.camera = OverheadCamera(model, camera)
+        self.noise = SensorNoise(camera.noise_std, camera.height, camera.width, rng)
         self.pinhole = pinhole_model(model, self.data, camera.width, camera.height)
         self.detector = TagDetector(self.pinhole, scenario.robot.tag, robot.plate_height, DetectorConfig())
         self.tracker = PoseTracker(EstimatorConfig(), max_gap_s=5.0 / camera.fps)
@@ -154,7 +163,8 @@ class ClosedLoop:
         t0 = time.perf_counter()
         rgb = self.camera.render(d)
         t1 = time.perf_counter()
-        found = self.detector.detect(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), st.estimate)
+        gray = self.noise.apply(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
+        found = self.detector.detect(gray, st.estimate)
         t2 = time.perf_counter()
         st.timing.render_s += t1 - t0
         st.timing.detect_s += t2 - t1

@@ -40,7 +40,8 @@ def run_scenario(scenario: Scenario, out_dir: str, seed: int, progress: bool = T
         log_world(rec, scenario.arena_size, obstacles, scenario.sim.obstacle_height)
         log_plan(rec, plan.path, start, goal)
         log_pso(rec, plan.cost_history, plan.swarm)
-        loop = ClosedLoop(scenario, model, robot, plan, log)
+        # The camera's noise has its own stream, so it never shifts the planner's draws.
+        loop = ClosedLoop(scenario, model, robot, plan, log, np.random.default_rng([seed, 1]))
         log_camera(
             rec, loop.pinhole.K, loop.pinhole.width, loop.pinhole.height, loop.pinhole.rotation, loop.pinhole.position
         )

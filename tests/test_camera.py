@@ -134,3 +134,29 @@ def test_tracker_velocity_matches_constant_motion():
     assert estimate.speed == pytest.approx(v, rel=0.01)
     assert estimate.yaw_rate == pytest.approx(omega, rel=0.01)
     assert np.allclose(tracker.update(2.0, np.zeros(3)).velocity, 0)
+
+
+def test_decoding_holds_its_figures_under_read_noise(rig):
+    """With 6 grey levels of Gaussian read noise: position <= 1 mm RMS, heading <= 0.5 deg RMS, every frame decoded."""
+    from sim.camera import SensorNoise
+
+    noise = SensorNoise(6.0, rig.pinhole.height, rig.pinhole.width, np.random.default_rng(3))
+    errors, headings = [], []
+    for x, y, theta in poses(30, 4):
+        found = rig.detector.detect(noise.apply(rig.place(x, y, theta)), (x - 0.01, y + 0.01))
+        assert found is not None
+        truth = true_pose(rig.data, rig.ids)
+        errors.append(np.hypot(*(found.pose[:2] - truth[:2])))
+        headings.append(math.remainder(found.pose[2] - truth[2], 2 * math.pi))
+    assert np.sqrt(np.mean(np.square(errors))) <= 0.001
+    assert math.degrees(np.sqrt(np.mean(np.square(headings)))) <= 0.5
+
+
+def test_sensor_noise_is_seeded_and_has_its_std():
+    from sim.camera import SensorNoise
+
+    frame = np.full((480, 640), 128, dtype=np.uint8)
+    a, b = (SensorNoise(4.0, 480, 640, np.random.default_rng(5)).apply(frame) for _ in range(2))
+    assert np.array_equal(a, b)
+    assert np.std(a.astype(float)) == pytest.approx(4.0, rel=0.05)
+    assert SensorNoise(0.0, 480, 640, np.random.default_rng(5)).apply(frame) is frame

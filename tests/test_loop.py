@@ -85,14 +85,12 @@ def test_contact_with_an_obstacle_is_reported(tmp_path):
         cost_history=np.zeros(1),
         swarm=np.zeros((1, 1, 2, 2)),
     )
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as tmp:
-        rec = open_recording(f"{tmp}/run.rrd", "collide", 0)
-        try:
-            outcome = ClosedLoop(scenario, model, robot_params(model), plan, RunLog(rec)).run(progress=False)
-        finally:
-            close_recording(rec)
+    rec = open_recording(str(tmp_path / "run.rrd"), "collide", 0)
+    try:
+        loop = ClosedLoop(scenario, model, robot_params(model), plan, RunLog(rec), np.random.default_rng(0))
+        outcome = loop.run(progress=False)
+    finally:
+        close_recording(rec)
     assert outcome.collision and not outcome.reached_goal
     assert 1.45 < outcome.final_pose[0] < 1.75  # stopped at the obstacle's near side, not past it
 
