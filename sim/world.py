@@ -18,6 +18,10 @@ if TYPE_CHECKING:
 
 FLOOR = "floor"
 OBSTACLE_PREFIX = "obstacle_"
+OBSTACLES_VISUAL = "obstacles_visual"
+# Geom group the renderer leaves out (MjvOption shows groups 0-2): the obstacles' collision cylinders.
+HIDDEN_GROUP = 3
+VISUAL_SIDES = 32
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -60,15 +64,17 @@ def build_spec(scenario: Scenario) -> mujoco.MjSpec:
     floor.pos = [size_x / 2, size_y / 2, 0.0]
     floor.size = [size_x / 2, size_y / 2, floor.size[2]]
     _place_camera(spec, scenario)
+    height = scenario.sim.obstacle_height
     for i, obstacle in enumerate(scenario.obstacles):
-        height = scenario.sim.obstacle_height
         spec.worldbody.add_geom(
             name=f"{OBSTACLE_PREFIX}{i}",
             type=mujoco.mjtGeom.mjGEOM_CYLINDER,
             size=[obstacle.radius, height / 2, 0.0],
             pos=[obstacle.x, obstacle.y, height / 2],
-            material="obstacle",
+            group=HIDDEN_GROUP,
         )
+    if scenario.obstacles:
+        _add_obstacles_visual(spec, scenario, height)
     chassis = spec.body(names.CHASSIS)
     start = scenario.start
     chassis.pos = [start.x, start.y, chassis.pos[2]]
@@ -80,6 +86,44 @@ def build_spec(scenario: Scenario) -> mujoco.MjSpec:
 
 def build_model(scenario: Scenario) -> mujoco.MjModel:
     return build_spec(scenario).compile()
+
+
+def _add_obstacles_visual(spec: mujoco.MjSpec, scenario: Scenario, height: float) -> None:
+    """All obstacles drawn as one mesh of prisms: llvmpipe pays about 50 us per geom drawn, one draw each.
+
+    The cylinders themselves collide but are not drawn; this mesh has no contacts and no mass.
+    """
+    vertices, faces = [], []
+    angles = np.linspace(0.0, 2 * np.pi, VISUAL_SIDES, endpoint=False)
+    ring = np.column_stack([np.cos(angles), np.sin(angles)])
+    for obstacle in scenario.obstacles:
+        base = len(vertices)
+        rim = np.array([obstacle.x, obstacle.y]) + obstacle.radius * ring
+        # Separate vertices for the sides and each cap, so caps shade flat and sides smooth.
+        for z in (0.0, height):
+            vertices.extend([x, y, z] for x, y in rim)
+        for z in (0.0, height):
+            vertices.extend([x, y, z] for x, y in rim)
+        vertices.extend([[obstacle.x, obstacle.y, 0.0], [obstacle.x, obstacle.y, height]])
+        n = VISUAL_SIDES
+        side_low, side_high, cap_low, cap_high = base, base + n, base + 2 * n, base + 3 * n
+        centre_low, centre_high = base + 4 * n, base + 4 * n + 1
+        for k in range(n):
+            j = (k + 1) % n
+            faces += [[side_low + k, side_low + j, side_high + j], [side_low + k, side_high + j, side_high + k]]
+            faces += [[centre_high, cap_high + k, cap_high + j], [centre_low, cap_low + j, cap_low + k]]
+    mesh = spec.add_mesh(name=OBSTACLES_VISUAL)
+    mesh.uservert = np.asarray(vertices, dtype=float).reshape(-1)
+    mesh.userface = np.asarray(faces, dtype=np.int32).reshape(-1)
+    spec.worldbody.add_geom(
+        name=OBSTACLES_VISUAL,
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname=OBSTACLES_VISUAL,
+        material="obstacle",
+        contype=0,
+        conaffinity=0,
+        group=1,
+    )
 
 
 def _place_camera(spec: mujoco.MjSpec, scenario: Scenario) -> None:
