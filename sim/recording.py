@@ -25,7 +25,8 @@ ESTIMATE_COLOUR = (230, 120, 20)
 
 
 def blueprint() -> rrb.Blueprint:
-    """The default layout: the world in 3-D, the camera's view, motors, errors and PSO convergence."""
+    """The default layout: the world in 3-D, the camera's view, motors, errors and PSO convergence (on `pso_iter`),
+    opening on the `sim_time` timeline."""
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
@@ -41,6 +42,7 @@ def blueprint() -> rrb.Blueprint:
             ),
             column_shares=[3, 2],
         ),
+        rrb.TimePanel(timeline="sim_time"),
         collapse_panels=False,
     )
 
@@ -68,6 +70,8 @@ def log_world(rec: rr.RecordingStream, arena: tuple[float, float], obstacles: np
     sx, sy = arena
     outline = [[0, 0, 0], [sx, 0, 0], [sx, sy, 0], [0, sy, 0], [0, 0, 0]]
     rec.log("/world/arena", rr.LineStrips3D([outline], colors=[(120, 120, 120)]), static=True)
+    floor = rr.Boxes3D(centers=[[sx / 2, sy / 2, -0.001]], half_sizes=[[sx / 2, sy / 2, 0.001]], colors=[(82, 87, 92)])
+    rec.log("/world/arena/floor", floor, static=True)
     if len(obstacles):
         rec.log(
             "/world/obstacles",
