@@ -36,6 +36,9 @@ class CameraConfig:
     def __post_init__(self) -> None:
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"jpeg_quality must lie in 1..100, not {self.jpeg_quality}")
+        # The field of view is fitted at the tag's height, so the camera must be well above the robot.
+        if self.height_m < 0.5:
+            raise ValueError(f"height_m must be at least 0.5 m above the floor, not {self.height_m}")
 
 
 def camera_fovy(config: CameraConfig, arena_size: tuple[float, float], plate_height: float) -> float:

@@ -4,6 +4,7 @@ import argparse
 import json
 import sys
 from collections.abc import Callable
+from pathlib import Path
 
 from planner.problem import NoPathError
 from sim.camera import RenderError
@@ -54,6 +55,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     from sim.run import run_scenario
 
     scenario = load_scenario(args.scenario)
+    try:
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise CliError(
+            f"--out {args.out}: cannot create the output directory ({error.strerror or error})", EXIT_BAD_INPUT
+        ) from None
     # The progress bar redraws one line: only on a terminal, never into a CI log.
     summary = run_scenario(scenario, args.out, args.seed, progress=not args.quiet and sys.stderr.isatty())
     return EXIT_OK if summary["reached_goal"] and not summary["collision"] else EXIT_FAILED

@@ -81,6 +81,13 @@ def test_bad_input_gets_its_exit_code_and_a_one_line_error(tmp_path, command, te
     assert not (out / "summary.json").exists()
 
 
+def test_output_directory_that_cannot_be_made_is_exit_2(tmp_path):
+    (tmp_path / "taken").write_text("a file, not a directory")
+    result = diffbot("run", "open", "--out", str(tmp_path / "taken"), "--quiet", cwd=tmp_path)
+    assert result.returncode == 2 and "--out" in result.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in result.stderr
+
+
 def test_bad_option_is_exit_2(tmp_path):
     result = diffbot("plan", "paper", "--seed", "many", cwd=tmp_path)
     assert result.returncode == 2 and "--seed" in result.stderr.strip().splitlines()[-1]
