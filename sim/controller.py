@@ -58,6 +58,9 @@ def path_geometry(points: np.ndarray) -> PathGeometry:
     seg_len = np.hypot(seg[:, 0], seg[:, 1])
     keep = np.concatenate([[True], seg_len > 1e-9])
     points = points[keep]
+    if len(points) == 1:
+        # Start on the goal: a path of no length, only the final turn.
+        return PathGeometry(points=points, s=np.zeros(1), heading=np.zeros(1), curvature=np.zeros(1))
     seg = np.diff(points, axis=0)
     seg_len = np.hypot(seg[:, 0], seg[:, 1])
     s = np.concatenate([[0.0], np.cumsum(seg_len)])
@@ -105,7 +108,7 @@ class PathController:
         self.path = path_geometry(path)
         self.goal = self.path.points[-1]
         self.goal_heading = goal_heading
-        self.phase = Phase.ALIGN
+        self.phase = Phase.ALIGN if self.path.length > 0 else Phase.TURN
         self.index = 0
         self.v = 0.0
         self.omega = 0.0

@@ -4,17 +4,22 @@ import json
 import math
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
+from sim.camera import pinhole_model
 from sim.figure import draw_plan_figure
 from sim.loop import ClosedLoop, Outcome
 from sim.planning import plan_scenario
 from sim.recording import RunLog, close_recording, log_camera, log_plan, log_pso, log_world, open_recording, robot_shape
 from sim.robot import robot_params
-from sim.scenario import Scenario
+from sim.scenario import Scenario, ScenarioError
 from sim.world import build_model
 
 SUMMARY, RECORDING, FIGURE = "summary.json", "run.rrd", "plan.png"
+# Narrowest tag cell (px) the decoder is trusted with: measured to decode every pose at 1.35 px
+# (1.7 mm RMS there), against 2.7 px at the default 640 x 480 over a 4 x 3 m arena.
+MIN_CELL_PX = 1.4
 
 
 def run_scenario(scenario: Scenario, out_dir: str, seed: int, progress: bool = True) -> dict:
@@ -25,6 +30,7 @@ def run_scenario(scenario: Scenario, out_dir: str, seed: int, progress: bool = T
     (out / SUMMARY).unlink(missing_ok=True)
     model = build_model(scenario)
     robot = robot_params(model)
+    check_tag_resolution(scenario, model, robot)
     plan = plan_scenario(scenario, seed, robot)
     rec = open_recording(str(out / RECORDING), scenario.name, seed)
     log = RunLog(
@@ -59,6 +65,19 @@ def run_scenario(scenario: Scenario, out_dir: str, seed: int, progress: bool = T
     (out / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
     print(result_line(summary))
     return summary
+
+
+def check_tag_resolution(scenario: Scenario, model: mujoco.MjModel, robot) -> None:
+    """Refuse a camera that would see the tag's cells narrower than MIN_CELL_PX (ScenarioError, exit 2)."""
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    pinhole = pinhole_model(model, data, scenario.camera.width, scenario.camera.height)
+    cell_px = pinhole.K[0, 0] * scenario.robot.tag.cell_m / (pinhole.position[2] - robot.plate_height)
+    if cell_px < MIN_CELL_PX:
+        raise ScenarioError(
+            f"{scenario.source}: camera: the tag's cells would be {cell_px:.2f} px wide over this arena; decoding "
+            f"needs {MIN_CELL_PX} px: raise camera.width and camera.height, or robot.tag_size_m"
+        )
 
 
 def summarise(scenario: Scenario, seed: int, plan, outcome: Outcome) -> dict:

@@ -88,6 +88,15 @@ def test_output_directory_that_cannot_be_made_is_exit_2(tmp_path):
     assert "Traceback" not in result.stderr
 
 
+def test_camera_too_coarse_for_the_tag_is_bad_input(tmp_path):
+    """A 12 x 9 m arena at 640 x 480 leaves the tag's cells under a pixel: refused before anything is written."""
+    scenario = tmp_path / "big.toml"
+    scenario.write_text(VALID.replace("[4.0, 3.0]", "[12.0, 9.0]"))
+    result = diffbot("run", str(scenario), "--out", str(tmp_path / "out"), "--quiet", cwd=tmp_path)
+    assert result.returncode == 2 and "camera:" in result.stderr.strip().splitlines()[-1]
+    assert not (tmp_path / "out" / "summary.json").exists() and not (tmp_path / "out" / "run.rrd").exists()
+
+
 def test_bad_option_is_exit_2(tmp_path):
     result = diffbot("plan", "paper", "--seed", "many", cwd=tmp_path)
     assert result.returncode == 2 and "--seed" in result.stderr.strip().splitlines()[-1]

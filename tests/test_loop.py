@@ -123,3 +123,11 @@ def test_eq12_motors_log_the_algebraic_current(tmp_path):
     _, speed = rrd.scalars(path, "/motors/left/speed")
     assert np.isfinite(current).all() and np.abs(current).max() > 0.1
     assert current == pytest.approx((volts - motor.torque_constant * speed) / motor.resistance, abs=1e-9)
+
+
+def test_start_on_the_goal_only_turns_to_the_goal_heading():
+    """A path of no length: the controller skips following and turns in place to the goal heading."""
+    pose, errors, phase = unicycle_run(np.array([[1.0, 1.0], [1.0, 1.0]]), np.array([1.0, 1.0, 0.0]), math.radians(170))
+    assert phase is Phase.DONE and len(errors) == 0
+    assert np.hypot(*(pose[:2] - [1.0, 1.0])) < 1e-9
+    assert abs(math.remainder(pose[2] - math.radians(170), 2 * math.pi)) <= math.radians(0.5)
