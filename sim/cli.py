@@ -26,6 +26,17 @@ class _Parser(argparse.ArgumentParser):
         raise CliError(f"{self.prog}: {message}", EXIT_BAD_INPUT)
 
 
+def seed_value(text: str) -> int:
+    """--seed: a whole number >= 0 (numpy's generators take no negative seeds)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, not {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must not be negative, not {value}")
+    return value
+
+
 def plan_json(scenario_name: str, seed: int, plan) -> dict:
     """The contract's `diffbot plan` document."""
     return {
@@ -79,12 +90,12 @@ def build_parser() -> argparse.ArgumentParser:
     run = commands.add_parser("run", help="plan with PSO, then simulate the closed loop to the goal")
     run.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="a .toml path or a shipped scenario name")
     run.add_argument("--out", default="out", help="directory for run.rrd, summary.json, plan.png")
-    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--seed", type=seed_value, default=0)
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(handler=cmd_run)
     plan = commands.add_parser("plan", help="plan only; print the plan as JSON")
     plan.add_argument("scenario")
-    plan.add_argument("--seed", type=int, default=0)
+    plan.add_argument("--seed", type=seed_value, default=0)
     plan.set_defaults(handler=cmd_plan)
     bench = commands.add_parser("bench", help="run the benchmarks and print their table")
     bench.add_argument("--only", choices=["planner", "camera", "loop"], action="append", help="one part (repeatable)")

@@ -97,9 +97,11 @@ def test_camera_too_coarse_for_the_tag_is_bad_input(tmp_path):
     assert not (tmp_path / "out" / "summary.json").exists() and not (tmp_path / "out" / "run.rrd").exists()
 
 
-def test_bad_option_is_exit_2(tmp_path):
-    result = diffbot("plan", "paper", "--seed", "many", cwd=tmp_path)
+@pytest.mark.parametrize("seed", ["many", "-1", "1.5"])
+def test_bad_seed_is_exit_2(tmp_path, seed):
+    result = diffbot("plan", "paper", "--seed", seed, cwd=tmp_path)
     assert result.returncode == 2 and "--seed" in result.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in result.stderr
 
 
 def test_plan_prints_the_contract_json(tmp_path):
