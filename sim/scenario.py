@@ -83,6 +83,8 @@ def load_scenario(name_or_path: str = DEFAULT_SCENARIO) -> Scenario:
         text = path.read_text()
     except OSError as error:
         raise ScenarioError(f"{path}: cannot read scenario file ({error.strerror or error})") from None
+    except UnicodeDecodeError as error:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {error.start})") from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:

@@ -55,6 +55,7 @@ BAD = [
     ("start_outside", VALID.replace("x = 0.5", "x = -1.0"), 2, "start:"),
     ("goal_near_obstacle", VALID + "[[obstacles]]\nx = 3.5\ny = 2.2\nradius = 0.2\n", 2, "goal: is"),
     ("missing_file", None, 2, "cannot read scenario file"),
+    ("not_utf8", "name = '\udcff'\n", 2, "not UTF-8"),
     ("unreachable_goal", ENCLOSED, 1, "no path"),
 ]
 
@@ -69,7 +70,7 @@ def test_bad_input_gets_its_exit_code_and_a_one_line_error(tmp_path, command, te
     """Documented exit code, the last stderr line names the problem, no traceback, no summary claiming success."""
     scenario = tmp_path / "scenario.toml"
     if text is not None:
-        scenario.write_text(text)
+        scenario.write_bytes(text.encode("utf-8", errors="surrogateescape"))
     out = tmp_path / "out"
     args = [command, str(scenario)] + (["--out", str(out), "--quiet"] if command == "run" else [])
     result = diffbot(*args, cwd=tmp_path)
