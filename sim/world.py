@@ -22,6 +22,7 @@ OBSTACLES_VISUAL = "obstacles_visual"
 # Geom group the renderer leaves out (MjvOption shows groups 0-2): the obstacles' collision cylinders.
 HIDDEN_GROUP = 3
 VISUAL_SIDES = 32
+MAX_TIMESTEP = 0.0025
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -53,6 +54,11 @@ class SimConfig:
     obstacle_height: float = 0.2
     timeout_base_s: float = 15.0
     timeout_per_m_s: float = 6.0
+
+    def __post_init__(self) -> None:
+        # The tyres' contacts have a 5 ms time constant: steps past half of it are not resolved.
+        if self.timestep > MAX_TIMESTEP:
+            raise ValueError(f"timestep must be at most {MAX_TIMESTEP} s, not {self.timestep}")
 
 
 def build_spec(scenario: Scenario) -> mujoco.MjSpec:

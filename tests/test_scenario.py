@@ -33,6 +33,7 @@ BAD = [
     ("empty_name", {"name": ""}, "name"),
     ("pso_out_of_range", {"planner": {"pso": {"inertia": 1.5}}}, "planner.pso"),
     ("pso_not_a_table", {"planner": {"pso": 3}}, "planner.pso"),
+    ("timestep_too_long", {"sim": {"timestep": 0.01}}, "sim"),
 ]
 
 
