@@ -6,7 +6,7 @@ import numpy as np
 from planner import PlannerConfig
 from planner.problem import Problem, make_problem
 from planner.pso_planner import Plan, plan_path
-from sim.robot import RobotParams, robot_params
+from sim.robot import ROBOT_XML, RobotParams, robot_params
 from sim.scenario import Scenario, check_clearance
 from sim.world import build_model
 
@@ -40,6 +40,4 @@ def plan_scenario(scenario: Scenario, seed: int, robot: RobotParams | None = Non
 
 def default_robot() -> RobotParams:
     """The robot of models/robot.xml as it stands, without building a scenario."""
-    from sim.robot import ROBOT_XML
-
     return robot_params(mujoco.MjModel.from_xml_path(str(ROBOT_XML)))

@@ -270,11 +270,12 @@ class RunLog:
                 times,
                 rr.LineStrips2D.columns(strips=strips, labels=[self.tag_label] * len(strips)),
             )
-        for trail, points in self.trails.items():
-            colour = TRUE_COLOUR if trail.endswith("true") else ESTIMATE_COLOUR
-            last_steps = self.poses["/world/robot/true"][0]
-            if points and last_steps:
-                self._at(last_steps[-1], self.poses["/world/robot/true"][1][-1])
+        # Trails are stamped at the newest true pose buffered; with none since the last flush, they stand.
+        true_steps, true_times, _ = self.poses.get("/world/robot/true", ([], [], []))
+        if true_steps:
+            self._at(true_steps[-1], true_times[-1])
+            for trail, points in self.trails.items():
+                colour = TRUE_COLOUR if trail.endswith("true") else ESTIMATE_COLOUR
                 self.rec.log(trail, rr.LineStrips3D([np.array(points)], colors=[colour], radii=[0.003]))
         self.scalars.clear()
         self.poses.clear()
