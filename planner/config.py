@@ -12,7 +12,10 @@ def planner_swarm() -> PSOConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class PlannerConfig:
-    """PSO planner settings; lengths in metres.
+    """Planner settings; lengths in metres.
+
+    kind: "pso" (the default: niching PSO, archive, taut refinement), "pso_plain" (eq. 13-14 alone, the swarm's
+    best polyline), "exact" (the tangent-graph reference), or "module:attr", a user's planner.
 
     pso: the optimiser (eq. 13-14 coefficients, swarm size, iterations, topology); [planner.pso] in a scenario.
     waypoints: interior points of the polyline each particle encodes (2 x waypoints dimensions).
@@ -22,6 +25,7 @@ class PlannerConfig:
     spacing_m: largest distance between consecutive points of the output path (contract: 2 cm).
     """
 
+    kind: str = "pso"
     pso: PSOConfig = field(default_factory=planner_swarm)
     waypoints: int = 4
     safety_margin_m: float = 0.03

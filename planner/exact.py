@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.geometry import circle_tangent, segments_clear, tangent_from_point, tangent_to_point
+from planner.path import Arc, Line, Piece
 from planner.problem import NoPathError, Problem
 
 TWO_PI = 2 * np.pi
@@ -20,14 +21,13 @@ ANGLE_TOLERANCE = 1e-9
 @dataclass(frozen=True)
 class ExactPath:
     length: float
-    # Each piece is ("line", p, q) or ("arc", centre, radius, angle_from, sweep) with a signed sweep.
-    pieces: tuple
+    pieces: tuple[Piece, ...]
 
 
 def exact_shortest_path(problem: Problem) -> ExactPath:
     """The shortest path keeping problem.inflation from every obstacle and inside the bounds; raises NoPathError."""
     circles = problem.inflated
-    start, goal = problem.start, problem.goal
+    start, goal = problem.start_xy, problem.goal_xy
     points, circle_of = [start, goal], [-1, -1]
     candidates = [(start, goal, -1, -1)]
     for i, (cx, cy, r) in enumerate(circles):
@@ -56,8 +56,8 @@ def exact_shortest_path(problem: Problem) -> ExactPath:
         u = 0 if ci == -1 and p is start else _add_point(points, circle_of, edges, p, ci)
         v = 1 if cj == -1 and q is goal else _add_point(points, circle_of, edges, q, cj)
         length = float(np.hypot(*(q - p)))
-        edges[u].append((v, length, ("line", p, q)))
-        edges[v].append((u, length, ("line", q, p)))
+        edges[u].append((v, length, Line(p, q)))
+        edges[v].append((u, length, Line(q, p)))
     _add_arcs(problem, circles, points, circle_of, edges)
     route = _dijkstra(edges, 0, 1)
     if route is None:
@@ -122,15 +122,13 @@ def _add_arcs(problem: Problem, circles: np.ndarray, points: list, circle_of: li
             sweep = (angles[v] - angles[u]) % TWO_PI
             if _arc_is_free(angles[u], sweep, intervals):
                 centre = np.array([cx, cy])
-                edges[nodes[u]].append((nodes[v], r * sweep, ("arc", centre, float(r), float(angles[u]), float(sweep))))
-                edges[nodes[v]].append(
-                    (nodes[u], r * sweep, ("arc", centre, float(r), float(angles[v]), -float(sweep)))
-                )
+                edges[nodes[u]].append((nodes[v], r * sweep, Arc(centre, float(r), float(angles[u]), float(sweep))))
+                edges[nodes[v]].append((nodes[u], r * sweep, Arc(centre, float(r), float(angles[v]), -float(sweep))))
 
 
 def _dijkstra(
-    edges: dict[int, list[tuple[int, float, tuple]]], source: int, target: int
-) -> tuple[float, list[tuple]] | None:
+    edges: dict[int, list[tuple[int, float, Piece]]], source: int, target: int
+) -> tuple[float, list[Piece]] | None:
     """(length, pieces) of the shortest route from source to target, or None."""
     best = {source: 0.0}
     previous: dict[int, tuple[int, tuple]] = {}

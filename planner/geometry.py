@@ -30,6 +30,11 @@ def segments_clear(a: np.ndarray, b: np.ndarray, circles: np.ndarray) -> np.ndar
     return np.all(d >= circles[:, 2] * (1.0 - TOUCH_TOLERANCE) - TOUCH_TOLERANCE, axis=-1)
 
 
+def wrap_angle(angle):
+    """Angles (rad, scalar or array) wrapped to [-pi, pi): the house's one convention."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
 def polyline_length(points: np.ndarray) -> float:
     """Length of a polyline (n, 2)."""
     return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())

@@ -29,15 +29,15 @@ class Plan:
     plan_time_s: float
     iterations: int  # over all swarms run
     evaluations: int
-    cost_history: np.ndarray  # (swarms * (iterations + 1),) gbest cost after each iteration of each swarm
-    swarm: np.ndarray  # (iterations + 1, n_particles, K + 2, 2) the last swarm's polylines per iteration
+    cost_history: np.ndarray  # (swarms * (iterations + 1),) gbest cost after each iteration of each swarm; (0,) if none
+    swarm: np.ndarray | None  # (iterations + 1, n_particles, K + 2, 2) the last swarm's polylines per iteration
 
 
 def polylines(problem: Problem, x: np.ndarray) -> np.ndarray:
     """Particles (n, 2K) to polylines (n, K + 2, 2) from start to goal."""
     n = len(x)
     inner = x.reshape(n, -1, 2)
-    ends = np.broadcast_to(problem.start, (n, 1, 2)), np.broadcast_to(problem.goal, (n, 1, 2))
+    ends = np.broadcast_to(problem.start_xy, (n, 1, 2)), np.broadcast_to(problem.goal_xy, (n, 1, 2))
     return np.concatenate([ends[0], inner, ends[1]], axis=1)
 
 
@@ -61,15 +61,15 @@ def initial_swarm(problem: Problem, particles: int, waypoints: int, rng: np.rand
     """Particles (n, 2K): the straight line, then polylines bent through random via points across the region."""
     lo, hi = problem.bounds[:2], problem.bounds[2:]
     vias = rng.uniform(lo, hi, size=(particles, 2))
-    vias[0] = 0.5 * (problem.start + problem.goal)
+    vias[0] = 0.5 * (problem.start_xy + problem.goal_xy)
     fractions = (np.arange(1, waypoints + 1) / (waypoints + 1))[None, :, None]
     # Place the waypoints evenly along start -> via -> goal by arc length.
-    first = np.hypot(*(vias - problem.start).T)[:, None, None]
-    second = np.hypot(*(problem.goal - vias).T)[:, None, None]
+    first = np.hypot(*(vias - problem.start_xy).T)[:, None, None]
+    second = np.hypot(*(problem.goal_xy - vias).T)[:, None, None]
     s = fractions * (first + second)
     on_first = s <= first
-    along_first = problem.start + (vias[:, None] - problem.start) * (s / np.maximum(first, 1e-12))
-    along_second = vias[:, None] + (problem.goal - vias[:, None]) * ((s - first) / np.maximum(second, 1e-12))
+    along_first = problem.start_xy + (vias[:, None] - problem.start_xy) * (s / np.maximum(first, 1e-12))
+    along_second = vias[:, None] + (problem.goal_xy - vias[:, None]) * ((s - first) / np.maximum(second, 1e-12))
     points = np.where(on_first, along_first, along_second)
     return points.reshape(particles, -1)
 

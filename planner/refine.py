@@ -10,7 +10,6 @@ dropping one it no longer touches.
 import numpy as np
 
 from planner.geometry import (
-    arc_points,
     arc_sweep,
     circle_tangent,
     polyline_length,
@@ -19,20 +18,12 @@ from planner.geometry import (
     tangent_from_point,
     tangent_to_point,
 )
+from planner.path import Line, Piece, arc_from, densify, pieces_polyline
 from planner.problem import Problem
 
 Wrap = tuple[int, int]  # (circle index, turn: +1 counter-clockwise, -1 clockwise)
 # A wrap that would sweep more than this is one the path no longer touches (its true sweep is negative).
 MAX_SWEEP = 1.5 * np.pi
-
-
-def densify(points: np.ndarray, spacing: float) -> np.ndarray:
-    """The same polyline with extra points so that no two consecutive ones are more than spacing apart."""
-    out = [points[:1]]
-    for a, b in zip(points[:-1], points[1:]):
-        n = max(1, int(np.ceil(np.hypot(*(b - a)) / spacing)))
-        out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
-    return np.concatenate(out)
 
 
 def is_valid(problem: Problem, points: np.ndarray) -> bool:
@@ -70,17 +61,17 @@ def bends_to_wraps(problem: Problem, vertices: np.ndarray) -> list[Wrap]:
     return wraps
 
 
-def wrap_path(problem: Problem, wraps: list[Wrap]) -> tuple[list, float] | None:
-    """Pieces and exact length of the tangent-and-arc path through the wraps, or None if a tangent does not exist."""
+def wrap_path(problem: Problem, wraps: list[Wrap]) -> list[Piece] | None:
+    """The tangent-and-arc path through the wraps, lines and arcs alternating, or None if a tangent does not exist."""
     circles = problem.inflated
     centres, radii = circles[:, :2], circles[:, 2]
     joints = []  # (leave point, arrive point) of each straight piece
     for k, (circle, turn) in enumerate(wraps):
         if k == 0:
-            arrive = tangent_from_point(problem.start, centres[circle], radii[circle], turn)
+            arrive = tangent_from_point(problem.start_xy, centres[circle], radii[circle], turn)
             if arrive is None:
                 return None
-            joints.append((problem.start, arrive))
+            joints.append((problem.start_xy, arrive))
         if k + 1 < len(wraps):
             nxt, nturn = wraps[k + 1]
             pair = circle_tangent(centres[circle], radii[circle], turn, centres[nxt], radii[nxt], nturn)
@@ -88,41 +79,27 @@ def wrap_path(problem: Problem, wraps: list[Wrap]) -> tuple[list, float] | None:
                 return None
             joints.append(pair)
         else:
-            leave = tangent_to_point(centres[circle], radii[circle], turn, problem.goal)
+            leave = tangent_to_point(centres[circle], radii[circle], turn, problem.goal_xy)
             if leave is None:
                 return None
-            joints.append((leave, problem.goal))
+            joints.append((leave, problem.goal_xy))
     if not wraps:
-        joints.append((problem.start, problem.goal))
-    pieces, length = [("line", *joints[0])], float(np.hypot(*(joints[0][1] - joints[0][0])))
+        joints.append((problem.start_xy, problem.goal_xy))
+    pieces: list[Piece] = [Line(*joints[0])]
     for k, (circle, turn) in enumerate(wraps):
         entry, exit_ = joints[k][1], joints[k + 1][0]
         sweep = arc_sweep(centres[circle], entry, exit_, turn)
-        pieces.append(("arc", circle, turn, entry, sweep))
-        pieces.append(("line", *joints[k + 1]))
-        length += radii[circle] * sweep + float(np.hypot(*(joints[k + 1][1] - joints[k + 1][0])))
-    return pieces, length
+        pieces.append(arc_from(centres[circle], radii[circle], entry, turn * sweep))
+        pieces.append(Line(*joints[k + 1]))
+    return pieces
 
 
-def pieces_to_polyline(problem: Problem, pieces: list, spacing: float) -> np.ndarray:
-    """The path as a polyline no more than spacing between points, its arcs never cutting inside their circles."""
-    circles = problem.inflated
-    points = [problem.start[None]]
-    for piece in pieces:
-        if piece[0] == "line":
-            points.append(piece[2][None])
-        else:
-            _, circle, turn, entry, sweep = piece
-            points.append(arc_points(circles[circle, :2], circles[circle, 2], entry, sweep, turn, spacing)[1:])
-    return densify(np.concatenate(points), spacing)
-
-
-def _deepest_cut(problem: Problem, pieces: list) -> tuple[int, int, int] | None:
+def _deepest_cut(problem: Problem, pieces: list[Piece]) -> tuple[int, int, int] | None:
     """(line piece index, circle, turn that passes it on the side the piece is already on) of the deepest cut."""
     circles = problem.inflated
     lines = pieces[0::2]
-    a = np.array([line[1] for line in lines])
-    b = np.array([line[2] for line in lines])
+    a = np.array([line.start for line in lines])
+    b = np.array([line.end for line in lines])
     depth = segment_penetration(a, b, circles)
     if depth.max() <= 1e-9:
         return None
@@ -138,23 +115,22 @@ def class_path(problem: Problem, signature: np.ndarray, spacing: float, max_roun
     side the class passes it: a circle the class leaves where the straight line does (winding 0) is
     passed as the line passes it, any other the other way.
     """
-    axis = problem.goal - problem.start
-    rel = problem.obstacles[:, :2] - problem.start
+    axis = problem.goal_xy - problem.start_xy
+    rel = problem.obstacles[:, :2] - problem.start_xy
     left_of_line = np.where(axis[0] * rel[:, 1] - axis[1] * rel[:, 0] > 0, 1, -1)
     turns = np.where(signature == 0, left_of_line, -left_of_line)
     wraps: list[Wrap] = []
     for _ in range(max_rounds):
-        built = wrap_path(problem, wraps)
-        if built is None:
+        pieces = wrap_path(problem, wraps)
+        if pieces is None:
             return None
-        pieces = built[0]
-        loose = [k for k, piece in enumerate(pieces[1::2]) if piece[4] > MAX_SWEEP]
+        loose = [k for k, arc in enumerate(pieces[1::2]) if abs(arc.sweep) > MAX_SWEEP]
         if loose:
             wraps.pop(loose[0])
             continue
         cut = _deepest_cut(problem, pieces)
         if cut is None:
-            candidate = pieces_to_polyline(problem, pieces, spacing)
+            candidate = pieces_polyline(pieces, spacing)
             return candidate if is_valid(problem, candidate) else None
         k, circle, _ = cut
         wraps.insert(k, (circle, int(turns[circle])))
@@ -172,16 +148,14 @@ def refine(problem: Problem, polyline: np.ndarray, spacing: float, max_rounds: i
         if key in seen:
             break
         seen.add(key)
-        built = wrap_path(problem, wraps)
-        if built is None:
+        pieces = wrap_path(problem, wraps)
+        if pieces is None:
             break
-        pieces, _ = built
-        sweeps = [(k, p[4]) for k, p in enumerate(pieces[1::2])]
-        loose = [k for k, sweep in sweeps if sweep > MAX_SWEEP]
+        loose = [k for k, arc in enumerate(pieces[1::2]) if abs(arc.sweep) > MAX_SWEEP]
         if loose:
             wraps = wraps[: loose[0]] + wraps[loose[0] + 1 :]
             continue
-        candidate = pieces_to_polyline(problem, pieces, spacing)
+        candidate = pieces_polyline(pieces, spacing)
         if is_valid(problem, candidate):
             if polyline_length(candidate) < polyline_length(best):
                 best = candidate

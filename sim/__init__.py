@@ -1,9 +1,31 @@
-"""diffbot's simulation side: MuJoCo world, camera, tag decoding, control, logging.
+"""diffbot's simulation side: MuJoCo world, camera, tag decoding, control, logging; and its Python API.
+
+    import sim
+    scenario = sim.load_scenario("paper")          # a name or a path
+    result = sim.run(scenario, seed=0, out=None)   # result.summary is summary.json's dict
 
 MuJoCo picks its OpenGL backend when it is first imported, so the headless default (EGL, no
 display) is set here, before any module of this package imports mujoco. A user's own MUJOCO_GL wins.
+The API's names load on first use, so importing the package imports nothing else.
 """
 
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+__all__ = ["load_scenario", "run", "RunResult", "Simulation", "ScenarioError"]
+_API = {
+    "load_scenario": "sim.scenario",
+    "ScenarioError": "sim.scenario",
+    "run": "sim.experiment",
+    "RunResult": "sim.experiment",
+    "Simulation": "sim.loop",
+}
+
+
+def __getattr__(name: str):
+    if name in _API:
+        import importlib
+
+        return getattr(importlib.import_module(_API[name]), name)
+    raise AttributeError(f"module 'sim' has no attribute {name!r}")

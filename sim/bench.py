@@ -17,10 +17,10 @@ from planner.exact import exact_shortest_path
 from planner.pso_planner import path_cost, polylines
 from planner.refine import is_valid
 from sim.camera import CameraConfig, OverheadCamera, SensorNoise, pinhole_model
+from sim.experiment import run
 from sim.planning import default_robot, plan_scenario, problem_for
 from sim.random_scenarios import benchmark_scenarios
 from sim.robot import resolve_ids, robot_params
-from sim.run import run_scenario
 from sim.scenario import load_scenario
 from sim.state import true_pose
 from sim.tag_detect import DetectorConfig, TagDetector
@@ -201,7 +201,7 @@ def bench_loop(quick: bool) -> str:
         scenarios += benchmark_scenarios(default_robot())[::LOOP_RANDOM_EVERY]
     with tempfile.TemporaryDirectory() as out:
         for scenario in scenarios:
-            s = run_scenario(scenario, out, seed=0, progress=False)
+            s = run(scenario, seed=0, out=out).summary
             t = s["timing"]
             per_frame = 1e3 / s["pose_estimate"]["frames"]
             rows.append(

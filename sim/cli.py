@@ -1,16 +1,20 @@
-"""The `diffbot` command line (contract): run, plan, bench. Exit 0 success, 1 failed run or plan, 2 bad input."""
+"""The `diffbot` command line (contract), a thin caller of the Python API.
+
+Exit codes: 0 success; 1 the run or plan failed (collision, timeout, off goal, no path, an invalid path,
+an output that cannot be written); 2 bad input (scenario, option, an --out another run holds);
+130 interrupted (Ctrl-C), 143 terminated (SIGTERM). On every failure the last stderr line says why.
+Only the standard library is imported before main() runs, so Ctrl-C at any moment ends without a traceback.
+"""
 
 import argparse
 import json
+import os
+import signal
 import sys
 from collections.abc import Callable
-from pathlib import Path
-
-from planner.problem import NoPathError
-from sim.camera import RenderError
-from sim.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
 
 
 class CliError(Exception):
@@ -21,19 +25,27 @@ class CliError(Exception):
         self.code = code
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is so that it unwinds exactly as Ctrl-C does."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated()
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:
         raise CliError(f"{self.prog}: {message}", EXIT_BAD_INPUT)
 
 
 def seed_value(text: str) -> int:
-    """--seed: a whole number >= 0 (numpy's generators take no negative seeds)."""
+    """--seed: a whole number from 0 to 2**63 - 1 (numpy's generators take no negative seeds)."""
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a whole number, not {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must not be negative, not {value}")
+    if not 0 <= value < 2**63:
+        raise argparse.ArgumentTypeError(f"must lie in 0..2**63 - 1, not {value}")
     return value
 
 
@@ -53,28 +65,33 @@ def plan_json(scenario_name: str, seed: int, plan) -> dict:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from sim.planning import plan_scenario
+    from sim.planning import plan_scenario, scenario_robot
+    from sim.scenario import load_scenario
+    from sim.validate import check_world
+    from sim.world import build_model
 
     scenario = load_scenario(args.scenario)
-    plan = plan_scenario(scenario, args.seed)
-    json.dump(plan_json(scenario.name, args.seed, plan), sys.stdout)
-    sys.stdout.write("\n")
+    model = build_model(scenario)
+    robot = scenario_robot(scenario)
+    # The same world checks as `run`, so the two agree on what is valid.
+    check_world(scenario, model, robot)
+    plan = plan_scenario(scenario, args.seed, robot)
+    print(json.dumps(plan_json(scenario.name, args.seed, plan), allow_nan=False))
     return EXIT_OK
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from sim.run import run_scenario
+    import sim
+    from sim.summary import failure_line, result_line
 
-    scenario = load_scenario(args.scenario)
-    try:
-        Path(args.out).mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise CliError(
-            f"--out {args.out}: cannot create the output directory ({error.strerror or error})", EXIT_BAD_INPUT
-        ) from None
+    scenario = sim.load_scenario(args.scenario)
     # The progress bar redraws one line: only on a terminal, never into a CI log.
-    summary = run_scenario(scenario, args.out, args.seed, progress=not args.quiet and sys.stderr.isatty())
-    return EXIT_OK if summary["reached_goal"] and not summary["collision"] else EXIT_FAILED
+    result = sim.run(scenario, seed=args.seed, out=args.out, progress=not args.quiet and sys.stderr.isatty())
+    print(result_line(result.summary))
+    if result.ok:
+        return EXIT_OK
+    print(f"diffbot: {failure_line(result.summary)}", file=sys.stderr)
+    return EXIT_FAILED
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -87,8 +104,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="diffbot", description="PSO path planning and camera-in-the-loop tracking testbed")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    run = commands.add_parser("run", help="plan with PSO, then simulate the closed loop to the goal")
-    run.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="a .toml path or a shipped scenario name")
+    run = commands.add_parser("run", help="plan, then simulate the closed loop to the goal")
+    run.add_argument("scenario", nargs="?", default="paper", help="a .toml path or a shipped scenario name")
     run.add_argument("--out", default="out", help="directory for run.rrd, summary.json, plan.png")
     run.add_argument("--seed", type=seed_value, default=0)
     run.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -97,8 +114,10 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("scenario")
     plan.add_argument("--seed", type=seed_value, default=0)
     plan.set_defaults(handler=cmd_plan)
-    bench = commands.add_parser("bench", help="run the benchmarks and print their table")
-    bench.add_argument("--only", choices=["planner", "camera", "loop"], action="append", help="one part (repeatable)")
+    bench = commands.add_parser("bench", help="run the benchmarks and print their tables")
+    bench.add_argument(
+        "--only", choices=["planner", "camera", "loop", "planners", "controllers"], action="append", help="one part"
+    )
     bench.add_argument("--quick", action="store_true", help="fewer scenarios and frames, for a smoke test")
     bench.set_defaults(handler=cmd_bench)
     return parser
@@ -106,20 +125,52 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; the last stderr line of a failure says what went wrong."""
+    signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         args = build_parser().parse_args(argv)
         handler: Callable[[argparse.Namespace], int] = args.handler
-        return handler(args)
+        return _guarded(handler, args)
     except CliError as error:
         return _fail(str(error), error.code)
-    except ScenarioError as error:
-        return _fail(f"bad scenario: {error}", EXIT_BAD_INPUT)
-    except NoPathError as error:
-        return _fail(f"no path: {error}", EXIT_FAILED)
-    except RenderError as error:
-        return _fail(f"cannot render: {error}", EXIT_FAILED)
+    except Terminated:
+        return _fail("terminated (SIGTERM)", EXIT_TERMINATED)
     except KeyboardInterrupt:
-        return _fail("interrupted", EXIT_FAILED)
+        return _fail("interrupted", EXIT_INTERRUPTED)
+
+
+def _guarded(handler: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
+    """Run a command, turning each failure the testbed knows into its line and exit code."""
+    # Imported here, under main's handlers: these pull in numpy and MuJoCo, which take a while.
+    from planner.problem import NoPathError
+    from sim.camera import RenderError
+    from sim.outputs import OutputError, OutputUnusable
+    from sim.planning import InvalidPathError
+    from sim.scenario import ScenarioError
+
+    try:
+        return handler(args)
+    except ScenarioError as error:
+        raise CliError(f"bad scenario: {error}", EXIT_BAD_INPUT) from None
+    except OutputUnusable as error:
+        raise CliError(str(error), EXIT_BAD_INPUT) from None
+    except OutputError as error:
+        raise CliError(str(error), EXIT_FAILED) from None
+    except NoPathError as error:
+        raise CliError(f"no path: {error}", EXIT_FAILED) from None
+    except InvalidPathError as error:
+        raise CliError(f"invalid path: {error}", EXIT_FAILED) from None
+    except RenderError as error:
+        raise CliError(f"cannot render: {error}", EXIT_FAILED) from None
+    except BrokenPipeError:
+        raise CliError("stdout was closed", EXIT_FAILED) from None
+    except MemoryError:
+        raise CliError("out of memory", EXIT_FAILED) from None
+    except Exception as error:  # a defect of the testbed's own: one line, and the traceback on request
+        if os.environ.get("DIFFBOT_TRACEBACK"):
+            raise
+        raise CliError(
+            f"internal error ({type(error).__name__}: {error}); DIFFBOT_TRACEBACK=1 shows where", EXIT_FAILED
+        ) from None
 
 
 def _fail(message: str, code: int) -> int:

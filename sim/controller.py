@@ -1,10 +1,13 @@
-"""Tracking controller: turn onto the path, follow it, stop on the goal, turn to the goal heading.
+"""Tracking controllers: turn onto the path, follow it, stop on the goal, turn to the goal heading.
 
-Following uses the path-following law of Samson (1995) in its linearised form: with cross-track
-error e_y (left positive) and heading error e_theta against the path's tangent and curvature kappa,
-    omega = v kappa - k_y v e_y - k_theta v sin(e_theta),
-which makes e_y obey e_y'' + k_theta e_y' + k_y e_y = 0 per metre travelled. The speed follows a
-profile limited by cruise speed, acceleration, lateral acceleration on curves, and the distance left.
+Both shipped controllers share that sequence and the speed profile (cruise speed, acceleration,
+lateral acceleration on curves, the distance left) and differ in how they steer along the path:
+- `samson` (the default): the path-following law of Samson (1995) in its linearised form; with cross-track
+  error e_y (left positive) and heading error e_theta against the path's tangent and curvature kappa,
+      omega = v kappa - k_y v e_y - k_theta v sin(e_theta),
+  which makes e_y obey e_y'' + k_theta e_y' + k_y e_y = 0 per metre travelled;
+- `pure_pursuit` (sim/pure_pursuit.py): the arc through the path point `lookahead_m` ahead.
+Each is a controller as the contract's protocol has it: `reset(path, goal)`, `step(estimate, t) -> (v, omega)`, `done`.
 """
 
 import math
@@ -12,6 +15,8 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
+
+from planner.geometry import wrap_angle
 
 
 class Phase(Enum):
@@ -23,8 +28,13 @@ class Phase(Enum):
 
 @dataclass(frozen=True, kw_only=True)
 class ControllerConfig:
-    """Speeds in m/s and rad/s, accelerations per second, gains per metre; tolerances in m and degrees."""
+    """Speeds in m/s and rad/s, accelerations per second, gains per metre; tolerances in m and degrees.
 
+    kind: "samson" (the default), "pure_pursuit", or "module:attr", a user's controller.
+    lookahead_m: pure pursuit's look-ahead distance along the path.
+    """
+
+    kind: str = "samson"
     cruise_speed: float = 0.35
     acceleration: float = 0.6
     lateral_acceleration: float = 0.5
@@ -36,6 +46,7 @@ class ControllerConfig:
     goal_tolerance_m: float = 0.003
     heading_tolerance_deg: float = 0.3
     rate_hz: float = 100.0
+    lookahead_m: float = 0.15
 
 
 @dataclass(frozen=True)
@@ -76,10 +87,6 @@ def path_geometry(points: np.ndarray) -> PathGeometry:
     return PathGeometry(points=points, s=s, heading=heading, curvature=curvature)
 
 
-def wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
-
-
 def path_errors(path: PathGeometry, pose: np.ndarray, hint: int) -> tuple[int, float, float, float, float]:
     """(segment index, arc length s, cross-track e_y, heading error, curvature) of the pose's nearest path point.
 
@@ -97,28 +104,43 @@ def path_errors(path: PathGeometry, pose: np.ndarray, hint: int) -> tuple[int, f
     e_y = -math.sin(heading) * d[0] + math.cos(heading) * d[1]
     s = path.s[i] + t[k] * (path.s[i + 1] - path.s[i])
     curvature = path.curvature[i] + t[k] * (path.curvature[i + 1] - path.curvature[i])
-    return i, float(s), float(e_y), wrap(pose[2] - heading), float(curvature)
+    return i, float(s), float(e_y), wrap_angle(pose[2] - heading), float(curvature)
 
 
 class PathController:
-    """Stateful tracker stepped at `rate_hz`: pose estimate in, (v, omega) command out."""
+    """Samson's path-following law in the align / track / turn sequence; stepped at the controller's rate."""
 
-    def __init__(self, config: ControllerConfig, path: np.ndarray, goal_heading: float) -> None:
+    def __init__(self, config: ControllerConfig) -> None:
         self.config = config
-        self.path = path_geometry(path)
+        self.path: PathGeometry | None = None
+
+    def reset(self, path: np.ndarray, goal: np.ndarray) -> None:
+        """A new path (n, 2) to follow and the goal pose (x, y, theta) to stop in."""
+        self.path = path_geometry(np.asarray(path, dtype=float))
         self.goal = self.path.points[-1]
-        self.goal_heading = goal_heading
+        self.goal_heading = float(goal[2])
         self.phase = Phase.ALIGN if self.path.length > 0 else Phase.TURN
         self.index = 0
         self.v = 0.0
         self.omega = 0.0
         self.cross_track = 0.0
+        self.last_t: float | None = None
 
-    def step(self, pose: np.ndarray, dt: float) -> tuple[float, float]:
-        """Command (v m/s, omega rad/s) for the next period."""
+    @property
+    def done(self) -> bool:
+        return self.path is not None and self.phase is Phase.DONE
+
+    def step(self, estimate: np.ndarray, t: float) -> tuple[float, float]:
+        """Command (v m/s, omega rad/s) from the pose estimate (x, y, theta) at time t (s)."""
+        dt = 1.0 / self.config.rate_hz if self.last_t is None else max(t - self.last_t, 0.0)
+        self.last_t = t
+        return self.command(np.asarray(estimate, dtype=float), dt)
+
+    def command(self, pose: np.ndarray, dt: float) -> tuple[float, float]:
+        """Command (v m/s, omega rad/s) for the next period of dt seconds."""
         c = self.config
         if self.phase is Phase.ALIGN:
-            error = wrap(self.path.heading[0] - pose[2])
+            error = wrap_angle(self.path.heading[0] - pose[2])
             if abs(error) < math.radians(c.align_tolerance_deg) and abs(self.omega) < 0.2:
                 self.phase = Phase.TRACK
             else:
@@ -138,16 +160,21 @@ class PathController:
                     math.sqrt(c.lateral_acceleration / max(abs(kappa), 1e-6)),
                 )
                 self.v = min(v_target, self.v + c.acceleration * dt) if v_target > self.v else v_target
-                self.omega = self.v * (kappa - c.k_y * e_y - c.k_theta * math.sin(e_theta))
+                self.omega = self.steer(pose, s, e_y, e_theta, kappa)
                 return self.v, self.omega
         if self.phase is Phase.TURN:
-            error = wrap(self.goal_heading - pose[2])
+            error = wrap_angle(self.goal_heading - pose[2])
             if abs(error) < math.radians(c.heading_tolerance_deg) and abs(self.omega) < 0.05:
                 self.phase = Phase.DONE
             else:
                 return self._turn(error, dt)
         self.v = self.omega = 0.0
         return 0.0, 0.0
+
+    def steer(self, pose: np.ndarray, s: float, e_y: float, e_theta: float, kappa: float) -> float:
+        """Yaw rate (rad/s) at the current speed self.v: Samson's law."""
+        c = self.config
+        return self.v * (kappa - c.k_y * e_y - c.k_theta * math.sin(e_theta))
 
     def _turn(self, error: float, dt: float) -> tuple[float, float]:
         """Turn in place toward error (rad) with a trapezoidal rate profile that stops on it."""

@@ -6,7 +6,7 @@ from sim.robot import RobotParams
 
 
 def eq10_accelerations(
-    robot: RobotParams, v: float, omega: float, tau_right: float, tau_left: float
+    robot: RobotParams, v: float, omega: float, tau_left: float, tau_right: float
 ) -> tuple[float, float]:
     """Eq. 10: (dv/dt (m/s^2), domega/dt (rad/s^2)) under wheel torques (N m)."""
     r, half, iw = robot.wheel_radius, robot.half_track, robot.wheel_inertia
@@ -20,8 +20,8 @@ def eq10_accelerations(
 def eq10_rollout(
     robot: RobotParams,
     times: np.ndarray,
-    tau_right: np.ndarray,
     tau_left: np.ndarray,
+    tau_right: np.ndarray,
     v0: float = 0.0,
     omega0: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -30,7 +30,7 @@ def eq10_rollout(
     v[0], omega[0] = v0, omega0
     for k in range(len(times) - 1):
         dt = times[k + 1] - times[k]
-        start, end = (tau_right[k], tau_left[k]), (tau_right[k + 1], tau_left[k + 1])
+        start, end = (tau_left[k], tau_right[k]), (tau_left[k + 1], tau_right[k + 1])
         mid = (0.5 * (start[0] + end[0]), 0.5 * (start[1] + end[1]))
         state = np.array([v[k], omega[k]])
         k1 = np.array(eq10_accelerations(robot, *state, *start))

@@ -1,23 +1,72 @@
-"""Pose and velocity from successive tag detections, as reacTIVision's TUIO messages carry them."""
+"""The robot's pose as the controller knows it, and its velocity as reacTIVision's TUIO messages carry it.
+
+`reset` (the estimator the loop uses): each decoded camera pose replaces the estimate, and wheel odometry
+from the encoders carries it between frames. Velocity comes from a fit over the latest decoded frames.
+"""
 
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
+
+from planner.geometry import wrap_angle
+from sim.kinematics import body_velocity, integrate_odometry
 
 
 @dataclass(frozen=True, kw_only=True)
 class EstimatorConfig:
-    """Velocity at the newest frame from a least-squares polynomial over the last `window` decoded frames.
+    """kind: how camera poses and odometry combine ("reset": the camera pose replaces the estimate).
 
+    Velocity at the newest frame from a least-squares polynomial over the last `window` decoded frames.
     A straight line's slope is the mean velocity over the window, half a window late while accelerating;
     a quadratic's derivative at the newest frame is unbiased under constant acceleration, and the
     decoded poses are precise enough (tens of micrometres) that its extra noise is small.
     """
 
+    kind: Literal["reset"] = "reset"
     window: int = 5
     degree: int = 2
+
+    def __post_init__(self) -> None:
+        if not 2 <= self.window <= 60:
+            raise ValueError(f"window must lie in 2..60 frames, not {self.window}")
+        if not 1 <= self.degree < self.window:
+            raise ValueError(f"degree must lie in 1..window - 1, not {self.degree}")
+
+
+class ResetEstimator:
+    """Camera pose when a frame is decoded, dead reckoning from the (left, right) encoder angles in between."""
+
+    def __init__(self, wheel_radius: float, half_track: float) -> None:
+        self.wheel_radius = wheel_radius
+        self.half_track = half_track
+        self.pose: np.ndarray | None = None
+
+    def reset(self, t: float, angles: tuple[float, float]) -> None:
+        """Nothing known yet; odometry counts from these encoder angles (rad) at time t (s)."""
+        self.pose = None
+        self.last_t, self.last_angles = t, angles
+
+    def camera(self, t: float, pose: np.ndarray, angles: tuple[float, float]) -> None:
+        """A decoded pose (x, y, theta) exposed at t, with the encoder angles read then."""
+        self.pose = np.array(pose, dtype=float)
+        self.last_t, self.last_angles = t, angles
+
+    def odometry(self, t: float, angles: tuple[float, float]) -> np.ndarray | None:
+        """The estimate at t after the wheels turned to angles (rad); None before the first decoded frame."""
+        span = t - self.last_t
+        if self.pose is not None and span > 0:
+            v, omega = body_velocity(
+                (angles[0] - self.last_angles[0]) / span,
+                (angles[1] - self.last_angles[1]) / span,
+                self.wheel_radius,
+                self.half_track,
+            )
+            self.pose = integrate_odometry(self.pose, v, omega, span)
+        self.last_t, self.last_angles = t, angles
+        return self.pose
 
 
 @dataclass(frozen=True)
@@ -52,7 +101,7 @@ class PoseTracker:
         unwrapped = np.array(pose, dtype=float)
         if self.history:
             last = self.history[-1][1][2]
-            unwrapped[2] = last + (pose[2] - last + math.pi) % (2 * math.pi) - math.pi
+            unwrapped[2] = last + wrap_angle(pose[2] - last)
         self.history.append((time, unwrapped))
         velocity = np.zeros(3)
         if len(self.history) >= 2:
@@ -64,6 +113,6 @@ class PoseTracker:
             coefficients, *_ = np.linalg.lstsq(basis, poses, rcond=None)
             velocity = coefficients[1]
         pose_out = unwrapped.copy()
-        pose_out[2] = (pose_out[2] + math.pi) % (2 * math.pi) - math.pi
+        pose_out[2] = wrap_angle(pose_out[2])
         self.latest = Estimate(time=time, pose=pose_out, velocity=velocity)
         return self.latest

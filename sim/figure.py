@@ -1,7 +1,5 @@
 """plan.png: the overhead view like the paper's Fig. 5, with start X, goal diamond, planned and driven paths."""
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 
@@ -20,10 +18,9 @@ def draw_plan_figure(
     driven: np.ndarray,
     start: np.ndarray,
     goal: np.ndarray,
-    path: Path,
     scale: int = 2,
-) -> None:
-    """Draw on an overhead frame (H, W, 3) RGB, upscaled by `scale`, and write it as PNG."""
+) -> bytes:
+    """Draw on an overhead frame (H, W, 3) RGB, upscaled by `scale`; the PNG file's bytes."""
     image = cv2.resize(frame_rgb[:, :, ::-1], None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
 
     def pixels(points: np.ndarray) -> np.ndarray:
@@ -37,4 +34,7 @@ def draw_plan_figure(
     s, g = pixels(start[None])[0] // 16, pixels(goal[None])[0] // 16
     cv2.drawMarker(image, tuple(int(v) for v in s), START_BGR, cv2.MARKER_TILTED_CROSS, 14 * scale, 2 * scale)
     cv2.drawMarker(image, tuple(int(v) for v in g), GOAL_BGR, cv2.MARKER_DIAMOND, 14 * scale, 2 * scale)
-    cv2.imwrite(str(path), image)
+    ok, png = cv2.imencode(".png", image)
+    if not ok:
+        raise RuntimeError("cv2 could not encode plan.png")
+    return png.tobytes()

@@ -1,10 +1,10 @@
-"""Differential-drive kinematics (paper eq. 1-3, 5-6), in the world frame."""
+"""Differential-drive kinematics (paper eq. 1-3, 5-6), in the world frame. Wheel pairs are (left, right)."""
 
 import numpy as np
 
 
 def body_velocity(
-    wheel_right: np.ndarray, wheel_left: np.ndarray, radius: float, half_track: float
+    wheel_left: np.ndarray, wheel_right: np.ndarray, radius: float, half_track: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 5-6: wheel speeds (rad/s) to forward speed v (m/s) and yaw rate omega (rad/s)."""
     v = radius * (wheel_right + wheel_left) / 2.0
@@ -13,8 +13,8 @@ def body_velocity(
 
 
 def wheel_speeds(v: np.ndarray, omega: np.ndarray, radius: float, half_track: float) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. 5-6 inverted: v (m/s), omega (rad/s) to (right, left) wheel speeds (rad/s)."""
-    return (v + half_track * omega) / radius, (v - half_track * omega) / radius
+    """Eq. 5-6 inverted: v (m/s), omega (rad/s) to (left, right) wheel speeds (rad/s)."""
+    return (v - half_track * omega) / radius, (v + half_track * omega) / radius
 
 
 def lateral_slip(xdot: np.ndarray, ydot: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -27,14 +27,14 @@ def rolling_residuals(
     ydot: np.ndarray,
     theta: np.ndarray,
     omega: np.ndarray,
-    wheel_right: np.ndarray,
     wheel_left: np.ndarray,
+    wheel_right: np.ndarray,
     radius: float,
     half_track: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. 2-3 residuals (m/s): each wheel's contact slip along the heading, zero when rolling purely."""
+    """Eq. 2-3 residuals (m/s), (left, right): each wheel's contact slip along the heading, zero when rolling purely."""
     forward = xdot * np.cos(theta) + ydot * np.sin(theta)
-    return forward + half_track * omega - radius * wheel_right, forward - half_track * omega - radius * wheel_left
+    return forward - half_track * omega - radius * wheel_left, forward + half_track * omega - radius * wheel_right
 
 
 def integrate_odometry(pose: np.ndarray, v: float, omega: float, dt: float) -> np.ndarray:

@@ -1,11 +1,12 @@
-"""The closed loop: physics at the model step, the wheel PI at the same rate, the path controller at its rate,
-camera frames at the camera rate, the decoded tag pose in the loop and wheel odometry between frames.
+"""The closed loop as a stepping object: physics and the wheel PI at the model step, the controller at its rate,
+camera frames at the camera rate, the decoded tag pose and wheel odometry in the estimate the controller sees.
 
-Ground truth is read only for scoring and logging; the controller sees the camera and the encoders.
+`Simulation(scenario)` builds the world once; `reset(seed)` plans and starts a run; `step()` advances one
+control period; `done` says the run has ended; `result()` gives what it measured. Ground truth is read only
+for scoring and logging: the planner sees the problem, the controller sees the estimate.
 """
 
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 
@@ -13,22 +14,28 @@ import cv2
 import mujoco
 import numpy as np
 
+from planner.geometry import wrap_angle
 from planner.pso_planner import Plan
 from sim.camera import OverheadCamera, SensorNoise, pinhole_model
-from sim.controller import PathController, Phase, path_errors, wrap
-from sim.estimator import EstimatorConfig, PoseTracker
-from sim.kinematics import body_velocity, integrate_odometry, wheel_speeds
+from sim.controller import path_errors, path_geometry
+from sim.estimator import PoseTracker, ResetEstimator
+from sim.kinematics import wheel_speeds
 from sim.motor import motor_params
-from sim.recording import RunLog
-from sim.robot import RobotIds, RobotParams, resolve_ids
+from sim.planning import make_plan, planner_name, problem_for
+from sim.plugins import Controller, Planner, make_controller, make_planner
+from sim.recording import NullLog, RunLog
+from sim.robot import RobotIds, resolve_ids, robot_params
 from sim.scenario import Scenario
 from sim.state import true_pose, true_velocity
-from sim.tag_detect import DetectorConfig, TagDetector
-from sim.wheel_control import WheelControlConfig, WheelSpeedPI
-from sim.world import obstacle_geoms
+from sim.tag_detect import TagDetector
+from sim.validate import check_world
+from sim.wheel_control import WheelSpeedPI
+from sim.world import build_model, obstacle_geoms
 
 # Stopped means slower than this at the axle centre (m/s) and in yaw (rad/s).
 STOPPED_SPEED, STOPPED_YAW = 0.002, 0.01
+# Cross-track is scored while the robot translates faster than this (m/s): turning in place is not tracking.
+TRACKING_SPEED = 0.005
 # Wheel-speed setpoints keep this margin below the no-load speed at the supply voltage.
 WHEEL_SPEED_MARGIN = 0.8
 
@@ -46,22 +53,33 @@ class Timing:
 
 @dataclass
 class Outcome:
-    """What a closed-loop run measured, against MuJoCo's ground truth."""
+    """What a closed-loop run measured, against MuJoCo's ground truth.
 
+    status: "goal reached", "collision", "timeout" (the controller never finished in time), "off goal"
+    (it finished outside the goal's tolerance) or "never decoded" (the tag was never seen, so nothing moved).
+    """
+
+    status: str
     reached_goal: bool
     collision: bool
-    timed_out: bool
     sim_time_s: float
     wall_time_s: float
     steps: int
     final_pose: np.ndarray
-    cross_track: np.ndarray  # true cross-track error (m) at each control step while tracking
     frames: int
     detected: int
-    estimate_errors: np.ndarray  # (n, 2) position (m) and heading (rad) error of each decoded frame
+    times: np.ndarray  # (n,) sim time of each control step (s)
+    true_poses: np.ndarray  # (n, 3) MuJoCo's pose at each control step
+    estimates: np.ndarray  # (n, 3) the estimate the controller was given (NaN before the first decode)
+    cross_track: np.ndarray  # (k,) true cross-track error (m) at the control steps while translating
+    estimate_errors: np.ndarray  # (m, 2) position (m) and heading (rad) error of each decoded frame
     timing: Timing = field(default_factory=Timing)
     last_frame: np.ndarray | None = None
-    driven: np.ndarray | None = None  # (n, 2) true axle-centre positions at each control step
+
+    @property
+    def driven(self) -> np.ndarray:
+        """(n, 2) true axle-centre positions at each control step."""
+        return self.true_poses[:, :2]
 
 
 def is_touching(data: mujoco.MjData, touching_pairs: np.ndarray) -> bool:
@@ -81,74 +99,134 @@ def robot_obstacle_pairs(model: mujoco.MjModel, robot: np.ndarray, obstacles: np
     return np.outer(is_robot, is_obstacle) | np.outer(is_obstacle, is_robot)
 
 
-class ClosedLoop:
-    """One run of a scenario's world tracking a plan."""
+def control_steps(rate_hz: float, timestep: float) -> int:
+    """Physics steps per control period; the scenario's validation has made it a whole number."""
+    return max(1, round(1.0 / (rate_hz * timestep)))
+
+
+class Simulation:
+    """One scenario's world, run after run: reset(seed), then step() until done, then result()."""
 
     def __init__(
         self,
         scenario: Scenario,
-        model: mujoco.MjModel,
-        robot: RobotParams,
-        plan: Plan,
-        log: RunLog,
-        rng: np.random.Generator,
+        *,
+        planner: Planner | None = None,
+        controller: Controller | None = None,
+        log: RunLog | None = None,
     ) -> None:
         self.scenario = scenario
-        self.model = model
-        self.data = mujoco.MjData(model)
-        mujoco.mj_forward(model, self.data)
-        self.ids: RobotIds = resolve_ids(model)
-        self.robot = robot
-        self.plan = plan
-        self.log = log
-        camera = scenario.camera
-        self.camera = OverheadCamera(model, camera)
-        self.noise = SensorNoise(camera.noise_std, camera.height, camera.width, rng)
-        self.pinhole = pinhole_model(model, self.data, camera.width, camera.height)
-        self.detector = TagDetector(self.pinhole, scenario.robot.tag, robot.plate_height, DetectorConfig())
-        self.tracker = PoseTracker(EstimatorConfig(), max_gap_s=5.0 / camera.fps)
-        self.controller = PathController(scenario.controller, plan.path, scenario.goal.theta)
-        motors = [motor_params(model, a) for a in self.ids.motors]
-        self.wheel_loops = [WheelSpeedPI(WheelControlConfig(), m) for m in motors]  # (left, right)
-        self.max_wheel_speed = WHEEL_SPEED_MARGIN * min(m.no_load_speed(m.supply_voltage) for m in motors)
-        self.touching_pairs = robot_obstacle_pairs(model, self.ids.geoms, obstacle_geoms(model))
+        self.model = build_model(scenario)
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_forward(self.model, self.data)
+        self.ids: RobotIds = resolve_ids(self.model)
+        self.robot = robot_params(self.model)
+        check_world(scenario, self.model, self.robot)
+        self.planner_name = planner_name(planner, scenario.planner)
+        self.planner = planner or make_planner(scenario.planner, scenario.base_dir)
+        self.controller = controller or make_controller(scenario.controller, scenario.base_dir)
+        self.log = log or NullLog()
+        self.pinhole = pinhole_model(self.model, self.data, scenario.camera.width, scenario.camera.height)
+        self.camera = OverheadCamera(self.model, scenario.camera)
+        self.motors = [motor_params(self.model, a) for a in self.ids.motors]
+        self.max_wheel_speed = WHEEL_SPEED_MARGIN * min(m.no_load_speed(m.supply_voltage) for m in self.motors)
+        self.touching_pairs = robot_obstacle_pairs(self.model, self.ids.geoms, obstacle_geoms(self.model))
+        self.control_every = control_steps(scenario.controller.rate_hz, self.model.opt.timestep)
+        self.plan: Plan | None = None
+
+    def reset(self, seed: int = 0) -> Plan:
+        """Plan from this seed and put the robot back on its start; raises NoPathError or InvalidPathError."""
+        s, model, d = self.scenario, self.model, self.data
+        mujoco.mj_resetData(model, d)
+        mujoco.mj_forward(model, d)
+        problem = problem_for(s, self.robot)
+        self.plan = make_plan(
+            self.planner, problem, np.random.default_rng(seed), s.planner.spacing_m, self.planner_name
+        )
+        # The camera's noise has its own stream, so it never shifts the planner's draws.
+        self.noise = SensorNoise(s.camera.noise_std, s.camera.height, s.camera.width, np.random.default_rng([seed, 1]))
+        self.detector = TagDetector(self.pinhole, s.robot.tag, self.robot.plate_height, s.detector)
+        self.tracker = PoseTracker(s.estimator, max_gap_s=5.0 / s.camera.fps)
+        self.estimator = ResetEstimator(self.robot.wheel_radius, self.robot.half_track)
+        self.estimator.reset(0.0, self._encoders())
+        self.wheel_loops = [WheelSpeedPI(s.wheel_control, m) for m in self.motors]  # (left, right)
+        self.scoring_path = path_geometry(self.plan.path)
+        self.controller.reset(self.plan.path.copy(), np.array([s.goal.x, s.goal.y, s.goal.theta]))
+        self.timeout = s.sim.timeout_base_s + s.sim.timeout_per_m_s * self.plan.length
+        self.state = _RunState()
+        return self.plan
+
+    @property
+    def done(self) -> bool:
+        return self.state.status is not None
+
+    def step(self) -> None:
+        """One control period: the controller on the current estimate, then physics (and frames) until the next."""
+        st, d = self.state, self.data
+        if st.status is not None:
+            return
+        started = time.perf_counter()
+        for k in range(self.control_every):
+            if d.time + 1e-9 >= st.next_frame:
+                self._frame()
+            if k == 0:
+                self._control()
+                if self.controller.done and self._stopped():
+                    st.status = self._judge()
+                    break
+            if self._physics_step():
+                st.status = "collision"
+                break
+        if st.status is None and d.time > self.timeout:
+            st.status = "timeout" if st.detected else "never decoded"
+        st.wall_s += time.perf_counter() - started
+
+    def result(self) -> Outcome:
+        """What the run measured; the first call also sends what the log still buffers."""
+        st = self.state
+        if not st.closed:
+            t0 = time.perf_counter()
+            self.log.close()  # the frames still encoding, and the last buffered seconds
+            st.timing.log_s += time.perf_counter() - t0
+            st.wall_s += time.perf_counter() - t0
+            st.closed = True
+        return Outcome(
+            status=st.status or "interrupted",
+            reached_goal=st.status == "goal reached",
+            collision=st.status == "collision",
+            sim_time_s=float(self.data.time),
+            wall_time_s=st.wall_s,
+            steps=st.step,
+            final_pose=true_pose(self.data, self.ids),
+            frames=st.frames,
+            detected=st.detected,
+            times=np.array(st.times),
+            true_poses=np.array(st.true_poses).reshape(-1, 3),
+            estimates=np.array(st.estimates).reshape(-1, 3),
+            cross_track=np.array(st.cross_track),
+            estimate_errors=np.array(st.estimate_errors).reshape(-1, 2),
+            timing=st.timing,
+            last_frame=st.last_frame,
+        )
+
+    def close(self) -> None:
+        """Free the renderer's GL context."""
+        self.camera.close()
 
     def wheel_setpoints(self, v: float, omega: float) -> tuple[float, float]:
         """(left, right) wheel speeds for (v, omega), scaled down together to stay under the wheel limit."""
-        right, left = wheel_speeds(v, omega, self.robot.wheel_radius, self.robot.half_track)
+        left, right = wheel_speeds(v, omega, self.robot.wheel_radius, self.robot.half_track)
         scale = max(abs(left), abs(right)) / self.max_wheel_speed
         if scale > 1.0:
             left, right = left / scale, right / scale
         return left, right
 
-    def run(self, progress: bool) -> Outcome:
-        """Simulate until the robot stops on the goal, touches an obstacle, or runs out of time."""
-        d, dt = self.data, self.model.opt.timestep
-        control_every = max(1, round(1.0 / (self.scenario.controller.rate_hz * dt)))
-        timeout = self.scenario.sim.timeout_base_s + self.scenario.sim.timeout_per_m_s * self.plan.length
-        self.state = _RunState(last_angles=self._encoders())
-        started = last_report = time.perf_counter()
-        reached = collision = False
-        while d.time <= timeout:
-            if d.time + 1e-9 >= self.state.next_frame:
-                self._frame()
-            if self.state.step % control_every == 0:
-                self._control(control_every * dt)
-                if self.controller.phase is Phase.DONE and self._stopped():
-                    reached = True
-                    break
-            if self._physics_step():
-                collision = True
-                break
-            if progress and time.perf_counter() - last_report > 0.5:
-                last_report = time.perf_counter()
-                _report(d.time, d.time / (last_report - started), self.controller.phase)
-        if progress:
-            sys.stderr.write("\r" + " " * 60 + "\r")
-        t0 = time.perf_counter()
-        self.log.close()  # the frames still encoding, and the last buffered seconds
-        self.state.timing.log_s += time.perf_counter() - t0
-        return self._outcome(reached, collision, time.perf_counter() - started)
+    def _judge(self) -> str:
+        """The testbed's verdict on a controller that says it is done: stopped within the goal's tolerance?"""
+        s, final = self.scenario, true_pose(self.data, self.ids)
+        position = math.hypot(final[0] - s.goal.x, final[1] - s.goal.y)
+        heading = abs(math.degrees(wrap_angle(final[2] - s.goal.theta)))
+        return "goal reached" if position <= s.goal_tolerance_m and heading <= s.goal_tolerance_deg else "off goal"
 
     def _encoders(self) -> tuple[float, float]:
         """(left, right) wheel angles (rad)."""
@@ -164,20 +242,18 @@ class ClosedLoop:
         rgb = self.camera.render(d)
         t1 = time.perf_counter()
         gray = self.noise.apply(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
-        found = self.detector.detect(gray, st.estimate)
+        found = self.detector.detect(gray, self.estimator.pose)
         t2 = time.perf_counter()
         st.timing.render_s += t1 - t0
         st.timing.detect_s += t2 - t1
         now, truth = d.time, true_pose(d, self.ids)
         if found is not None:
             st.detected += 1
-            # The decoded pose is the estimate as of now; odometry continues from here.
-            st.estimate = found.pose.copy()
-            st.last_angles, st.last_odometry = self._encoders(), now
+            self.estimator.camera(now, found.pose, self._encoders())
             moving = self.tracker.update(now, found.pose)
             velocity = true_velocity(d, self.ids)
             true_speed = velocity[0] * math.cos(truth[2]) + velocity[1] * math.sin(truth[2])
-            error = (math.hypot(*(found.pose[:2] - truth[:2])), wrap(found.pose[2] - truth[2]))
+            error = (math.hypot(*(found.pose[:2] - truth[:2])), wrap_angle(found.pose[2] - truth[2]))
             st.estimate_errors.append(error)
             log.velocity(st.step, now, (moving.speed, moving.yaw_rate), (true_speed, velocity[2]))
             log.pose("/world/robot/estimated", "/world/trail/estimated", st.step, now, found.pose)
@@ -187,27 +263,20 @@ class ClosedLoop:
         st.timing.log_s += time.perf_counter() - t2
         st.last_frame = rgb
 
-    def _control(self, period: float) -> None:
-        """Dead-reckon the estimate from the encoders, step the path controller, score the true cross-track."""
+    def _control(self) -> None:
+        """Dead-reckon the estimate, step the controller on it, score the true cross-track against the plan."""
         st, d = self.state, self.data
         t0 = time.perf_counter()
-        angles = self._encoders()
-        if st.estimate is not None:
-            span = d.time - st.last_odometry
-            if span > 0:
-                v_odo, w_odo = body_velocity(
-                    (angles[1] - st.last_angles[1]) / span,
-                    (angles[0] - st.last_angles[0]) / span,
-                    self.robot.wheel_radius,
-                    self.robot.half_track,
-                )
-                st.estimate = integrate_odometry(st.estimate, v_odo, w_odo, span)
-            st.setpoints = self.wheel_setpoints(*self.controller.step(st.estimate, period))
-        st.last_angles, st.last_odometry = angles, d.time
+        estimate = self.estimator.odometry(d.time, self._encoders())
+        if estimate is not None:
+            st.setpoints = self.wheel_setpoints(*self.controller.step(estimate.copy(), d.time))
         truth = true_pose(d, self.ids)
-        st.driven.append(truth[:2].copy())
-        if self.controller.phase is Phase.TRACK:
-            st.path_hint, _, e_y, e_theta, _ = path_errors(self.controller.path, truth, st.path_hint)
+        st.times.append(d.time)
+        st.true_poses.append(truth)
+        st.estimates.append(estimate if estimate is not None else np.full(3, np.nan))
+        velocity = true_velocity(d, self.ids)
+        if math.hypot(velocity[0], velocity[1]) > TRACKING_SPEED and self.scoring_path.length > 0:
+            st.path_hint, _, e_y, e_theta, _ = path_errors(self.scoring_path, truth, st.path_hint)
             st.cross_track.append(e_y)
             self.log.errors_tracking(st.step, d.time, e_y, math.degrees(e_theta))
         st.timing.control_s += time.perf_counter() - t0
@@ -220,8 +289,7 @@ class ClosedLoop:
         """Wheel PI to voltages, one physics step, the motors logged; whether a robot geom touched an obstacle."""
         st, d, ids = self.state, self.data, self.ids
         (motor_left, motor_right), (speed_left, speed_right) = ids.motors, ids.wheel_speeds
-        (act_left, act_right), dt = ids.motor_act, self.model.opt.timestep
-        now = d.time
+        dt, now = self.model.opt.timestep, d.time
         t0 = time.perf_counter()
         left, right = float(d.sensordata[speed_left]), float(d.sensordata[speed_right])
         d.ctrl[motor_left] = self.wheel_loops[0].step(st.setpoints[0], left, dt)
@@ -230,7 +298,7 @@ class ClosedLoop:
         mujoco.mj_step(self.model, d)
         t2 = time.perf_counter()
         touching = is_touching(d, self.touching_pairs)
-        currents = (self._current(0, act_left, left), self._current(1, act_right, right))
+        currents = (self._current(0, left), self._current(1, right))
         self.log.motors(
             st.step, now, (float(d.ctrl[motor_left]), float(d.ctrl[motor_right])), currents, (left, right), st.setpoints
         )
@@ -240,54 +308,33 @@ class ClosedLoop:
         st.timing.log_s += time.perf_counter() - t2
         return touching
 
-    def _current(self, wheel: int, act: int, speed: float) -> float:
+    def _current(self, wheel: int, speed: float) -> float:
         """Armature current (A): MuJoCo's state with inductance (eq. 11), else eq. 12's (V - K_t phi_dot) / R_a."""
-        if act >= 0:
+        act = self.ids.motor_act[wheel]
+        if act is not None:
             return float(self.data.act[act])
-        motor = self.wheel_loops[wheel].motor
+        motor = self.motors[wheel]
         voltage = float(self.data.ctrl[self.ids.motors[wheel]])
         return (voltage - motor.torque_constant * speed) / motor.resistance
-
-    def _outcome(self, reached: bool, collision: bool, wall: float) -> Outcome:
-        st = self.state
-        return Outcome(
-            reached_goal=reached and not collision,
-            collision=collision,
-            timed_out=not reached and not collision,
-            sim_time_s=float(self.data.time),
-            wall_time_s=wall,
-            steps=st.step,
-            final_pose=true_pose(self.data, self.ids),
-            cross_track=np.array(st.cross_track),
-            frames=st.frames,
-            detected=st.detected,
-            estimate_errors=np.array(st.estimate_errors).reshape(-1, 2),
-            timing=st.timing,
-            last_frame=st.last_frame,
-            driven=np.array(st.driven),
-        )
 
 
 @dataclass
 class _RunState:
     """What changes over one run of the loop."""
 
-    last_angles: tuple[float, float]
-    last_odometry: float = 0.0
-    estimate: np.ndarray | None = None
+    status: str | None = None
     setpoints: tuple[float, float] = (0.0, 0.0)
     next_frame: float = 0.0
     step: int = 0
     frames: int = 0
     detected: int = 0
     path_hint: int = 0
+    wall_s: float = 0.0
+    closed: bool = False
+    times: list = field(default_factory=list)
+    true_poses: list = field(default_factory=list)
+    estimates: list = field(default_factory=list)
     cross_track: list = field(default_factory=list)
     estimate_errors: list = field(default_factory=list)
-    driven: list = field(default_factory=list)
     timing: Timing = field(default_factory=Timing)
     last_frame: np.ndarray | None = None
-
-
-def _report(sim_time: float, real_time_factor: float, phase: Phase) -> None:
-    sys.stderr.write(f"\r  sim {sim_time:6.2f} s  {real_time_factor:5.1f}x real time  {phase.value:<6}")
-    sys.stderr.flush()

@@ -47,22 +47,29 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
-def open_recording(path: str, scenario: str, seed: int) -> rr.RecordingStream:
-    """A recording saved to path, its id derived from scenario and seed so reruns compare equal."""
+def open_recording(scenario: str, seed: int) -> tuple[rr.RecordingStream, rr.MemoryRecording]:
+    """A recording held in memory with its default blueprint, its id derived from scenario and seed so reruns
+    compare equal.
+
+    Memory, not Rerun's file sink: the sink blocks for ever on a full disk, while bytes written from Python
+    fail with an error the run can report (close_recording gives them)."""
     recording_id = uuid.uuid5(uuid.NAMESPACE_URL, f"diffbot/{scenario}/{seed}")
     rec = rr.RecordingStream(APPLICATION, recording_id=recording_id, send_properties=False)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
-    rec.save(path, default_blueprint=blueprint())
+    memory = rec.memory_recording()
+    rr.send_blueprint(blueprint(), make_active=True, make_default=True, recording=rec)
     rec.send_recording_name(f"{scenario} (seed {seed})")
     rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    return rec
+    return rec, memory
 
 
-def close_recording(rec: rr.RecordingStream) -> None:
-    """Flush and close the file so its footer is written, whatever ended the run."""
+def close_recording(rec: rr.RecordingStream, memory: rr.MemoryRecording) -> bytes:
+    """Flush the recording and give the whole .rrd file's bytes, footer included, whatever ended the run."""
     rec.flush()
+    data = memory.drain_as_bytes()
     rec.disconnect()
+    return data
 
 
 def log_world(rec: rr.RecordingStream, arena: tuple[float, float], obstacles: np.ndarray, height: float) -> None:
@@ -309,3 +316,28 @@ class RunLog:
         self._send_images(wait=True)
         self.encoder.shutdown(wait=True)
         self.flush()
+
+
+class NullLog:
+    """The RunLog of a run that records nothing (sim.run with out=None): every call is accepted and dropped."""
+
+    def motors(self, *args) -> None:
+        pass
+
+    def pose(self, *args) -> None:
+        pass
+
+    def frame(self, *args) -> None:
+        pass
+
+    def errors_estimate(self, *args) -> None:
+        pass
+
+    def velocity(self, *args) -> None:
+        pass
+
+    def errors_tracking(self, *args) -> None:
+        pass
+
+    def close(self) -> None:
+        pass

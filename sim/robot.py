@@ -27,12 +27,12 @@ class RobotIds:
 
     chassis: int
     plate: int
-    qpos_root: int  # -1 when the chassis is fixed (a lifted robot in tests)
-    qvel_root: int
+    qpos_root: int | None  # None when the chassis is fixed (a lifted robot in tests)
+    qvel_root: int | None
     wheel_qpos: tuple[int, int]
     wheel_dof: tuple[int, int]
     motors: tuple[int, int]
-    motor_act: tuple[int, int]  # -1 when the motor has no inductance state
+    motor_act: tuple[int | None, int | None]  # None where the motor has no inductance state (eq. 12)
     encoders: tuple[int, int]  # sensordata addresses
     wheel_speeds: tuple[int, int]
     geoms: np.ndarray  # (n_robot_geoms,) geom ids of the robot's bodies
@@ -48,12 +48,12 @@ def resolve_ids(model: mujoco.MjModel) -> RobotIds:
     return RobotIds(
         chassis=chassis,
         plate=model.geom(PLATE).id,
-        qpos_root=int(model.joint(ROOT_JOINT).qposadr[0]) if free else -1,
-        qvel_root=int(model.joint(ROOT_JOINT).dofadr[0]) if free else -1,
+        qpos_root=int(model.joint(ROOT_JOINT).qposadr[0]) if free else None,
+        qvel_root=int(model.joint(ROOT_JOINT).dofadr[0]) if free else None,
         wheel_qpos=tuple(int(w.qposadr[0]) for w in wheels),
         wheel_dof=tuple(int(w.dofadr[0]) for w in wheels),
         motors=tuple(motors),
-        motor_act=tuple(int(model.actuator_actadr[i]) for i in motors),
+        motor_act=tuple(int(model.actuator_actadr[i]) if model.actuator_actadr[i] >= 0 else None for i in motors),
         encoders=tuple(int(model.sensor(n).adr[0]) for n in ENCODERS),
         wheel_speeds=tuple(int(model.sensor(n).adr[0]) for n in WHEEL_SPEED_SENSORS),
         geoms=np.flatnonzero(in_robot),

@@ -12,11 +12,17 @@ from typing import Any, Literal
 from planner import PlannerConfig
 from sim.camera import CameraConfig
 from sim.controller import ControllerConfig
+from sim.estimator import EstimatorConfig
+from sim.plugins import PluginError, make_controller, make_planner
 from sim.robot import MODELS_DIR
+from sim.tag_detect import DetectorConfig
+from sim.wheel_control import WheelControlConfig
 from sim.world import MotorConfig, RobotConfig, SimConfig
 
 SCENARIOS_DIR = MODELS_DIR / "scenarios"
 DEFAULT_SCENARIO = "paper"
+# The testbed's own judgement of "goal reached" (contract): the true final pose within these of the goal.
+GOAL_TOLERANCE_M, GOAL_TOLERANCE_DEG = 0.01, 2.0
 
 
 class ScenarioError(ValueError):
@@ -49,12 +55,22 @@ class Scenario:
     start: Pose
     goal: Pose
     obstacles: tuple[Obstacle, ...]
+    goal_tolerance_m: float = GOAL_TOLERANCE_M
+    goal_tolerance_deg: float = GOAL_TOLERANCE_DEG
     robot: RobotConfig = field(default_factory=RobotConfig)
     motors: MotorConfig = field(default_factory=MotorConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    wheel_control: WheelControlConfig = field(default_factory=WheelControlConfig)
+
+    @property
+    def base_dir(self) -> Path:
+        """The folder of the scenario's file, where a `module:attr` plug-in may live."""
+        return Path(self.source).resolve().parent
 
 
 OPTION_TABLES: dict[str, type] = {
@@ -64,6 +80,9 @@ OPTION_TABLES: dict[str, type] = {
     "planner": PlannerConfig,
     "controller": ControllerConfig,
     "sim": SimConfig,
+    "detector": DetectorConfig,
+    "estimator": EstimatorConfig,
+    "wheel_control": WheelControlConfig,
 }
 REQUIRED = ("name", "arena", "start", "goal")
 
@@ -113,7 +132,13 @@ def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
     if not isinstance(size, list) or len(size) != 2:
         fail("arena.size", "must be a list of two lengths [x, y] in metres")
     size_x, size_y = (_number(v, f"arena.size[{i}]", fail, positive=True) for i, v in enumerate(size))
-    start, goal = (_pose(_table(raw, key, fail), key, fail) for key in ("start", "goal"))
+    start = _pose(_table(raw, "start", fail), "start", fail)
+    goal_table = dict(_table(raw, "goal", fail))
+    tolerance_m = _number(goal_table.pop("tolerance_m", GOAL_TOLERANCE_M), "goal.tolerance_m", fail, positive=True)
+    tolerance_deg = _number(
+        goal_table.pop("tolerance_deg", GOAL_TOLERANCE_DEG), "goal.tolerance_deg", fail, positive=True
+    )
+    goal = _pose(goal_table, "goal", fail, extra=("tolerance_m", "tolerance_deg"))
     obstacles_raw = raw.get("obstacles", [])
     if not isinstance(obstacles_raw, list):
         fail("obstacles", "must be an array of tables ([[obstacles]])")
@@ -125,9 +150,43 @@ def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
     for key, pose in (("start", start), ("goal", goal)):
         if not (0.0 <= pose.x <= size_x and 0.0 <= pose.y <= size_y):
             fail(key, f"({pose.x}, {pose.y}) is outside the arena [0, {size_x}] x [0, {size_y}]")
-    return Scenario(
-        name=name, source=source, arena_size=(size_x, size_y), start=start, goal=goal, obstacles=obstacles, **options
+    _check_rates(options["controller"], options["sim"], fail)
+    scenario = Scenario(
+        name=name,
+        source=source,
+        arena_size=(size_x, size_y),
+        start=start,
+        goal=goal,
+        obstacles=obstacles,
+        goal_tolerance_m=tolerance_m,
+        goal_tolerance_deg=tolerance_deg,
+        **options,
     )
+    _check_plugins(scenario, fail)
+    return scenario
+
+
+def _check_rates(controller: ControllerConfig, sim: SimConfig, fail) -> None:
+    """The control period must be a whole number of physics steps: rounding it would change the rate silently."""
+    steps = 1.0 / (controller.rate_hz * sim.timestep)
+    if abs(steps - round(steps)) > 1e-6 * steps or round(steps) < 1:
+        fail(
+            "controller.rate_hz",
+            f"{controller.rate_hz:g} Hz is not a whole number of sim.timestep {sim.timestep:g} s steps "
+            f"({steps:.4g} steps a period)",
+        )
+
+
+def _check_plugins(scenario: Scenario, fail) -> None:
+    """A `kind` must name a shipped planner or controller, or a `module:attr` that loads."""
+    for key, make, config in (
+        ("planner.kind", make_planner, scenario.planner),
+        ("controller.kind", make_controller, scenario.controller),
+    ):
+        try:
+            make(config, scenario.base_dir)
+        except PluginError as error:
+            fail(key, str(error))
 
 
 def check_clearance(scenario: Scenario, inflation: float, wall_margin: float) -> None:
@@ -175,8 +234,9 @@ def _number(value: Any, where: str, fail, *, positive: bool = False, nonnegative
     return float(value)
 
 
-def _pose(table: dict[str, Any], where: str, fail) -> Pose:
-    _no_unknown(table, {"x", "y", "theta_deg"}, where, fail)
+def _pose(table: dict[str, Any], where: str, fail, extra: tuple[str, ...] = ()) -> Pose:
+    if any(key not in {"x", "y", "theta_deg"} for key in table):
+        _no_unknown(table, {"x", "y", "theta_deg", *extra}, where, fail)
     for key in ("x", "y", "theta_deg"):
         if key not in table:
             fail(f"{where}.{key}", "is required")

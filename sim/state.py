@@ -24,12 +24,12 @@ def true_velocity(data: mujoco.MjData, ids: RobotIds) -> np.ndarray:
 
 
 def wheel_speeds(data: mujoco.MjData, ids: RobotIds) -> tuple[float, float]:
-    """(right, left) wheel speeds from the speed encoders (rad/s)."""
+    """(left, right) wheel speeds from the speed encoders (rad/s)."""
     left, right = (float(data.sensordata[adr]) for adr in ids.wheel_speeds)
-    return right, left
+    return left, right
 
 
 def wheel_torques(data: mujoco.MjData, ids: RobotIds) -> tuple[float, float]:
-    """(right, left) net torque from each motor on its wheel, viscous loss included (N m)."""
+    """(left, right) net torque from each motor on its wheel, viscous loss included (N m)."""
     left, right = (float(data.qfrc_actuator[d] + data.qfrc_passive[d]) for d in ids.wheel_dof)
-    return right, left
+    return left, right

@@ -61,8 +61,8 @@ SHORT = dict(
 @pytest.fixture(scope="session")
 def short_run(tmp_path_factory):
     """A short scenario run end to end once per session: (output directory, summary)."""
-    from sim.run import run_scenario
+    from sim.experiment import run
 
     out = tmp_path_factory.mktemp("short")
     scenario = parse_scenario(scenario_dict(**SHORT), "short.toml")
-    return out, run_scenario(scenario, str(out), seed=1, progress=False)
+    return out, run(scenario, seed=1, out=out).summary

@@ -9,8 +9,8 @@ import pytest
 from conftest import SHORT, scenario_dict
 
 from sim.cli import plan_json
+from sim.experiment import run
 from sim.planning import plan_scenario
-from sim.run import run_scenario
 from sim.scenario import load_scenario, parse_scenario
 
 DIFFBOT = [sys.executable, "-m", "sim.cli"]
@@ -139,5 +139,5 @@ def test_same_seed_same_plan_json():
 def test_same_seed_same_summary(short_run, tmp_path):
     """A second run of the same scenario and seed gives the same summary.json, number for number, timings aside."""
     _, first = short_run
-    second = run_scenario(parse_scenario(scenario_dict(**SHORT), "short.toml"), str(tmp_path), seed=1, progress=False)
+    second = run(parse_scenario(scenario_dict(**SHORT), "short.toml"), seed=1, out=tmp_path).summary
     assert without_timing(first) == without_timing(second)

@@ -1,21 +1,20 @@
 """The closed loop end to end, the controller on the kinematic model alone, and contact detection."""
 
+import copy
 import json
 import math
 
+import mujoco
 import numpy as np
 import pytest
 import rrd
 from conftest import SHORT, scenario_dict
 
-from planner.pso_planner import Plan
 from sim.controller import ControllerConfig, PathController, Phase
+from sim.experiment import run
 from sim.kinematics import integrate_odometry
-from sim.loop import ClosedLoop
-from sim.recording import RunLog, close_recording, open_recording
-from sim.robot import robot_params
+from sim.loop import Simulation
 from sim.scenario import parse_scenario
-from sim.world import build_model
 
 
 def test_short_scenario_reaches_the_goal_pose(short_run):
@@ -47,10 +46,11 @@ def test_summary_agrees_with_the_recording(short_run):
 def unicycle_run(path: np.ndarray, start: np.ndarray, goal_heading: float, seconds: float = 60.0):
     """Drive the controller on the exact unicycle model: (final pose, cross-track samples, phase)."""
     config = ControllerConfig()
-    controller = PathController(config, path, goal_heading)
+    controller = PathController(config)
+    controller.reset(path, np.array([*path[-1], goal_heading]))
     pose, dt, errors = start.astype(float), 1.0 / config.rate_hz, []
-    for _ in range(int(seconds / dt)):
-        v, omega = controller.step(pose, dt)
+    for k in range(int(seconds / dt)):
+        v, omega = controller.step(pose, k * dt)
         if controller.phase is Phase.TRACK:
             errors.append(controller.cross_track)
         if controller.phase is Phase.DONE:
@@ -70,29 +70,24 @@ def test_controller_on_the_kinematic_model_tracks_an_arc_and_ends_at_the_goal_po
     assert np.sqrt(np.mean(errors**2)) <= 0.002
 
 
-def test_contact_with_an_obstacle_is_reported(tmp_path):
-    """A plan straight through an obstacle (no planner involved) ends the run with collision = true."""
+class StraightAhead:
+    """A controller that ignores its path and drives straight ahead at 0.2 m/s, never done."""
+
+    done = False
+
+    def reset(self, path, goal):
+        pass
+
+    def step(self, estimate, t):
+        return 0.2, 0.0
+
+
+def test_contact_with_an_obstacle_is_reported():
+    """A controller that drives straight into an obstacle the plan goes round: the run ends in collision, near side."""
     scenario = parse_scenario(scenario_dict(obstacles=[{"x": 2.0, "y": 1.5, "radius": 0.2}]), "u.toml")
-    model = build_model(scenario)
-    path = np.column_stack([np.linspace(1.0, 3.0, 101), np.full(101, 1.5)])
-    plan = Plan(
-        path=path,
-        length=2.0,
-        inflation=0.0,
-        plan_time_s=0.0,
-        iterations=0,
-        evaluations=0,
-        cost_history=np.zeros(1),
-        swarm=np.zeros((1, 1, 2, 2)),
-    )
-    rec = open_recording(str(tmp_path / "run.rrd"), "collide", 0)
-    try:
-        loop = ClosedLoop(scenario, model, robot_params(model), plan, RunLog(rec), np.random.default_rng(0))
-        outcome = loop.run(progress=False)
-    finally:
-        close_recording(rec)
-    assert outcome.collision and not outcome.reached_goal
-    assert 1.45 < outcome.final_pose[0] < 1.75  # stopped at the obstacle's near side, not past it
+    result = run(scenario, seed=0, controller=StraightAhead())
+    assert result.outcome.status == "collision" and result.summary["collision"] and not result.summary["reached_goal"]
+    assert 1.45 < result.outcome.final_pose[0] < 1.75  # stopped at the obstacle's near side, not past it
 
 
 def test_velocity_from_successive_frames_follows_the_truth(short_run):
@@ -108,21 +103,25 @@ def test_velocity_from_successive_frames_follows_the_truth(short_run):
     assert math.degrees(np.sqrt(np.mean((yaw_rate - true_yaw_rate) ** 2))) <= 5.0
 
 
-def test_eq12_motors_log_the_algebraic_current(tmp_path):
-    """With L_a = 0 there is no current state: the log carries eq. 12's (V - K_t phi_dot) / R_a, finite throughout."""
-    from sim.motor import motor_params
-    from sim.run import run_scenario
-
-    scenario = parse_scenario(scenario_dict(**{**SHORT, "motors": {"model": "eq12"}}), "short.toml")
-    summary = run_scenario(scenario, str(tmp_path), seed=1, progress=False)
-    assert summary["reached_goal"]
-    motor = motor_params(build_model(scenario), 0)
-    path = tmp_path / "run.rrd"
-    _, current = rrd.scalars(path, "/motors/left/current")
-    _, volts = rrd.scalars(path, "/motors/left/voltage")
-    _, speed = rrd.scalars(path, "/motors/left/speed")
-    assert np.isfinite(current).all() and np.abs(current).max() > 0.1
-    assert current == pytest.approx((volts - motor.torque_constant * speed) / motor.resistance, abs=1e-9)
+def test_eq12_current_is_the_current_mujocos_dcmotor_draws(make_scenario):
+    """With L_a = 0 the loop's current, eq. 12's (V - K_t phi_dot) / R_a, is the torque MuJoCo applies over K_t."""
+    scenario = make_scenario(**{**SHORT, "motors": {"model": "eq12"}})
+    simulation = Simulation(scenario)
+    simulation.reset(1)
+    model, data = simulation.model, simulation.data
+    compared = []
+    for _ in range(150):
+        simulation.step()
+        probe = copy.copy(data)
+        mujoco.mj_forward(model, probe)
+        for wheel, actuator in enumerate(simulation.ids.motors):
+            speed = float(probe.sensordata[simulation.ids.wheel_speeds[wheel]])
+            applied = probe.actuator_force[actuator] / simulation.motors[wheel].motor_constant
+            compared.append((simulation._current(wheel, speed), applied))
+    simulation.close()
+    ours, mujocos = np.array(compared).T
+    assert np.abs(mujocos).max() > 0.1  # the motors worked
+    assert ours == pytest.approx(mujocos, abs=1e-9)
 
 
 def test_start_on_the_goal_only_turns_to_the_goal_heading():

@@ -28,15 +28,15 @@ def world(request):
 # the paper's models assume rolling, so the steps here stay below that.
 
 
-def drive(world, volts_right: float, volts_left: float, seconds: float) -> dict[str, np.ndarray]:
-    """Hold constant voltages from rest; per step: pose, world velocity, wheel speeds, wheel torques."""
+def drive(world, volts_left: float, volts_right: float, seconds: float) -> dict[str, np.ndarray]:
+    """Hold constant voltages from rest; per step: pose, world velocity, (left, right) wheel speeds and torques."""
     model, ids, _ = world
     data = mujoco.MjData(model)
     # Let the robot settle onto its wheels and caster first: "from rest" means resting on the floor.
     for _ in range(100):
         mujoco.mj_step(model, data)
     left, right = ids.motors
-    data.ctrl[right], data.ctrl[left] = volts_right, volts_left
+    data.ctrl[left], data.ctrl[right] = volts_left, volts_right
     log = {"pose": [], "vel": [], "wheels": [], "torques": []}
     for _ in range(int(round(seconds / model.opt.timestep))):
         mujoco.mj_forward(model, data)
@@ -53,7 +53,7 @@ def forward_speed(log: dict[str, np.ndarray]) -> np.ndarray:
     return log["vel"][:, 0] * np.cos(theta) + log["vel"][:, 1] * np.sin(theta)
 
 
-@pytest.mark.parametrize("volts", [(4.0, 4.0), (4.0, 2.5)], ids=["straight", "arc"])
+@pytest.mark.parametrize("volts", [(4.0, 4.0), (2.5, 4.0)], ids=["straight", "arc"])
 def test_no_lateral_slip_at_constant_voltage(world, volts):
     """Eq. 1: the axle centre's sideways speed stays under 5 mm/s RMS."""
     log = drive(world, *volts, 2.0)
@@ -61,7 +61,7 @@ def test_no_lateral_slip_at_constant_voltage(world, volts):
     assert np.sqrt(np.mean(slip**2)) <= 0.005
 
 
-@pytest.mark.parametrize("volts", [(4.0, 4.0), (4.0, 2.5)], ids=["straight", "arc"])
+@pytest.mark.parametrize("volts", [(4.0, 4.0), (2.5, 4.0)], ids=["straight", "arc"])
 def test_body_velocity_matches_eq5_6_from_wheel_speeds(world, volts):
     """Eq. 5-6 from the measured wheel speeds give MuJoCo's v and omega within 2 % once under way."""
     _, _, params = world
@@ -90,7 +90,7 @@ def test_body_velocity_matches_eq5_6_from_wheel_speeds(world, volts):
 def test_eq10_predicts_velocities_under_the_same_torques(world):
     """Eq. 10 integrated with MuJoCo's own wheel torques follows v(t), omega(t) within 2 % over 1 s."""
     model, _, params = world
-    log = drive(world, 3.0, 1.5, 1.0)
+    log = drive(world, 1.5, 3.0, 1.0)
     times = np.arange(len(log["pose"])) * model.opt.timestep
     v_pred, omega_pred = eq10_rollout(params, times, log["torques"][:, 0], log["torques"][:, 1])
     v, omega = forward_speed(log), log["vel"][:, 2]
@@ -100,7 +100,7 @@ def test_eq10_predicts_velocities_under_the_same_torques(world):
 
 def test_turn_in_place_keeps_axle_centre_within_1cm_per_turn(world):
     """Opposite voltages spin the robot about its axle centre: drift <= 1 cm per full turn."""
-    log = drive(world, 6.0, -6.0, 4.0)
+    log = drive(world, -6.0, 6.0, 4.0)
     turns = np.abs(np.unwrap(log["pose"][:, 2])[-1] - log["pose"][0, 2]) / (2 * math.pi)
     assert turns >= 1.0
     drift = np.hypot(*(log["pose"][:, :2] - log["pose"][0, :2]).T).max()

@@ -6,6 +6,7 @@ import pytest
 from planner import PlannerConfig
 from planner.exact import exact_shortest_path
 from planner.geometry import arc_points, polyline_length, segment_point_distance
+from planner.path import Arc
 from planner.problem import NoPathError, make_problem
 from planner.pso import PSOConfig, pso
 from planner.pso_planner import homotopy_signature, plan_path
@@ -81,8 +82,8 @@ def test_exact_planner_respects_the_arena_walls():
     """A disc against the bottom wall leaves no room below it: the path must go over the top."""
     problem = make_problem([1.0, 0.5], [3.0, 0.5], [[2.0, 0.35, 0.3]], ARENA, 0.1, 0.1)
     path = exact_shortest_path(problem)
-    arcs = [p for p in path.pieces if p[0] == "arc"]
-    assert arcs and all(p[4] < 0 for p in arcs)  # clockwise: over the top going +x
+    arcs = [p for p in path.pieces if isinstance(p, Arc)]
+    assert arcs and all(p.sweep < 0 for p in arcs)  # clockwise: over the top going +x
 
 
 FIXED = [

@@ -10,7 +10,7 @@ import rrd
 from conftest import SHORT, scenario_dict
 
 import sim.loop
-from sim.run import run_scenario
+from sim.experiment import run
 from sim.scenario import parse_scenario
 
 CONTRACT_ENTITIES = {
@@ -95,7 +95,7 @@ def test_interrupted_run_leaves_a_complete_recording_and_no_summary(tmp_path, mo
     monkeypatch.setattr(sim.loop, "is_touching", interrupt_later)
     scenario = parse_scenario(scenario_dict(**SHORT), "short.toml")
     with pytest.raises(KeyboardInterrupt):
-        run_scenario(scenario, str(tmp_path), seed=1, progress=False)
-    assert not (tmp_path / "summary.json").exists()
-    assert verify(tmp_path / "run.rrd").returncode == 0
-    assert rrd.temporal_rows(tmp_path / "run.rrd")["/world/camera/image"] > 0
+        run(scenario, seed=1, out=tmp_path)
+    assert not (tmp_path / "summary.json").exists() and not (tmp_path / "run.rrd").exists()
+    assert verify(tmp_path / "run.interrupted.rrd").returncode == 0
+    assert rrd.temporal_rows(tmp_path / "run.interrupted.rrd")["/world/camera/image"] > 0

@@ -2,7 +2,7 @@
 
 import pytest
 
-from sim.run import run_scenario
+from sim.experiment import run
 from sim.scenario import SCENARIOS_DIR, load_scenario
 
 SHIPPED = sorted(path.stem for path in SCENARIOS_DIR.glob("*.toml"))
@@ -16,7 +16,7 @@ def test_the_contract_scenarios_are_shipped():
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_scenario_reaches_its_goal_pose(name, tmp_path):
     """Goal within 1 cm and 2 deg, no contact with any obstacle, cross-track <= 1 cm RMS."""
-    summary = run_scenario(load_scenario(name), str(tmp_path), seed=0, progress=False)
+    summary = run(load_scenario(name), seed=0, out=tmp_path).summary
     assert summary["reached_goal"], summary
     assert not summary["collision"]
     assert summary["final_error"]["position_m"] <= 0.01
@@ -33,7 +33,7 @@ def test_random_scenario_reaches_its_goal_pose(index, tmp_path):
     from sim.random_scenarios import benchmark_scenarios
 
     scenario = benchmark_scenarios(default_robot())[index]
-    summary = run_scenario(scenario, str(tmp_path), seed=0, progress=False)
+    summary = run(scenario, seed=0, out=tmp_path).summary
     assert summary["reached_goal"] and not summary["collision"]
     assert summary["final_error"]["position_m"] <= 0.01
     assert summary["final_error"]["heading_deg"] <= 2.0

@@ -14,7 +14,7 @@ from sim.world import build_model
 
 
 def run_pi(model: mujoco.MjModel, setpoints: list[tuple[float, float]]) -> tuple[np.ndarray, np.ndarray]:
-    """Hold each (seconds, rad/s) setpoint on both wheels in turn; per step (right, left) speeds and voltages."""
+    """Hold each (seconds, rad/s) setpoint on both wheels in turn; per step (left, right) speeds and voltages."""
     ids = resolve_ids(model)
     data = mujoco.MjData(model)
     loops = [WheelSpeedPI(WheelControlConfig(), motor_params(model, a)) for a in ids.motors]
@@ -22,12 +22,12 @@ def run_pi(model: mujoco.MjModel, setpoints: list[tuple[float, float]]) -> tuple
     speeds, volts = [], []
     for seconds, target in setpoints:
         for _ in range(int(round(seconds / dt))):
-            right, left = wheel_speeds(data, ids)
+            left, right = wheel_speeds(data, ids)
             for loop, actuator, measured in zip(loops, ids.motors, (left, right)):
                 data.ctrl[actuator] = loop.step(target, measured, dt)
             mujoco.mj_step(model, data)
             speeds.append(wheel_speeds(data, ids))
-            volts.append((data.ctrl[ids.motors[1]], data.ctrl[ids.motors[0]]))
+            volts.append((data.ctrl[ids.motors[0]], data.ctrl[ids.motors[1]]))
     return np.array(speeds), np.array(volts)
 
 

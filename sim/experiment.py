@@ -1,0 +1,146 @@
+"""`sim.run`: one experiment from a scenario and a seed, in memory or into an output folder (contract's Python API)."""
+
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from planner.pso_planner import Plan
+from sim.figure import draw_plan_figure
+from sim.loop import Outcome, Simulation
+from sim.outputs import FIGURE, RECORDING, SUMMARY, OutputDir
+from sim.plugins import Controller, Planner
+from sim.recording import (
+    RunLog,
+    close_recording,
+    log_camera,
+    log_plan,
+    log_pso,
+    log_world,
+    open_recording,
+    robot_shape,
+)
+from sim.scenario import Scenario
+from sim.summary import summarise
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One run: `summary` is summary.json's dict; the plan and the outcome's arrays are the run's measurements."""
+
+    summary: dict
+    plan: Plan
+    outcome: Outcome
+
+    @property
+    def ok(self) -> bool:
+        return self.outcome.reached_goal
+
+    @property
+    def driven(self) -> np.ndarray:
+        """(n, 2) true axle-centre positions at each control step (m)."""
+        return self.outcome.driven
+
+    @property
+    def estimates(self) -> np.ndarray:
+        """(n, 3) the estimate the controller was given at each control step (NaN before the first decode)."""
+        return self.outcome.estimates
+
+
+def run(
+    scenario: Scenario,
+    seed: int = 0,
+    out: str | Path | None = None,
+    planner: Planner | None = None,
+    controller: Controller | None = None,
+    progress: bool = False,
+) -> RunResult:
+    """Plan and run the closed loop. out=None writes and prints nothing; else out/run.rrd, summary.json, plan.png.
+
+    Raises ScenarioError (bad input) before anything is written, NoPathError or InvalidPathError (no path the
+    robot may follow), OutputBusy or OutputError (the folder); Ctrl-C or SIGTERM leave a closed recording."""
+    if out is None:
+        simulation = Simulation(scenario, planner=planner, controller=controller)
+        try:
+            plan = simulation.reset(seed)
+            outcome = _drive(simulation, progress)
+        finally:
+            simulation.close()
+        return RunResult(summary=summarise(scenario, seed, plan, outcome, rrd=None), plan=plan, outcome=outcome)
+    return _run_into(scenario, seed, Path(out), planner, controller, progress)
+
+
+def _run_into(scenario: Scenario, seed: int, out: Path, planner, controller, progress: bool) -> RunResult:
+    """The experiment with its three outputs, written together when it has finished."""
+    # Everything that can be refused as bad input is checked here, before the folder is touched.
+    simulation = Simulation(scenario, planner=planner, controller=controller)
+    try:
+        with OutputDir(out) as folder:
+            plan = simulation.reset(seed)
+            rec, memory = open_recording(scenario.name, seed)
+            log = RunLog(
+                rec,
+                jpeg_quality=scenario.camera.jpeg_quality,
+                raw_images=scenario.camera.raw_images,
+                tag_id=scenario.robot.tag.id,
+            )
+            simulation.log = log
+            finished = False
+            try:
+                _log_static(rec, scenario, simulation, plan)
+                outcome = _drive(simulation, progress)
+                finished = True
+            finally:
+                # Whatever ended the run (done, an error, Ctrl-C, SIGTERM): send what is buffered, write the footer.
+                log.close()
+                recording = close_recording(rec, memory)
+                if not finished:
+                    folder.keep_interrupted(recording)
+            folder.write(RECORDING, recording)
+            summary = summarise(scenario, seed, plan, outcome)
+            if outcome.last_frame is not None:
+                start, goal = (
+                    np.array([scenario.start.x, scenario.start.y]),
+                    np.array([scenario.goal.x, scenario.goal.y]),
+                )
+                png = draw_plan_figure(outcome.last_frame, simulation.pinhole, plan.path, outcome.driven, start, goal)
+                folder.write(FIGURE, png)
+            folder.write(SUMMARY, (json.dumps(summary, indent=2, allow_nan=False) + "\n").encode())
+            folder.commit()
+    finally:
+        simulation.close()
+    return RunResult(summary=summary, plan=plan, outcome=outcome)
+
+
+def _drive(simulation: Simulation, progress: bool) -> Outcome:
+    """Step until done, with a one-line progress report on stderr if asked."""
+    started = last = time.perf_counter()
+    while not simulation.done:
+        simulation.step()
+        if progress and time.perf_counter() - last > 0.5:
+            last = time.perf_counter()
+            t = simulation.data.time
+            sys.stderr.write(f"\r  sim {t:6.2f} s  {t / (last - started):5.1f}x real time")
+            sys.stderr.flush()
+    if progress:
+        sys.stderr.write("\r" + " " * 60 + "\r")
+    return simulation.result()
+
+
+def _log_static(rec, scenario: Scenario, simulation: Simulation, plan: Plan) -> None:
+    """What does not change over the run: the arena, the obstacles, the plan, the PSO history, the camera."""
+    obstacles = np.array([[o.x, o.y, o.radius] for o in scenario.obstacles]).reshape(-1, 3)
+    log_world(rec, scenario.arena_size, obstacles, scenario.sim.obstacle_height)
+    log_plan(
+        rec, plan.path, np.array([scenario.start.x, scenario.start.y]), np.array([scenario.goal.x, scenario.goal.y])
+    )
+    if plan.swarm is not None and len(plan.cost_history):
+        log_pso(rec, plan.cost_history, plan.swarm)
+    p = simulation.pinhole
+    log_camera(rec, p.K, p.width, p.height, p.rotation, p.position)
+    plate = scenario.robot.tag.plate_side_m
+    robot_shape(rec, "/world/robot/true", (40, 170, 60), plate)
+    robot_shape(rec, "/world/robot/estimated", (230, 120, 20), plate)

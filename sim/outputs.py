@@ -1,0 +1,115 @@
+"""A run's output folder: locked while a run writes it, its files appearing together or not at all.
+
+Each file is written under a temporary name and renamed into place when the run has finished, the summary
+last: a folder with summary.json holds one whole run. Taking the folder removes the outputs of the run it
+replaces, so nothing stale can pass for this run's. An interrupted run keeps its recording, closed and
+readable, as run.interrupted.rrd, and writes no summary.
+"""
+
+import errno
+import fcntl
+import os
+from pathlib import Path
+
+SUMMARY, RECORDING, FIGURE = "summary.json", "run.rrd", "plan.png"
+INTERRUPTED_RECORDING = "run.interrupted.rrd"
+LOCK = ".diffbot.lock"
+OUTPUTS = (SUMMARY, RECORDING, FIGURE, INTERRUPTED_RECORDING)
+
+
+class OutputUnusable(ValueError):
+    """The folder cannot be made or taken: bad input (exit 2), and nothing in it is touched."""
+
+
+class OutputBusy(OutputUnusable):
+    """Another run holds the folder (exit 2)."""
+
+
+class OutputError(RuntimeError):
+    """The folder or a file in it cannot be written (the message names which, and why)."""
+
+
+class OutputDir:
+    """`with OutputDir(path) as out:` holds the folder's lock; out.temporary(name) to write, out.commit() to publish."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.lock_fd: int | None = None
+        self.pending: dict[str, Path] = {}
+
+    def __enter__(self) -> "OutputDir":
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as error:
+            raise OutputUnusable(
+                f"--out {self.path}: cannot create the output directory there ({error.strerror or error})"
+            ) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            # A lock on a file its holder has just unlinked guards nothing: the name must still be this file.
+            if os.fstat(fd).st_ino != os.stat(self.path / LOCK).st_ino:
+                raise BlockingIOError
+        except (BlockingIOError, FileNotFoundError):
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise OutputBusy(f"--out {self.path}: another diffbot run is writing it (pid {holder})") from None
+        self.lock_fd = fd
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._remove(OUTPUTS)
+        return self
+
+    def temporary(self, name: str) -> Path:
+        """Where to write `name` until commit; a leftover of a crashed run under that name is removed first."""
+        path = self.path / f".{name}.partial"
+        path.unlink(missing_ok=True)
+        self.pending[name] = path
+        return path
+
+    def write(self, name: str, data: bytes) -> None:
+        """Write a whole file's bytes under its temporary name."""
+        try:
+            self.temporary(name).write_bytes(data)
+        except OSError as error:
+            raise OutputError(f"{self.path / name}: cannot write ({error.strerror or error})") from None
+
+    def commit(self, order: tuple[str, ...] = (FIGURE, RECORDING, SUMMARY)) -> None:
+        """Rename every pending file into place, the summary last."""
+        for name in sorted(self.pending, key=lambda n: order.index(n) if n in order else -1):
+            self._publish(name, name)
+
+    def keep_interrupted(self, recording: bytes) -> None:
+        """An interrupted run: its recording (closed) is kept under a name that says so; nothing else is."""
+        self.write(INTERRUPTED_RECORDING, recording)
+        self._publish(INTERRUPTED_RECORDING, INTERRUPTED_RECORDING)
+
+    def _publish(self, name: str, final: str) -> None:
+        target = self.path / final
+        try:
+            if target.is_dir():
+                raise OSError(errno.EISDIR, "a directory is in the way")
+            os.replace(self.pending.pop(name), target)
+        except OSError as error:
+            raise OutputError(f"{target}: cannot write ({error.strerror or error})") from None
+
+    def _remove(self, names) -> None:
+        for name in names:
+            target = self.path / name
+            try:
+                target.unlink(missing_ok=True)
+            except IsADirectoryError:
+                raise OutputError(f"{target}: a directory is in the way of the run's output") from None
+            except OSError as error:
+                raise OutputError(f"{target}: cannot remove the old run's file ({error.strerror or error})") from None
+
+    def __exit__(self, *exc) -> None:
+        for path in self.pending.values():
+            path.unlink(missing_ok=True)
+        self.pending.clear()
+        if self.lock_fd is not None:
+            # Unlink while holding the lock, so a run waiting on the old file does not take a stale one.
+            (self.path / LOCK).unlink(missing_ok=True)
+            fcntl.flock(self.lock_fd, fcntl.LOCK_UN)
+            os.close(self.lock_fd)
+            self.lock_fd = None
