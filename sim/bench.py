@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from planner.exact import exact_shortest_path
+from planner.problem import NoPathError
 from planner.pso_planner import path_cost, polylines
 from planner.refine import is_valid
 from sim.camera import CameraConfig, OverheadCamera, SensorNoise, pinhole_model
@@ -48,21 +49,41 @@ def _fmt(value) -> str:
     return str(value)
 
 
+# The planners side by side: (label, [planner] table). pso_plain once at its defaults and once with a
+# swarm of the size and coefficients the paper's ranges suggest (alpha in (0, 1), beta in [1, 2]).
+PLANNER_ROWS = (
+    ("pso: clusters + archive + taut refinement", {}),
+    ("pso_plain: eq. 13-14 alone, 40 x 60", {"kind": "pso_plain"}),
+    (
+        "pso_plain: 50 x 200, alpha 0.7, beta 2 / 2",
+        {
+            "kind": "pso_plain",
+            "pso": {"particles": 50, "iterations": 200, "inertia": 0.7, "cognitive": 2.0, "social": 2.0},
+        },
+    ),
+    ("exact: tangent graph + Dijkstra", {"kind": "exact"}),
+)
+
+
 def bench_planner(quick: bool) -> str:
-    """PSO (this planner) and pyswarms' GlobalBestPSO on the same cost, both against the exact tangent-graph optimum."""
+    """The shipped planners and pyswarms' GlobalBestPSO on the same scenarios and seeds, against the exact optimum."""
     robot = default_robot()
     scenarios = benchmark_scenarios(robot, count=6 if quick else 18)
-    ours, theirs = [], []
+    results: dict[str, list] = {label: [] for label, _ in PLANNER_ROWS}
+    theirs = []
     for scenario in scenarios:
         problem = problem_for(scenario, robot)
         optimum = exact_shortest_path(problem).length
+        for label, settings in PLANNER_ROWS:
+            config = _planner_config(scenario.planner, settings)
+            variant = dataclasses.replace(scenario, planner=config)
+            for seed in PLANNER_SEEDS:
+                results[label].append(_planned(variant, seed, robot, problem, optimum))
         for seed in PLANNER_SEEDS:
-            plan = plan_scenario(scenario, seed, robot)
-            ours.append((plan.length / optimum, not is_valid(problem, plan.path), plan.plan_time_s))
             theirs.append(_pyswarms_plan(problem, scenario.planner, seed, optimum))
-    rows = [_planner_row("diffbot PSO (clusters + archive + taut refinement)", ours)]
+    rows = [_planner_row(label, found) for label, found in results.items()]
     if theirs[0] is not None:
-        rows.append(_planner_row("pyswarms GlobalBestPSO, same cost and budget", theirs))
+        rows.append(_planner_row("pyswarms GlobalBestPSO, same cost and budget as pso", theirs))
     header = [
         "planner",
         "plans",
@@ -76,8 +97,24 @@ def bench_planner(quick: bool) -> str:
     note = (
         "" if theirs[0] is not None else "\n(pyswarms not installed: pip install -e '.[bench]' for the comparison row)"
     )
-    title = f"Planner: {len(scenarios)} random 4 x 3 m scenarios (4-16 obstacles) x {len(PLANNER_SEEDS)} seeds, ratio = length / exact optimum"
+    title = f"Planners: {len(scenarios)} random 4 x 3 m scenarios (4-16 obstacles) x {len(PLANNER_SEEDS)} seeds, ratio = length / exact optimum"
     return table(title, header, rows) + note
+
+
+def _planner_config(base, settings: dict):
+    """The scenario's planner config with a [planner] table's values over it."""
+    pso = dataclasses.replace(base.pso, **settings.get("pso", {}))
+    return dataclasses.replace(base, kind=settings.get("kind", base.kind), pso=pso)
+
+
+def _planned(scenario, seed: int, robot, problem, optimum: float) -> tuple[float, bool, float]:
+    """(length / optimum or inf for no path, whether the path breaks the clearance, seconds) of one plan."""
+    started = time.perf_counter()
+    try:
+        plan = plan_scenario(scenario, seed, robot)
+    except NoPathError:
+        return math.inf, False, time.perf_counter() - started
+    return plan.length / optimum, not is_valid(problem, plan.path), plan.plan_time_s
 
 
 def _planner_row(name: str, results: list) -> list:
@@ -239,7 +276,48 @@ def bench_loop(quick: bool) -> str:
     )
 
 
-PARTS = {"planner": bench_planner, "camera": bench_camera, "loop": bench_loop}
+CONTROLLERS = ("samson", "pure_pursuit")
+
+
+def bench_controllers(quick: bool) -> str:
+    """The shipped controllers on the same plans in the loop: tracking, final error and time to goal."""
+    scenarios = [load_scenario(name) for name in (LOOP_SCENARIOS[:2] if quick else LOOP_SCENARIOS)]
+    if not quick:
+        scenarios += benchmark_scenarios(default_robot())[::LOOP_RANDOM_EVERY]
+    rows = []
+    for kind in CONTROLLERS:
+        outcomes = []
+        for scenario in scenarios:
+            variant = dataclasses.replace(scenario, controller=dataclasses.replace(scenario.controller, kind=kind))
+            outcomes.append(run(variant, seed=0).summary)
+        reached = [s for s in outcomes if s["reached_goal"]]
+        rows.append(
+            [
+                kind,
+                f"{len(reached)} / {len(outcomes)}",
+                1e3 * statistics.median(s["tracking"]["cross_track_rms_m"] for s in outcomes),
+                1e3 * max(s["tracking"]["cross_track_max_m"] for s in outcomes),
+                1e3 * statistics.median(s["final_error"]["position_m"] for s in outcomes),
+                max(s["final_error"]["heading_deg"] for s in outcomes),
+                statistics.median(s["sim_time_s"] / s["plan"]["length_m"] for s in outcomes),
+            ]
+        )
+    header = [
+        "controller",
+        "goal",
+        "cross-track RMS mm (median)",
+        "cross-track max mm (worst)",
+        "final mm (median)",
+        "final deg (worst)",
+        "s to goal per m of path (median)",
+    ]
+    title = (
+        f"Controllers: the same PSO plans of {len(scenarios)} shipped and random scenarios, camera in the loop, seed 0"
+    )
+    return table(title, header, rows)
+
+
+PARTS = {"planner": bench_planner, "camera": bench_camera, "loop": bench_loop, "controllers": bench_controllers}
 
 
 def run_benchmarks(only: list[str] | None, quick: bool = False) -> None:

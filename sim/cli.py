@@ -116,7 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     plan.set_defaults(handler=cmd_plan)
     bench = commands.add_parser("bench", help="run the benchmarks and print their tables")
     bench.add_argument(
-        "--only", choices=["planner", "camera", "loop", "planners", "controllers"], action="append", help="one part"
+        "--only", choices=["planner", "camera", "loop", "controllers"], action="append", help="one part (repeatable)"
     )
     bench.add_argument("--quick", action="store_true", help="fewer scenarios and frames, for a smoke test")
     bench.set_defaults(handler=cmd_bench)

@@ -1,5 +1,7 @@
 """The PSO optimiser and planner against closed forms and the exact tangent-graph planner."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -19,14 +21,25 @@ def sphere(x: np.ndarray) -> np.ndarray:
     return np.sum((x - 0.7) ** 2, axis=1)
 
 
-def test_pso_converges_on_a_sphere_function():
-    """Eq. 13-14 with the paper's coefficient ranges find the minimum of a 6-D sphere to 1e-6."""
-    rng = np.random.default_rng(3)
+def without_attraction(config: PSOConfig) -> PSOConfig:
+    """The same swarm with beta1 = beta2 = 0 (outside the paper's range, so past the config's own check)."""
+    broken = dataclasses.replace(config)
+    object.__setattr__(broken, "cognitive", 0.0)
+    object.__setattr__(broken, "social", 0.0)
+    return broken
+
+
+def test_pso_converges_on_a_sphere_function_and_its_attraction_terms_are_why():
+    """Eq. 13-14 with the paper's coefficients find a 6-D sphere's minimum to 1e-6; the same swarm and draws with
+    beta1 = beta2 = 0 never leave their start (v0 = 0) and stay 1e4 times worse: the update rule itself is tested."""
+    config = PSOConfig(particles=30, iterations=200)
     lower, upper = np.full(6, -5.0), np.full(6, 5.0)
-    result = pso(sphere, lower, upper, rng.uniform(lower, upper, (30, 6)), PSOConfig(particles=30, iterations=200), rng)
+    initial = np.random.default_rng(3).uniform(lower, upper, (30, 6))
+    result = pso(sphere, lower, upper, initial, config, np.random.default_rng(4))
+    drifting = pso(sphere, lower, upper, initial, without_attraction(config), np.random.default_rng(4))
     assert result.best == pytest.approx(np.full(6, 0.7), abs=1e-3)
     assert result.best_cost < 1e-6
-    assert np.all(np.diff(result.cost_history) <= 0)  # gbest never gets worse
+    assert drifting.best_cost > 1e4 * max(result.best_cost, 1e-12) and drifting.best_cost > 1e-2
     assert result.evaluations == 30 * 201
 
 
