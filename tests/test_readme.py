@@ -1,0 +1,29 @@
+"""The README's examples run as they are written."""
+
+import re
+from pathlib import Path
+
+README = Path(__file__).resolve().parent.parent / "README.md"
+
+
+def python_blocks() -> list[str]:
+    return re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+
+
+def test_the_custom_planner_and_controller_example_reaches_the_goal():
+    """The README's 20-line planner and controller, executed as printed, reach paper's goal."""
+    example = next(block for block in python_blocks() if "class GridPlanner" in block)
+    namespace: dict = {}
+    exec(compile(example, "README.md", "exec"), namespace)
+    summary = namespace["result"].summary
+    assert summary["reached_goal"] and not summary["collision"]
+    assert summary["plan"]["length_m"] > 4.0
+
+
+def test_the_api_overview_runs():
+    """The API block: load_scenario, run without output, and the stepping object by hand."""
+    overview = next(block for block in python_blocks() if "sim.Simulation(scenario)" in block)
+    namespace: dict = {}
+    exec(compile(overview, "README.md", "exec"), namespace)
+    assert namespace["result"].summary["reached_goal"]
+    assert namespace["outcome"].status == "goal reached"
