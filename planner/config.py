@@ -2,7 +2,11 @@
 
 from dataclasses import dataclass, field
 
+from planner.bounds import BoundsError, bounded, check_bounds
 from planner.pso import PSOConfig
+
+# Swarm evaluations a plan may take (particles x iterations x swarms): about 30 s of planning here.
+MAX_EVALUATIONS = 2_000_000
 
 
 def planner_swarm() -> PSOConfig:
@@ -27,8 +31,18 @@ class PlannerConfig:
 
     kind: str = "pso"
     pso: PSOConfig = field(default_factory=planner_swarm)
-    waypoints: int = 4
-    safety_margin_m: float = 0.03
-    refine_candidates: int = 16
-    restarts: int = 2
-    spacing_m: float = 0.02
+    waypoints: int = bounded(4, 1, 20, "each adds two dimensions; 20 bends are more than any arena here needs")
+    safety_margin_m: float = bounded(0.03, 0.0, 1.0, "beyond the robot's radius; a metre leaves no arena free")
+    refine_candidates: int = bounded(16, 1, 64, "homotopy classes rebuilt; each costs a few milliseconds")
+    restarts: int = bounded(2, 0, 10, "further swarms while none is feasible")
+    spacing_m: float = bounded(0.02, 0.002, 0.02, "the contract's 2 cm at most; under 2 mm the path is needlessly long")
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
+        evaluations = self.pso.particles * (self.pso.iterations + 1) * (1 + self.restarts)
+        if evaluations > MAX_EVALUATIONS:
+            raise BoundsError(
+                "pso",
+                f"particles x iterations x swarms is {evaluations:,} evaluations, over the {MAX_EVALUATIONS:,} "
+                "a plan may take (about 30 s)",
+            )

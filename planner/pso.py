@@ -6,6 +6,8 @@ from typing import Literal
 
 import numpy as np
 
+from planner.bounds import bounded, check_bounds
+
 Cost = Callable[[np.ndarray], np.ndarray]
 
 
@@ -20,21 +22,17 @@ class PSOConfig:
     different basin, here a different homotopy class).
     """
 
-    particles: int = 40
-    iterations: int = 100
-    inertia: float = 0.72
-    cognitive: float = 1.49
-    social: float = 1.49
-    velocity_limit: float = 0.2
+    particles: int = bounded(40, 2, 2000, "a swarm needs two; 2000 already costs seconds an iteration")
+    iterations: int = bounded(100, 1, 5000, "past a few thousand a swarm has long converged")
+    inertia: float = bounded(0.72, 0.0, 1.0, "the paper's alpha; 1 or more diverges", open_lo=True, open_hi=True)
+    cognitive: float = bounded(1.49, 1.0, 2.0, "the paper's beta1")
+    social: float = bounded(1.49, 1.0, 2.0, "the paper's beta2")
+    velocity_limit: float = bounded(0.2, 0.0, 1.0, "a fraction of each dimension's range", open_lo=True)
     topology: Literal["global", "ring", "clusters"] = "global"
-    neighbours: int = 2
+    neighbours: int = bounded(2, 1, 2000, "particles on each side (ring) or per group (clusters)")
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.inertia < 1.0:
-            raise ValueError(f"inertia must lie in (0, 1), not {self.inertia}")
-        for name in ("cognitive", "social"):
-            if not 1.0 <= getattr(self, name) <= 2.0:
-                raise ValueError(f"{name} must lie in [1, 2], not {getattr(self, name)}")
+        check_bounds(self)
 
 
 @dataclass(frozen=True)

@@ -2,10 +2,12 @@
 
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+
+from planner.bounds import bounded, check_bounds
 
 CAMERA = "overhead"
 # MuJoCo cameras look along their -z with y up; OpenCV's look along +z with y down.
@@ -24,21 +26,17 @@ class CameraConfig:
     noise_std: Gaussian read noise (grey levels, std) added to the grey image the decoder sees; 0: none.
     """
 
-    width: int = 640
-    height: int = 480
-    fps: float = 30.0
-    height_m: float = 3.0
-    margin_m: float = 0.1
-    jpeg_quality: int = 90
+    width: int = bounded(640, 64, 4096, "pixels; 4096 is the largest offscreen buffer every GL driver here makes")
+    height: int = bounded(480, 48, 4096, "pixels; as width")
+    fps: float = bounded(30.0, 1.0, 240.0, "frames per second; each frame is rendered and decoded")
+    height_m: float = bounded(3.0, 0.5, 20.0, "over the floor; the view is fitted at the tag's height")
+    margin_m: float = bounded(0.1, 0.0, 5.0, "seen around the arena")
+    jpeg_quality: int = bounded(90, 1, 100, "JPEG's own scale")
     raw_images: bool = False
-    noise_std: float = field(default=0.0, metadata={"nonnegative": True})
+    noise_std: float = bounded(0.0, 0.0, 64.0, "grey levels; at 64 the image is mostly noise")
 
     def __post_init__(self) -> None:
-        if not 1 <= self.jpeg_quality <= 100:
-            raise ValueError(f"jpeg_quality must lie in 1..100, not {self.jpeg_quality}")
-        # The field of view is fitted at the tag's height, so the camera must be well above the robot.
-        if self.height_m < 0.5:
-            raise ValueError(f"height_m must be at least 0.5 m above the floor, not {self.height_m}")
+        check_bounds(self)
 
 
 def camera_fovy(config: CameraConfig, arena_size: tuple[float, float], plate_height: float) -> float:

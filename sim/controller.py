@@ -16,6 +16,7 @@ from enum import Enum
 
 import numpy as np
 
+from planner.bounds import bounded, check_bounds
 from planner.geometry import wrap_angle
 
 
@@ -35,18 +36,21 @@ class ControllerConfig:
     """
 
     kind: str = "samson"
-    cruise_speed: float = 0.35
-    acceleration: float = 0.6
-    lateral_acceleration: float = 0.5
-    turn_rate: float = 2.0
-    turn_acceleration: float = 6.0
-    k_y: float = 64.0  # 1/m^2: 8 per metre natural spatial frequency
-    k_theta: float = 14.0  # 1/m: damping ratio 0.9
-    align_tolerance_deg: float = 3.0
-    goal_tolerance_m: float = 0.003
-    heading_tolerance_deg: float = 0.3
-    rate_hz: float = 100.0
-    lookahead_m: float = 0.15
+    cruise_speed: float = bounded(0.35, 0.01, 1.2, "m/s; the wheels' speed limit is about 1.3 m/s")
+    acceleration: float = bounded(0.6, 0.05, 5.0, "m/s^2; the tyres slip past about 2")
+    lateral_acceleration: float = bounded(0.5, 0.05, 5.0, "m/s^2 on curves")
+    turn_rate: float = bounded(2.0, 0.1, 15.0, "rad/s turning in place")
+    turn_acceleration: float = bounded(6.0, 0.1, 50.0, "rad/s^2")
+    k_y: float = bounded(64.0, 0.1, 1e4, "1/m^2: 8 per metre natural spatial frequency")
+    k_theta: float = bounded(14.0, 0.1, 1e3, "1/m: damping ratio 0.9")
+    align_tolerance_deg: float = bounded(3.0, 0.1, 45.0, "heading error that ends the first turn")
+    goal_tolerance_m: float = bounded(0.003, 1e-4, 0.1, "where the controller stops following")
+    heading_tolerance_deg: float = bounded(0.3, 0.01, 10.0, "where the final turn stops")
+    rate_hz: float = bounded(100.0, 1.0, 1000.0, "a whole number of physics steps per period")
+    lookahead_m: float = bounded(0.15, 0.02, 2.0, "pure pursuit's look-ahead along the path")
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
 
 
 @dataclass(frozen=True)

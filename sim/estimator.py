@@ -11,6 +11,7 @@ from typing import Literal
 
 import numpy as np
 
+from planner.bounds import BoundsError, bounded, check_bounds
 from planner.geometry import wrap_angle
 from sim.kinematics import body_velocity, integrate_odometry
 
@@ -26,14 +27,13 @@ class EstimatorConfig:
     """
 
     kind: Literal["reset"] = "reset"
-    window: int = 5
-    degree: int = 2
+    window: int = bounded(5, 2, 60, "frames in the velocity fit")
+    degree: int = bounded(2, 1, 5, "of the velocity fit's polynomial")
 
     def __post_init__(self) -> None:
-        if not 2 <= self.window <= 60:
-            raise ValueError(f"window must lie in 2..60 frames, not {self.window}")
-        if not 1 <= self.degree < self.window:
-            raise ValueError(f"degree must lie in 1..window - 1, not {self.degree}")
+        check_bounds(self)
+        if self.degree >= self.window:
+            raise BoundsError("degree", f"must be below window ({self.window}), not {self.degree}")
 
 
 class ResetEstimator:

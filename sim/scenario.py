@@ -2,6 +2,9 @@
 
 import dataclasses
 import math
+import os
+import re
+import stat
 import tomllib
 import types
 import typing
@@ -10,6 +13,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from planner import PlannerConfig
+from planner.bounds import BoundsError
 from sim.camera import CameraConfig
 from sim.controller import ControllerConfig
 from sim.estimator import EstimatorConfig
@@ -21,6 +25,11 @@ from sim.world import MotorConfig, RobotConfig, SimConfig
 
 SCENARIOS_DIR = MODELS_DIR / "scenarios"
 DEFAULT_SCENARIO = "paper"
+# A scenario file is a page of text; this is a thousand times that, and far below what could hurt.
+MAX_SCENARIO_BYTES = 1 << 20
+MAX_OBSTACLES = 200  # the exact planner's tangent graph grows with the square of this
+ARENA_RANGE_M = (0.5, 50.0)  # a robot 0.2 m across needs half a metre; 50 m is a sports hall
+SHIPPED_NAME = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
 # The testbed's own judgement of "goal reached" (contract): the true final pose within these of the goal.
 GOAL_TOLERANCE_M, GOAL_TOLERANCE_DEG = 0.01, 2.0
 
@@ -90,25 +99,56 @@ REQUIRED = ("name", "arena", "start", "goal")
 def resolve_path(name_or_path: str) -> Path:
     """A path to a .toml file, or the name of one in models/scenarios/."""
     path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
+    try:
+        exists = path.exists()
+    except (OSError, ValueError):  # a name too long for the file system, a NUL byte
+        exists = False
+    if path.suffix == ".toml" or exists or not SHIPPED_NAME.match(name_or_path):
         return path
     return SCENARIOS_DIR / f"{name_or_path}.toml"
 
 
 def load_scenario(name_or_path: str = DEFAULT_SCENARIO) -> Scenario:
     """Read and validate a scenario; raises ScenarioError naming the file and field."""
-    path = resolve_path(name_or_path)
+    path = resolve_path(str(name_or_path))
+    shown = _shown(path)
     try:
-        text = path.read_text()
-    except OSError as error:
-        raise ScenarioError(f"{path}: cannot read scenario file ({error.strerror or error})") from None
-    except UnicodeDecodeError as error:
-        raise ScenarioError(f"{path}: not UTF-8 text (byte {error.start})") from None
-    try:
-        raw = tomllib.loads(text)
+        raw = tomllib.loads(read_scenario_text(path, shown))
     except tomllib.TOMLDecodeError as error:
-        raise ScenarioError(f"{path}: not valid TOML ({error})") from None
+        raise ScenarioError(f"{shown}: not valid TOML ({error})") from None
+    except RecursionError:
+        raise ScenarioError(f"{shown}: not valid TOML (nested too deeply)") from None
     return parse_scenario(raw, str(path))
+
+
+def read_scenario_text(path: Path, shown: str) -> str:
+    """The file's text: a regular file of at most MAX_SCENARIO_BYTES, UTF-8. Never opens a device or a FIFO,
+    so /dev/zero cannot fill the memory and a FIFO with no writer cannot block."""
+    try:
+        info = os.stat(path)
+    except (OSError, ValueError) as error:
+        reason = error.strerror if isinstance(error, OSError) and error.strerror else str(error)
+        raise ScenarioError(f"{shown}: cannot read scenario file ({reason})") from None
+    if not stat.S_ISREG(info.st_mode):
+        kind = "a directory" if stat.S_ISDIR(info.st_mode) else "not a regular file"
+        raise ScenarioError(f"{shown}: cannot read scenario file ({kind})")
+    try:
+        with open(path, "rb") as handle:
+            data = handle.read(MAX_SCENARIO_BYTES + 1)
+    except OSError as error:
+        raise ScenarioError(f"{shown}: cannot read scenario file ({error.strerror or error})") from None
+    if len(data) > MAX_SCENARIO_BYTES:
+        raise ScenarioError(f"{shown}: larger than {MAX_SCENARIO_BYTES // 1024} KiB: not a scenario file")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise ScenarioError(f"{shown}: not UTF-8 text (byte {error.start})") from None
+
+
+def _shown(path: Path) -> str:
+    """The path as messages show it: whole, unless it is absurdly long."""
+    text = str(path)
+    return text if len(text) <= 160 else f"{text[:100]}...({len(text)} characters)"
 
 
 def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
@@ -122,8 +162,8 @@ def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
         if key not in raw:
             fail(key, "is required")
     name = raw["name"]
-    if not isinstance(name, str) or not name.strip():
-        fail("name", "must be a non-empty string")
+    if not isinstance(name, str) or not name.strip() or len(name) > 200 or not name.isprintable():
+        fail("name", "must be a non-empty printable string of at most 200 characters")
     arena = _table(raw, "arena", fail)
     _no_unknown(arena, {"size"}, "arena", fail)
     if "size" not in arena:
@@ -131,18 +171,34 @@ def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
     size = arena["size"]
     if not isinstance(size, list) or len(size) != 2:
         fail("arena.size", "must be a list of two lengths [x, y] in metres")
-    size_x, size_y = (_number(v, f"arena.size[{i}]", fail, positive=True) for i, v in enumerate(size))
+    size_x, size_y = (
+        _ranged(v, f"arena.size[{i}]", fail, *ARENA_RANGE_M, "m; the robot needs half a metre, 50 m is a hall")
+        for i, v in enumerate(size)
+    )
     start = _pose(_table(raw, "start", fail), "start", fail)
     goal_table = dict(_table(raw, "goal", fail))
-    tolerance_m = _number(goal_table.pop("tolerance_m", GOAL_TOLERANCE_M), "goal.tolerance_m", fail, positive=True)
-    tolerance_deg = _number(
-        goal_table.pop("tolerance_deg", GOAL_TOLERANCE_DEG), "goal.tolerance_deg", fail, positive=True
+    tolerance_m = _ranged(goal_table.pop("tolerance_m", GOAL_TOLERANCE_M), "goal.tolerance_m", fail, 1e-4, 1.0, "m")
+    tolerance_deg = _ranged(
+        goal_table.pop("tolerance_deg", GOAL_TOLERANCE_DEG), "goal.tolerance_deg", fail, 0.01, 180.0, "deg"
     )
     goal = _pose(goal_table, "goal", fail, extra=("tolerance_m", "tolerance_deg"))
     obstacles_raw = raw.get("obstacles", [])
     if not isinstance(obstacles_raw, list):
         fail("obstacles", "must be an array of tables ([[obstacles]])")
+    if len(obstacles_raw) > MAX_OBSTACLES:
+        fail(
+            "obstacles",
+            f"at most {MAX_OBSTACLES} (the exact planner's graph grows with their square), not {len(obstacles_raw)}",
+        )
     obstacles = tuple(_obstacle(item, f"obstacles[{i}]", fail) for i, item in enumerate(obstacles_raw))
+    for i, obstacle in enumerate(obstacles):
+        # Nearest point of the arena to the centre: an obstacle that does not reach it is a mistake, not scenery.
+        gap = math.hypot(obstacle.x - min(max(obstacle.x, 0.0), size_x), obstacle.y - min(max(obstacle.y, 0.0), size_y))
+        if gap >= obstacle.radius:
+            fail(
+                f"obstacles[{i}]",
+                f"({obstacle.x}, {obstacle.y}) radius {obstacle.radius} lies wholly outside the arena",
+            )
     options = {
         key: _config(cls(), _table(raw, key, fail) if key in raw else {}, key, fail)
         for key, cls in OPTION_TABLES.items()
@@ -234,13 +290,22 @@ def _number(value: Any, where: str, fail, *, positive: bool = False, nonnegative
     return float(value)
 
 
+def _ranged(value: Any, where: str, fail, lo: float, hi: float, why: str, open_lo: bool = False) -> float:
+    """A number in [lo, hi], with the reason in the message when it is not."""
+    number = _number(value, where, fail)
+    if not lo <= number <= hi:
+        fail(where, f"must lie in [{lo:g}, {hi:g}] ({why}), not {number:g}")
+    return number
+
+
 def _pose(table: dict[str, Any], where: str, fail, extra: tuple[str, ...] = ()) -> Pose:
     if any(key not in {"x", "y", "theta_deg"} for key in table):
         _no_unknown(table, {"x", "y", "theta_deg", *extra}, where, fail)
     for key in ("x", "y", "theta_deg"):
         if key not in table:
             fail(f"{where}.{key}", "is required")
-    values = {key: _number(table[key], f"{where}.{key}", fail) for key in ("x", "y", "theta_deg")}
+    values = {key: _number(table[key], f"{where}.{key}", fail) for key in ("x", "y")}
+    values["theta_deg"] = _ranged(table["theta_deg"], f"{where}.theta_deg", fail, -360.0, 360.0, "deg")
     return Pose(x=values["x"], y=values["y"], theta=math.radians(values["theta_deg"]))
 
 
@@ -254,7 +319,7 @@ def _obstacle(item: Any, where: str, fail) -> Obstacle:
     return Obstacle(
         x=_number(item["x"], f"{where}.x", fail),
         y=_number(item["y"], f"{where}.y", fail),
-        radius=_number(item["radius"], f"{where}.radius", fail, positive=True),
+        radius=_ranged(item["radius"], f"{where}.radius", fail, 1e-3, 10.0, "m", open_lo=False),
     )
 
 
@@ -262,7 +327,7 @@ def _config(base: Any, table: dict[str, Any], where: str, fail) -> Any:
     """The config dataclass `base` with the table's values replacing its own: known keys only, each of its type.
 
     A nested config (a field that is itself a dataclass) is a sub-table, applied over base's own value.
-    Numbers must be positive unless the field's metadata says `signed` or `nonnegative`.
+    Numbers must be finite; each config's own ranges (planner/bounds.py) are checked when it is made.
     """
     cls = type(base)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
@@ -278,6 +343,8 @@ def _config(base: Any, table: dict[str, Any], where: str, fail) -> Any:
             values[key] = _typed(value, hints[key], fields[key].metadata, f"{where}.{key}", fail)
     try:
         return dataclasses.replace(base, **values)
+    except BoundsError as error:
+        fail(f"{where}.{error.field}", error.problem)
     except ValueError as error:
         fail(where, str(error))
 
@@ -302,8 +369,7 @@ def _typed(value: Any, hint: Any, metadata: typing.Mapping[str, Any], where: str
         if not isinstance(value, list) or len(value) != len(args):
             fail(where, f"must be a list of {len(args)} values")
         return tuple(_typed(v, a, metadata, f"{where}[{i}]", fail) for i, (v, a) in enumerate(zip(value, args)))
-    positive = not (metadata.get("signed") or metadata.get("nonnegative"))
-    number = _number(value, where, fail, positive=positive, nonnegative=bool(metadata.get("nonnegative")))
+    number = _number(value, where, fail)
     if hint is int:
         if isinstance(value, float) and not value.is_integer():
             fail(where, f"must be a whole number, not {value}")

@@ -7,8 +7,9 @@ import cv2
 import numpy as np
 
 DICTIONARY = cv2.aruco.DICT_APRILTAG_36h11
-# A 36h11 marker is 6 x 6 data cells inside a one-cell black frame.
+# A 36h11 marker is 6 x 6 data cells inside a one-cell black frame; the family has 587 ids.
 MARKER_CELLS = 6 + 2
+TAG_IDS = 587
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -13,6 +13,7 @@ from typing import Literal
 import cv2
 import numpy as np
 
+from planner.bounds import bounded, check_bounds
 from sim.camera import PinholeModel
 from sim.tag import TagConfig, dictionary
 
@@ -22,21 +23,24 @@ class DetectorConfig:
     """upscale: ROI magnification before decoding; roi_scale: ROI side in plate widths around the prediction;
     method: "plane" (rays meet the plate's plane, rigid 2-D fit) or "ippe" (OpenCV's IPPE-square PnP)."""
 
-    upscale: int = 4
-    roi_scale: float = 2.5
+    upscale: int = bounded(4, 1, 8, "ROI magnification; 8 already makes a 1000 px ROI")
+    roi_scale: float = bounded(2.5, 1.2, 10.0, "ROI side in plate widths")
     method: Literal["plane", "ippe"] = "plane"
     # Plate blobs in the full frame are found by brightness; the floor and obstacles are darker.
-    plate_threshold: int = 235
+    plate_threshold: int = bounded(235, 1, 254, "grey level")
     # Edge refinement: samples per side (0 turns it off) and how far across the edge to look (px).
-    edge_samples: int = 16
-    edge_reach_px: float = 2.0
+    edge_samples: int = bounded(16, 0, 64, "per side; 0 turns the edge fit off")
+    edge_reach_px: float = bounded(2.0, 0.5, 5.0, "px across each edge")
     # Tracking between decodes: with a full predicted pose, the edges are fitted around the predicted
     # corners without decoding; every `verify_every` frames the marker is decoded again (1: always).
-    verify_every: int = 10
+    verify_every: int = bounded(10, 1, 1000, "frames between decodes while tracking")
     # A tracked fit is kept only if the corners moved less than this from the prediction (px) and the
     # square's layout fits the plane points this well (m); otherwise the frame is decoded.
-    track_max_shift_px: float = 1.0
-    track_max_residual_m: float = 0.0005
+    track_max_shift_px: float = bounded(1.0, 0.05, 20.0, "px")
+    track_max_residual_m: float = bounded(0.0005, 1e-6, 0.05, "m")
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
 
 
 @dataclass(frozen=True)

@@ -2,6 +2,7 @@
 
 from dataclasses import dataclass
 
+from planner.bounds import bounded, check_bounds
 from sim.motor import MotorParams
 
 
@@ -15,11 +16,14 @@ class WheelControlConfig:
     saturated transient cannot wind it up.
     """
 
-    kp: float = 0.6
-    ki: float = 24.0
-    integral_band: float = 1.0
-    integral_limit: float = 2.0
+    kp: float = bounded(0.6, 0.0, 100.0, "V per rad/s")
+    ki: float = bounded(24.0, 0.0, 1e4, "V per rad")
+    integral_band: float = bounded(1.0, 0.0, 100.0, "rad/s")
+    integral_limit: float = bounded(2.0, 0.0, 24.0, "V")
     feedforward: bool = True
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
 
 
 class WheelSpeedPI:

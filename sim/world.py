@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal
 
 import mujoco
 import numpy as np
 
+from planner.bounds import bounded, check_bounds
 from sim import robot as names
 from sim.camera import CAMERA, camera_fovy
-from sim.tag import TagConfig, tag_image
+from sim.tag import TAG_IDS, TagConfig, tag_image
 
 if TYPE_CHECKING:
     from sim.scenario import Scenario
@@ -29,9 +30,12 @@ MAX_TIMESTEP = 0.0025
 class RobotConfig:
     """The robot's tag: AprilTag 36h11 id, black-square side (m), white quiet zone (cells)."""
 
-    tag_id: int = field(default=0, metadata={"nonnegative": True})
-    tag_size_m: float = 0.144
-    tag_border_cells: int = 1
+    tag_id: int = bounded(0, 0, TAG_IDS - 1, "AprilTag 36h11 has 587 markers")
+    tag_size_m: float = bounded(0.144, 0.02, 0.5, "the black square's side; its plate must fit the robot's top")
+    tag_border_cells: int = bounded(1, 1, 4, "white quiet zone; the plate grows with it")
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
 
     @property
     def tag(self) -> TagConfig:
@@ -43,22 +47,24 @@ class MotorConfig:
     """`eq11` integrates the armature current (inductance on); `eq12` is the reduced model, L_a = 0."""
 
     model: Literal["eq11", "eq12"] = "eq11"
-    supply_voltage: float = 12.0
+    supply_voltage: float = bounded(12.0, 1.0, 24.0, "V; the 12 V motor's windings take twice that at most")
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
 
 
 @dataclass(frozen=True, kw_only=True)
 class SimConfig:
     """Physics step (s), obstacle height (m), and the run's timeout: base + per metre of path (s)."""
 
-    timestep: float = 0.002
-    obstacle_height: float = 0.2
-    timeout_base_s: float = 15.0
-    timeout_per_m_s: float = 6.0
+    # The tyres' contacts have a 5 ms time constant: steps past half of it are not resolved.
+    timestep: float = bounded(0.002, 1e-4, MAX_TIMESTEP, "s; half the tyres' 5 ms contact time constant at most")
+    obstacle_height: float = bounded(0.2, 0.01, 2.0, "m")
+    timeout_base_s: float = bounded(15.0, 1.0, 600.0, "s of sim time before the path's share")
+    timeout_per_m_s: float = bounded(6.0, 0.0, 120.0, "s of sim time per metre of path")
 
     def __post_init__(self) -> None:
-        # The tyres' contacts have a 5 ms time constant: steps past half of it are not resolved.
-        if self.timestep > MAX_TIMESTEP:
-            raise ValueError(f"timestep must be at most {MAX_TIMESTEP} s, not {self.timestep}")
+        check_bounds(self)
 
 
 def build_spec(scenario: Scenario) -> mujoco.MjSpec:

@@ -47,7 +47,7 @@ BAD = [
     ("missing_table", VALID.replace("[goal]\nx = 3.5\ny = 2.5\ntheta_deg = 90.0\n", ""), 2, "goal: is required"),
     ("angle_as_string", VALID.replace("theta_deg = 90.0", 'theta_deg = "90"'), 2, "goal.theta_deg"),
     ("nan", VALID.replace("x = 3.5", "x = nan"), 2, "goal.x: must be finite"),
-    ("zero_size", VALID.replace("[4.0, 3.0]", "[0.0, 3.0]"), 2, "arena.size[0]: must be positive"),
+    ("zero_size", VALID.replace("[4.0, 3.0]", "[0.0, 3.0]"), 2, "arena.size[0]: must lie in"),
     ("negative_radius", VALID + "[[obstacles]]\nx = 2.0\ny = 1.5\nradius = -0.2\n", 2, "obstacles[0].radius"),
     ("zero_radius", VALID + "[[obstacles]]\nx = 2.0\ny = 1.5\nradius = 0\n", 2, "obstacles[0].radius"),
     ("arena_wrong_length", VALID.replace("[4.0, 3.0]", "[4.0]"), 2, "arena.size"),

@@ -31,9 +31,9 @@ BAD = [
     ("wrong_choice", {"motors": {"model": "eq13"}}, "motors.model"),
     ("bool_for_number", {"camera": {"fps": True}}, "camera.fps"),
     ("empty_name", {"name": ""}, "name"),
-    ("pso_out_of_range", {"planner": {"pso": {"inertia": 1.5}}}, "planner.pso"),
+    ("pso_out_of_range", {"planner": {"pso": {"inertia": 1.5}}}, "planner.pso.inertia"),
     ("pso_not_a_table", {"planner": {"pso": 3}}, "planner.pso"),
-    ("timestep_too_long", {"sim": {"timestep": 0.01}}, "sim"),
+    ("timestep_too_long", {"sim": {"timestep": 0.01}}, "sim.timestep"),
 ]
 
 
