@@ -30,6 +30,8 @@ class Terminated(KeyboardInterrupt):
 
 
 def _on_sigterm(signum, frame) -> None:
+    # A second SIGTERM while the first unwinds would cut the recording's write short: ignore it.
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise Terminated()
 
 
@@ -136,6 +138,9 @@ def main(argv: list[str] | None = None) -> int:
         return _fail("terminated (SIGTERM)", EXIT_TERMINATED)
     except KeyboardInterrupt:
         return _fail("interrupted", EXIT_INTERRUPTED)
+    finally:
+        # Once the outputs are whole, a late signal ends the process as the default would, not mid-teardown.
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _guarded(handler: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:

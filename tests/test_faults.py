@@ -1,0 +1,186 @@
+"""Faults through the real CLI in a subprocess: signals, a held folder, unwritable and full outputs, stale outputs."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from test_recording import verify
+
+DIFFBOT = [sys.executable, "-m", "sim.cli"]
+SHORT_TOML = """name = "short"
+[arena]
+size = [4.0, 3.0]
+[start]
+x = 0.6
+y = 1.0
+theta_deg = 90.0
+[goal]
+x = 2.0
+y = 1.4
+theta_deg = -45.0
+[[obstacles]]
+x = 1.3
+y = 1.2
+radius = 0.15
+"""
+# A run long enough to be caught in the middle: 0.1 m/s makes the short scenario's path last about 20 s of sim.
+SLOW_TOML = SHORT_TOML + "[controller]\ncruise_speed = 0.1\n"
+OUTPUTS = ("summary.json", "run.rrd", "plan.png")
+
+
+@pytest.fixture
+def short(tmp_path) -> Path:
+    path = tmp_path / "short.toml"
+    path.write_text(SHORT_TOML)
+    return path
+
+
+@pytest.fixture
+def slow(tmp_path) -> Path:
+    path = tmp_path / "slow.toml"
+    path.write_text(SLOW_TOML)
+    return path
+
+
+def start_run(scenario: Path, out: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [*DIFFBOT, "run", str(scenario), "--out", str(out), "--quiet", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def wait_until_running(process: subprocess.Popen, out: Path, extra_s: float = 1.0) -> None:
+    """Until the run holds its folder (the lock file is written after planning starts), and then a little."""
+    deadline = time.monotonic() + 60
+    while not (out / ".diffbot.lock").exists():
+        assert process.poll() is None and time.monotonic() < deadline, process.communicate()
+        time.sleep(0.02)
+    time.sleep(extra_s)
+
+
+def last_line(stderr: str) -> str:
+    return stderr.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("sig,code,word", [(signal.SIGTERM, 143, "terminated"), (signal.SIGINT, 130, "interrupted")])
+def test_a_signal_mid_run_closes_the_recording_and_claims_nothing(slow, tmp_path, sig, code, word):
+    """SIGTERM ends like Ctrl-C: exit 143 / 130, one line, the recording closed and readable under a name that says
+    it is partial, no summary, no stale or temporary files, the lock released."""
+    out = tmp_path / "out"
+    process = start_run(slow, out)
+    wait_until_running(process, out)
+    process.send_signal(sig)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == code, stderr
+    assert word in last_line(stderr) and "Traceback" not in stderr
+    assert sorted(p.name for p in out.iterdir()) == ["run.interrupted.rrd"]
+    assert verify(out / "run.interrupted.rrd").returncode == 0
+
+
+@pytest.mark.parametrize("delay", [0.3, 0.8])
+def test_ctrl_c_during_start_up_prints_no_traceback(short, tmp_path, delay):
+    out = tmp_path / "out"
+    process = start_run(short, out)
+    time.sleep(delay)
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=60)
+    assert "Traceback" not in stderr
+    assert process.returncode in (0, 130)
+    assert not (out / "summary.json").exists() or process.returncode == 0
+
+
+def test_a_second_run_into_a_held_folder_is_refused_at_once(slow, short, tmp_path):
+    """Exit 2 naming the folder and the holder's pid, within seconds; the first run finishes whole."""
+    out = tmp_path / "out"
+    first = start_run(slow, out)
+    wait_until_running(first, out, extra_s=0.0)
+    started = time.monotonic()
+    second = subprocess.run([*DIFFBOT, "run", str(short), "--out", str(out), "--quiet"], capture_output=True, text=True)
+    assert second.returncode == 2 and time.monotonic() - started < 20
+    assert str(out) in last_line(second.stderr) and f"pid {first.pid}" in last_line(second.stderr)
+    first.communicate(timeout=120)
+    assert first.returncode == 0
+    assert verify(out / "run.rrd").returncode == 0 and (out / "summary.json").exists()
+
+
+def test_a_failed_run_removes_the_outputs_of_the_run_it_replaces(short, tmp_path):
+    """An old run's three files, then a run with no path into the same folder: exit 1, and none of the old files."""
+    out = tmp_path / "out"
+    ok = subprocess.run([*DIFFBOT, "run", str(short), "--out", str(out), "--quiet"], capture_output=True, text=True)
+    assert ok.returncode == 0 and all((out / name).exists() for name in OUTPUTS)
+    enclosed = tmp_path / "enclosed.toml"
+    ring = "".join(
+        f"[[obstacles]]\nx = {2.0 + 0.45 * c:.4f}\ny = {1.4 + 0.45 * s:.4f}\nradius = 0.1\n"
+        for c, s in [
+            (1, 0),
+            (0.7071, 0.7071),
+            (0, 1),
+            (-0.7071, 0.7071),
+            (-1, 0),
+            (-0.7071, -0.7071),
+            (0, -1),
+            (0.7071, -0.7071),
+        ]
+    )
+    enclosed.write_text(SHORT_TOML.split("[[obstacles]]")[0] + ring)
+    failed = subprocess.run(
+        [*DIFFBOT, "run", str(enclosed), "--out", str(out), "--quiet"], capture_output=True, text=True
+    )
+    assert failed.returncode == 1 and "no path" in last_line(failed.stderr)
+    assert list(out.iterdir()) == []
+
+
+@pytest.mark.parametrize("name", OUTPUTS)
+def test_an_output_blocked_by_a_directory_is_one_line_never_exit_0(short, tmp_path, name):
+    out = tmp_path / "out"
+    (out / name).mkdir(parents=True)
+    result = subprocess.run([*DIFFBOT, "run", str(short), "--out", str(out), "--quiet"], capture_output=True, text=True)
+    assert result.returncode in (1, 2) and "Traceback" not in result.stderr
+    assert name in last_line(result.stderr) and "directory" in last_line(result.stderr)
+    assert not (out / "summary.json").is_file()
+
+
+def mounted_tmpfs(path: Path, options: str):
+    """A tmpfs at path with these mount options, or skip where this machine does not allow mounting."""
+    path.mkdir(parents=True, exist_ok=True)
+    result = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(path)], capture_output=True)
+    if result.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {result.stderr.decode().strip()}")
+    return path
+
+
+@pytest.fixture
+def tmpfs(tmp_path):
+    mounted = []
+
+    def make(options: str) -> Path:
+        mounted.append(mounted_tmpfs(tmp_path / f"mnt{len(mounted)}", options))
+        return mounted[-1]
+
+    yield make
+    for path in mounted:
+        subprocess.run(["umount", str(path)], capture_output=True)
+
+
+def test_a_full_disk_is_exit_1_with_one_line_and_no_summary(short, tmpfs):
+    """A 1 MiB file system: the recording (about 2 MB) cannot be written, and the run says so."""
+    out = tmpfs("size=1m")
+    result = subprocess.run(
+        [*DIFFBOT, "run", str(short), "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    assert "No space left on device" in last_line(result.stderr)
+    assert not [p for p in out.iterdir() if not p.name.startswith(".diffbot")]
+
+
+def test_a_read_only_folder_is_refused_before_the_run(short, tmpfs):
+    out = tmpfs("ro,size=1m")
+    result = subprocess.run([*DIFFBOT, "run", str(short), "--out", str(out), "--quiet"], capture_output=True, text=True)
+    assert result.returncode == 2 and "Read-only file system" in last_line(result.stderr)
+    assert os.listdir(out) == []
