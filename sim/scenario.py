@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from planner import PlannerConfig
-from planner.bounds import BoundsError
+from planner.bounds import BoundsError, describe, ranges
 from sim.camera import CameraConfig
 from sim.controller import ControllerConfig
 from sim.estimator import EstimatorConfig
@@ -29,6 +29,9 @@ DEFAULT_SCENARIO = "paper"
 MAX_SCENARIO_BYTES = 1 << 20
 MAX_OBSTACLES = 200  # the exact planner's tangent graph grows with the square of this
 ARENA_RANGE_M = (0.5, 50.0)  # a robot 0.2 m across needs half a metre; 50 m is a sports hall
+THETA_RANGE_DEG = (-360.0, 360.0)
+TOLERANCE_RANGE_M, TOLERANCE_RANGE_DEG = (1e-4, 1.0), (0.01, 180.0)
+RADIUS_RANGE_M = (1e-3, 10.0)
 SHIPPED_NAME = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
 # The testbed's own judgement of "goal reached" (contract): the true final pose within these of the goal.
 GOAL_TOLERANCE_M, GOAL_TOLERANCE_DEG = 0.01, 2.0
@@ -177,9 +180,11 @@ def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
     )
     start = _pose(_table(raw, "start", fail), "start", fail)
     goal_table = dict(_table(raw, "goal", fail))
-    tolerance_m = _ranged(goal_table.pop("tolerance_m", GOAL_TOLERANCE_M), "goal.tolerance_m", fail, 1e-4, 1.0, "m")
+    tolerance_m = _ranged(
+        goal_table.pop("tolerance_m", GOAL_TOLERANCE_M), "goal.tolerance_m", fail, *TOLERANCE_RANGE_M, "m"
+    )
     tolerance_deg = _ranged(
-        goal_table.pop("tolerance_deg", GOAL_TOLERANCE_DEG), "goal.tolerance_deg", fail, 0.01, 180.0, "deg"
+        goal_table.pop("tolerance_deg", GOAL_TOLERANCE_DEG), "goal.tolerance_deg", fail, *TOLERANCE_RANGE_DEG, "deg"
     )
     goal = _pose(goal_table, "goal", fail, extra=("tolerance_m", "tolerance_deg"))
     obstacles_raw = raw.get("obstacles", [])
@@ -290,7 +295,7 @@ def _number(value: Any, where: str, fail, *, positive: bool = False, nonnegative
     return float(value)
 
 
-def _ranged(value: Any, where: str, fail, lo: float, hi: float, why: str, open_lo: bool = False) -> float:
+def _ranged(value: Any, where: str, fail, lo: float, hi: float, why: str) -> float:
     """A number in [lo, hi], with the reason in the message when it is not."""
     number = _number(value, where, fail)
     if not lo <= number <= hi:
@@ -305,7 +310,7 @@ def _pose(table: dict[str, Any], where: str, fail, extra: tuple[str, ...] = ()) 
         if key not in table:
             fail(f"{where}.{key}", "is required")
     values = {key: _number(table[key], f"{where}.{key}", fail) for key in ("x", "y")}
-    values["theta_deg"] = _ranged(table["theta_deg"], f"{where}.theta_deg", fail, -360.0, 360.0, "deg")
+    values["theta_deg"] = _ranged(table["theta_deg"], f"{where}.theta_deg", fail, *THETA_RANGE_DEG, "deg")
     return Pose(x=values["x"], y=values["y"], theta=math.radians(values["theta_deg"]))
 
 
@@ -319,7 +324,7 @@ def _obstacle(item: Any, where: str, fail) -> Obstacle:
     return Obstacle(
         x=_number(item["x"], f"{where}.x", fail),
         y=_number(item["y"], f"{where}.y", fail),
-        radius=_ranged(item["radius"], f"{where}.radius", fail, 1e-3, 10.0, "m", open_lo=False),
+        radius=_ranged(item["radius"], f"{where}.radius", fail, *RADIUS_RANGE_M, "m"),
     )
 
 
@@ -375,3 +380,26 @@ def _typed(value: Any, hint: Any, metadata: typing.Mapping[str, Any], where: str
             fail(where, f"must be a whole number, not {value}")
         return int(number)
     return number
+
+
+def range_rows() -> list[tuple[str, str, str]]:
+    """(key, interval, reason) of every bounded number a scenario file may set, as the README lists them."""
+    rows = [
+        ("arena.size", describe(*ARENA_RANGE_M, False, False), "m; the robot needs half a metre, 50 m is a hall"),
+        ("start/goal.theta_deg", describe(*THETA_RANGE_DEG, False, False), "deg"),
+        ("goal.tolerance_m", describe(*TOLERANCE_RANGE_M, False, False), "m: the testbed's verdict on the goal"),
+        ("goal.tolerance_deg", describe(*TOLERANCE_RANGE_DEG, False, False), "deg"),
+        (
+            "obstacles[].radius",
+            describe(*RADIUS_RANGE_M, False, False),
+            f"m; at most {MAX_OBSTACLES}, each reaching into the arena",
+        ),
+    ]
+    for table, cls in OPTION_TABLES.items():
+        for name, interval, why in ranges(cls):
+            rows.append((f"{table}.{name}", interval, why))
+        for f in dataclasses.fields(cls):
+            nested = typing.get_type_hints(cls)[f.name]
+            if dataclasses.is_dataclass(nested):
+                rows += [(f"{table}.{f.name}.{name}", interval, why) for name, interval, why in ranges(nested)]
+    return rows

@@ -27,3 +27,12 @@ def test_the_api_overview_runs():
     exec(compile(overview, "README.md", "exec"), namespace)
     assert namespace["result"].summary["reached_goal"]
     assert namespace["outcome"].status == "goal reached"
+
+
+def test_the_table_of_ranges_is_the_configs_own():
+    """Every bounded number the README lists is what the configs enforce, and none is missing."""
+    from sim.scenario import range_rows
+
+    text = README.read_text()
+    for key, interval, why in range_rows():
+        assert f"| `{key}` | {interval} | {why} |" in text, key
