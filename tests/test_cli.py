@@ -141,3 +141,31 @@ def test_same_seed_same_summary(short_run, tmp_path):
     _, first = short_run
     second = run(parse_scenario(scenario_dict(**SHORT), "short.toml"), seed=1, out=tmp_path).summary
     assert without_timing(first) == without_timing(second)
+
+
+def test_plan_refuses_the_camera_that_run_refuses(tmp_path):
+    """plan and run agree on what is valid: the too-coarse camera is bad input for both."""
+    scenario = tmp_path / "big.toml"
+    scenario.write_text(VALID.replace("[4.0, 3.0]", "[12.0, 9.0]"))
+    result = diffbot("plan", str(scenario), cwd=tmp_path)
+    assert result.returncode == 2 and "camera:" in result.stderr.strip().splitlines()[-1]
+    assert result.stdout == ""
+
+
+def test_a_failed_run_says_why_and_writes_a_whole_strict_summary(tmp_path):
+    """A controller that quits at the start: exit 1, a line saying it stopped off the goal, all three outputs,
+    and null (never NaN) where nothing could be measured."""
+    (tmp_path / "quit.py").write_text(
+        "class Quitter:\n    done = True\n    def reset(self, path, goal):\n        pass\n"
+        "    def step(self, estimate, t):\n        return 0.0, 0.0\n"
+    )
+    scenario = tmp_path / "quit.toml"
+    scenario.write_text(VALID + '[controller]\nkind = "quit:Quitter"\n')
+    out = tmp_path / "out"
+    result = diffbot("run", str(scenario), "--out", str(out), "--quiet", cwd=tmp_path)
+    assert result.returncode == 1
+    assert "stopped" in result.stderr.strip().splitlines()[-1] and "outside the tolerance" in result.stderr
+    text = (out / "summary.json").read_text()
+    summary = json.loads(text, parse_constant=lambda name: pytest.fail(f"{name} in summary.json"))
+    assert summary["status"] == "off goal" and summary["tracking"]["cross_track_rms_m"] is None
+    assert (out / "run.rrd").exists() and (out / "plan.png").exists()
