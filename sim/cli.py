@@ -86,14 +86,45 @@ def cmd_run(args: argparse.Namespace) -> int:
     import sim
     from sim.summary import failure_line, result_line
 
-    scenario = sim.load_scenario(args.scenario)
+    scenario = sim.load_scenario(args.scenario, overrides(args.set))
     # The progress bar redraws one line: only on a terminal, never into a CI log.
-    result = sim.run(scenario, seed=args.seed, out=args.out, progress=not args.quiet and sys.stderr.isatty())
+    progress = not args.quiet and sys.stderr.isatty()
+    result = sim.run(scenario, seed=args.seed, out=args.out, progress=progress, record=args.record)
     print(result_line(result.summary))
     if result.ok:
         return EXIT_OK
     print(f"diffbot: {failure_line(result.summary)}", file=sys.stderr)
     return EXIT_FAILED
+
+
+def overrides(options: list[str]) -> dict:
+    """--set KEY=VALUE options (one value each) as dotted keys."""
+    from sim.overrides import parse_set
+
+    values = {}
+    for option in options:
+        key, parsed = parse_set(option)
+        if len(parsed) != 1:
+            raise CliError(f"--set {key}: run takes one value; diffbot sweep takes several", EXIT_BAD_INPUT)
+        values[key] = parsed[0]
+    return values
+
+
+def jobs_value(text: str) -> int:
+    """--jobs: how many runs at once, 1 to 64."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, not {text!r}") from None
+    if not 1 <= value <= 64:
+        raise argparse.ArgumentTypeError(f"must lie in 1..64, not {value}")
+    return value
+
+
+def cmd_suite(args: argparse.Namespace) -> int:
+    from sim.suite import run_suite, seed_range
+
+    return run_suite(args.paths, seed_range(args.seeds), args.jobs, args.junit)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -111,11 +142,19 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default="out", help="directory for run.rrd, summary.json, plan.png")
     run.add_argument("--seed", type=seed_value, default=0)
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a scenario key (TOML value)")
+    run.add_argument("--record", choices=["full", "summary"], default="full", help="summary: summary.json alone")
     run.set_defaults(handler=cmd_run)
     plan = commands.add_parser("plan", help="plan only; print the plan as JSON")
     plan.add_argument("scenario")
     plan.add_argument("--seed", type=seed_value, default=0)
     plan.set_defaults(handler=cmd_plan)
+    suite = commands.add_parser("suite", help="run scenario files and check each against its [expect] table")
+    suite.add_argument("paths", nargs="+", metavar="PATH", help="scenario files, or folders of them")
+    suite.add_argument("--seeds", default="0", help="A-B or A (default 0)")
+    suite.add_argument("--jobs", type=jobs_value, default=1)
+    suite.add_argument("--junit", metavar="FILE", help="write JUnit XML here")
+    suite.set_defaults(handler=cmd_suite)
     bench = commands.add_parser("bench", help="run the benchmarks and print their tables")
     bench.add_argument(
         "--only", choices=["planner", "camera", "loop", "controllers"], action="append", help="one part (repeatable)"

@@ -5,6 +5,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -57,62 +58,64 @@ def run(
     planner: Planner | None = None,
     controller: Controller | None = None,
     progress: bool = False,
+    record: Literal["full", "summary"] = "full",
 ) -> RunResult:
-    """Plan and run the closed loop. out=None writes and prints nothing; else out/run.rrd, summary.json, plan.png.
+    """Plan and run the closed loop. out=None writes and prints nothing; else out/run.rrd, summary.json, plan.png,
+    or summary.json alone with record="summary" (sweeps of hundreds of runs).
 
     Raises ScenarioError (bad input) before anything is written, NoPathError or InvalidPathError (no path the
     robot may follow), OutputBusy or OutputError (the folder); Ctrl-C or SIGTERM leave a closed recording."""
-    if out is None:
-        simulation = Simulation(scenario, planner=planner, controller=controller)
-        try:
-            plan = simulation.reset(seed)
-            outcome = _drive(simulation, progress)
-        finally:
-            simulation.close()
-        return RunResult(summary=summarise(scenario, seed, plan, outcome, rrd=None), plan=plan, outcome=outcome)
-    return _run_into(scenario, seed, Path(out), planner, controller, progress)
-
-
-def _run_into(scenario: Scenario, seed: int, out: Path, planner, controller, progress: bool) -> RunResult:
-    """The experiment with its three outputs, written together when it has finished."""
-    # Everything that can be refused as bad input is checked here, before the folder is touched.
     simulation = Simulation(scenario, planner=planner, controller=controller)
     try:
+        if out is None:
+            plan = simulation.reset(seed)
+            outcome = _drive(simulation, progress)
+            return RunResult(summarise(scenario, seed, plan, outcome, rrd=None), plan, outcome)
+        # Everything that can be refused as bad input was checked above, before the folder is touched.
         with OutputDir(out) as folder:
             plan = simulation.reset(seed)
-            rec, memory = open_recording(scenario.name, seed)
-            log = RunLog(
-                rec,
-                jpeg_quality=scenario.camera.jpeg_quality,
-                raw_images=scenario.camera.raw_images,
-                tag_id=scenario.robot.tag.id,
-            )
-            simulation.log = log
-            finished = False
-            try:
-                _log_static(rec, scenario, simulation, plan)
+            if record == "summary":
                 outcome = _drive(simulation, progress)
-                finished = True
-            finally:
-                # Whatever ended the run (done, an error, Ctrl-C, SIGTERM): send what is buffered, write the footer.
-                log.close()
-                recording = close_recording(rec, memory)
-                if not finished:
-                    folder.keep_interrupted(recording)
-            folder.write(RECORDING, recording)
-            summary = summarise(scenario, seed, plan, outcome)
-            if outcome.last_frame is not None:
-                start, goal = (
-                    np.array([scenario.start.x, scenario.start.y]),
-                    np.array([scenario.goal.x, scenario.goal.y]),
-                )
-                png = draw_plan_figure(outcome.last_frame, simulation.pinhole, plan.path, outcome.driven, start, goal)
-                folder.write(FIGURE, png)
+                summary = summarise(scenario, seed, plan, outcome, rrd=None)
+            else:
+                outcome, summary = _recorded(scenario, seed, simulation, plan, folder, progress)
             folder.write(SUMMARY, (json.dumps(summary, indent=2, allow_nan=False) + "\n").encode())
             folder.commit()
+            return RunResult(summary, plan, outcome)
     finally:
         simulation.close()
-    return RunResult(summary=summary, plan=plan, outcome=outcome)
+
+
+def _recorded(
+    scenario: Scenario, seed: int, simulation: Simulation, plan: Plan, folder: OutputDir, progress: bool
+) -> tuple[Outcome, dict]:
+    """The run with its recording and figure written to the folder (pending its commit)."""
+    rec, memory = open_recording(scenario.name, seed)
+    log = RunLog(
+        rec,
+        jpeg_quality=scenario.camera.jpeg_quality,
+        raw_images=scenario.camera.raw_images,
+        tag_id=scenario.robot.tag.id,
+    )
+    simulation.log = log
+    finished = False
+    try:
+        _log_static(rec, scenario, simulation, plan)
+        outcome = _drive(simulation, progress)
+        finished = True
+    finally:
+        # Whatever ended the run (done, an error, Ctrl-C, SIGTERM): send what is buffered, write the footer.
+        log.close()
+        recording = close_recording(rec, memory)
+        if not finished:
+            folder.keep_interrupted(recording)
+    folder.write(RECORDING, recording)
+    if outcome.last_frame is not None:
+        start, goal = np.array([scenario.start.x, scenario.start.y]), np.array([scenario.goal.x, scenario.goal.y])
+        folder.write(
+            FIGURE, draw_plan_figure(outcome.last_frame, simulation.pinhole, plan.path, outcome.driven, start, goal)
+        )
+    return outcome, summarise(scenario, seed, plan, outcome)
 
 
 def _drive(simulation: Simulation, progress: bool) -> Outcome:

@@ -60,6 +60,45 @@ class Obstacle:
 
 
 @dataclass(frozen=True, kw_only=True)
+class Expectations:
+    """What `diffbot suite` holds a run of this scenario to ([expect]); None: not checked."""
+
+    reached_goal: bool | None = None
+    collision: bool | None = None
+    final_position_m_max: float | None = None
+    final_heading_deg_max: float | None = None
+    cross_track_rms_m_max: float | None = None
+    fused_position_rms_m_max: float | None = None
+    detected_fraction_min: float | None = None
+
+    def failures(self, summary: dict) -> list[str]:
+        """Each expectation the run's summary does not meet, with the measured value."""
+        pose = summary["pose_estimate"]
+        measured = {
+            "reached_goal": summary["reached_goal"],
+            "collision": summary["collision"],
+            "final_position_m": summary["final_error"]["position_m"],
+            "final_heading_deg": summary["final_error"]["heading_deg"],
+            "cross_track_rms_m": summary["tracking"]["cross_track_rms_m"],
+            "fused_position_rms_m": pose["fused_position_rms_m"],
+            "detected_fraction": pose["detected"] / pose["frames"] if pose["frames"] else None,
+        }
+        out = []
+        for name in ("reached_goal", "collision"):
+            wanted = getattr(self, name)
+            if wanted is not None and measured[name] != wanted:
+                out.append(f"{name} is {str(measured[name]).lower()}, expected {str(wanted).lower()}")
+        for f in dataclasses.fields(self):
+            if f.name.endswith(("_max", "_min")) and getattr(self, f.name) is not None:
+                quantity, limit, is_max = f.name[:-4], getattr(self, f.name), f.name.endswith("_max")
+                value = measured[quantity]
+                if value is None or (value > limit if is_max else value < limit):
+                    shown = "not measured" if value is None else f"{value:.6g}"
+                    out.append(f"{quantity} {shown} {'>' if is_max else '<'} {f.name[-3:]} {limit:g}")
+        return out
+
+
+@dataclass(frozen=True, kw_only=True)
 class Scenario:
     name: str
     source: str  # the file it came from, for messages
@@ -78,6 +117,7 @@ class Scenario:
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     wheel_control: WheelControlConfig = field(default_factory=WheelControlConfig)
+    expect: Expectations = field(default_factory=Expectations)
 
     @property
     def base_dir(self) -> Path:
@@ -111,17 +151,27 @@ def resolve_path(name_or_path: str) -> Path:
     return SCENARIOS_DIR / f"{name_or_path}.toml"
 
 
-def load_scenario(name_or_path: str = DEFAULT_SCENARIO) -> Scenario:
-    """Read and validate a scenario; raises ScenarioError naming the file and field."""
+def load_scenario(name_or_path: str = DEFAULT_SCENARIO, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Read and validate a scenario, with dotted keys set over the file's (`--set`); raises ScenarioError naming
+    the file and field."""
+    path, raw = read_scenario(name_or_path)
+    if overrides:
+        from sim.overrides import apply
+
+        raw = apply(raw, overrides)
+    return parse_scenario(raw, str(path))
+
+
+def read_scenario(name_or_path: str) -> tuple[Path, dict[str, Any]]:
+    """The scenario's file and its decoded TOML document, not yet validated."""
     path = resolve_path(str(name_or_path))
     shown = _shown(path)
     try:
-        raw = tomllib.loads(read_scenario_text(path, shown))
+        return path, tomllib.loads(read_scenario_text(path, shown))
     except tomllib.TOMLDecodeError as error:
         raise ScenarioError(f"{shown}: not valid TOML ({error})") from None
     except RecursionError:
         raise ScenarioError(f"{shown}: not valid TOML (nested too deeply)") from None
-    return parse_scenario(raw, str(path))
 
 
 def read_scenario_text(path: Path, shown: str) -> str:
@@ -157,7 +207,7 @@ def _shown(path: Path) -> str:
 def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
     """Validate a decoded TOML document against the contract's scenario format."""
     fail = _failer(source)
-    known = set(REQUIRED) | {"obstacles"} | set(OPTION_TABLES)
+    known = set(REQUIRED) | {"obstacles", "expect"} | set(OPTION_TABLES)
     for key in raw:
         if key not in known:
             fail(key, f"unknown key (expected one of: {', '.join(sorted(known))})")
@@ -212,7 +262,9 @@ def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
         if not (0.0 <= pose.x <= size_x and 0.0 <= pose.y <= size_y):
             fail(key, f"({pose.x}, {pose.y}) is outside the arena [0, {size_x}] x [0, {size_y}]")
     _check_rates(options["controller"], options["sim"], fail)
+    expect = _expectations(_table(raw, "expect", fail) if "expect" in raw else {}, fail)
     scenario = Scenario(
+        expect=expect,
         name=name,
         source=source,
         arena_size=(size_x, size_y),
@@ -293,6 +345,23 @@ def _number(value: Any, where: str, fail, *, positive: bool = False, nonnegative
     if nonnegative and value < 0:
         fail(where, f"must not be negative, not {value}")
     return float(value)
+
+
+def _expectations(table: dict[str, Any], fail) -> Expectations:
+    """[expect]: booleans for the outcome, non-negative limits for the figures."""
+    names = {f.name for f in dataclasses.fields(Expectations)}
+    _no_unknown(table, names, "expect", fail)
+    values: dict[str, Any] = {}
+    for key, value in table.items():
+        if key in ("reached_goal", "collision"):
+            if not isinstance(value, bool):
+                fail(f"expect.{key}", f"must be true or false, not {value!r}")
+            values[key] = value
+        else:
+            values[key] = _ranged(
+                value, f"expect.{key}", fail, 0.0, 1e6 if key != "detected_fraction_min" else 1.0, "a limit"
+            )
+    return Expectations(**values)
 
 
 def _ranged(value: Any, where: str, fail, lo: float, hi: float, why: str) -> float:

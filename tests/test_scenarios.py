@@ -1,28 +1,57 @@
-"""Every shipped scenario, end to end and headless, meets the closed-loop figures."""
+"""Every shipped scenario, end to end and headless, meets its [expect] table: `diffbot suite models/scenarios`."""
+
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
 
 import pytest
 
 from sim.experiment import run
-from sim.scenario import SCENARIOS_DIR, load_scenario
+from sim.scenario import SCENARIOS_DIR
 
 SHIPPED = sorted(path.stem for path in SCENARIOS_DIR.glob("*.toml"))
 REQUIRED = {"paper", "cluttered", "narrow_gap", "behind_wall", "reverse_heading", "near_boundary", "open"}
+DIFFBOT = [sys.executable, "-m", "sim.cli"]
 
 
 def test_the_contract_scenarios_are_shipped():
     assert REQUIRED <= set(SHIPPED)
 
 
-@pytest.mark.parametrize("name", SHIPPED)
-def test_shipped_scenario_reaches_its_goal_pose(name, tmp_path):
-    """Goal within 1 cm and 2 deg, no contact with any obstacle, cross-track <= 1 cm RMS."""
-    summary = run(load_scenario(name), seed=0, out=tmp_path).summary
-    assert summary["reached_goal"], summary
-    assert not summary["collision"]
-    assert summary["final_error"]["position_m"] <= 0.01
-    assert summary["final_error"]["heading_deg"] <= 2.0
-    assert summary["tracking"]["cross_track_rms_m"] <= 0.01
-    assert summary["pose_estimate"]["detected"] >= 0.95 * summary["pose_estimate"]["frames"]
+def test_the_suite_of_shipped_scenarios_passes(tmp_path):
+    """diffbot suite models/scenarios exits 0 and its JUnit XML holds one passing testcase per scenario."""
+    junit = tmp_path / "suite.xml"
+    result = subprocess.run(
+        [*DIFFBOT, "suite", str(SCENARIOS_DIR), "--jobs", "2", "--junit", str(junit)], capture_output=True, text=True
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    cases = ET.parse(junit).getroot().findall(".//testcase")
+    assert sorted(case.get("classname").removeprefix("diffbot.") for case in cases) == SHIPPED
+    assert not ET.parse(junit).getroot().findall(".//failure")
+
+
+def test_an_unmet_expectation_fails_the_suite_naming_it_and_its_value(tmp_path):
+    text = (
+        (SCENARIOS_DIR / "open.toml").read_text().replace("final_position_m_max = 0.01", "final_position_m_max = 1e-5")
+    )
+    (tmp_path / "strict.toml").write_text(text)
+    junit = tmp_path / "suite.xml"
+    result = subprocess.run(
+        [*DIFFBOT, "suite", str(tmp_path), "--seeds", "0-1", "--junit", str(junit)], capture_output=True, text=True
+    )
+    assert result.returncode == 1
+    assert "FAIL" in result.stdout and "final_position_m 0.00" in result.stdout and "> max 1e-05" in result.stdout
+    failures = ET.parse(junit).getroot().findall(".//failure")
+    assert len(failures) == 2 and all("final_position_m" in f.get("message") for f in failures)
+
+
+@pytest.mark.parametrize(
+    "args,message", [(["--seeds", "5-2"], "range is empty"), (["--seeds", "x"], "--seeds"), ([], "no scenario")]
+)
+def test_suite_bad_input_is_exit_2_before_any_run(tmp_path, args, message):
+    (tmp_path / "empty").mkdir()
+    result = subprocess.run([*DIFFBOT, "suite", str(tmp_path / "empty"), *args], capture_output=True, text=True)
+    assert result.returncode == 2 and message in result.stderr.strip().splitlines()[-1]
 
 
 @pytest.mark.slow
