@@ -127,6 +127,33 @@ def cmd_suite(args: argparse.Namespace) -> int:
     return run_suite(args.paths, seed_range(args.seeds), args.jobs, args.junit)
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from sim.overrides import parse_set
+    from sim.suite import seed_range
+    from sim.sweep import connect_ray, execute, plan_sweep
+
+    sets = [parse_set(option) for option in args.set]
+    out = Path(args.out)
+    sweep = plan_sweep(args.scenarios, seed_range(args.seeds), sets, out, args.record, args.time_limit)
+    if args.engine == "ray":
+        connect_ray(args.address)
+    elif args.address:
+        raise CliError("--address is for --engine ray", EXIT_BAD_INPUT)
+    return execute(sweep, out, args.jobs, args.engine, args.address, progress=sys.stderr.isatty())
+
+
+def time_limit_value(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of seconds, not {text!r}") from None
+    if not 1.0 <= value <= 86400.0:
+        raise argparse.ArgumentTypeError(f"must lie in 1..86400 s, not {value:g}")
+    return value
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from sim.bench import run_benchmarks
 
@@ -155,6 +182,19 @@ def build_parser() -> argparse.ArgumentParser:
     suite.add_argument("--jobs", type=jobs_value, default=1)
     suite.add_argument("--junit", metavar="FILE", help="write JUnit XML here")
     suite.set_defaults(handler=cmd_suite)
+    sweep = commands.add_parser("sweep", help="every scenario x seed x --set values, each in its own process")
+    sweep.add_argument("scenarios", nargs="+", metavar="SCENARIO")
+    sweep.add_argument("--seeds", default="0", help="A-B or A (default 0)")
+    sweep.add_argument("--set", action="append", default=[], metavar="KEY=V1,V2,...", help="a scenario key's values")
+    sweep.add_argument("--jobs", type=jobs_value, default=1)
+    sweep.add_argument("--engine", choices=["local", "ray"], default="local")
+    sweep.add_argument("--address", help="the Ray cluster's address (ray.init); none: a local Ray instance")
+    sweep.add_argument("--out", required=True, help="the sweep's folder: results.csv, aggregate.csv, runs/")
+    sweep.add_argument(
+        "--record", choices=["summary", "full"], default="summary", help="per run: summary.json only, or all"
+    )
+    sweep.add_argument("--time-limit", type=time_limit_value, default=600.0, help="wall seconds per run (default 600)")
+    sweep.set_defaults(handler=cmd_sweep)
     bench = commands.add_parser("bench", help="run the benchmarks and print their tables")
     bench.add_argument(
         "--only", choices=["planner", "camera", "loop", "controllers"], action="append", help="one part (repeatable)"

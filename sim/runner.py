@@ -9,6 +9,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,18 +62,33 @@ def command(spec: RunSpec) -> list[str]:
             "--quiet", "--record", spec.record, *sets]  # fmt: skip
 
 
-def run_one(spec: RunSpec, jobs: int = 1) -> RunRecord:
+class Interrupted(Exception):
+    """The run was stopped from outside (the sweep is shutting down); it leaves no row, so a resume reruns it."""
+
+
+def run_one(spec: RunSpec, jobs: int = 1, children: "Children | None" = None) -> RunRecord:
     """Run the spec in a child process within its time limit and read back what it wrote."""
     env = {**os.environ, "LP_NUM_THREADS": str(renderer_threads(jobs))}
     started = time.perf_counter()
+    process = subprocess.Popen(
+        command(spec), stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, env=env
+    )
+    if children is not None and not children.add(process):
+        process.terminate()
     try:
-        done = subprocess.run(
-            command(spec), capture_output=True, text=True, env=env, timeout=spec.time_limit_s, stdin=subprocess.DEVNULL
-        )
+        _, stderr = process.communicate(timeout=spec.time_limit_s)
     except subprocess.TimeoutExpired:
+        process.kill()
+        process.communicate()
         return RunRecord(spec=spec, status="error", summary=None, reason=f"time limit {spec.time_limit_s:g} s",
                          wall_s=time.perf_counter() - started)  # fmt: skip
+    finally:
+        if children is not None:
+            children.discard(process)
+    if children is not None and children.stopping:
+        raise Interrupted(spec.id)
     wall = time.perf_counter() - started
+    done = subprocess.CompletedProcess(process.args, process.returncode, "", stderr)
     lines = done.stderr.strip().splitlines()
     reason = lines[-1].removeprefix("diffbot: ") if lines else ""
     summary_path = Path(spec.out) / "summary.json"
@@ -82,3 +98,35 @@ def run_one(spec: RunSpec, jobs: int = 1) -> RunRecord:
     if done.returncode == 1:
         return RunRecord(spec=spec, status="failed", summary=summary, reason=reason, wall_s=wall)
     return RunRecord(spec=spec, status="error", summary=None, reason=reason or f"exit {done.returncode}", wall_s=wall)
+
+
+class Children:
+    """The run processes alive now, so that a sweep told to stop can stop them (each closes its recording)."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.alive: set[subprocess.Popen] = set()
+        self.stopping = False
+
+    def add(self, process: subprocess.Popen) -> bool:
+        """Track a process; False if the sweep is already stopping (the caller ends it)."""
+        with self.lock:
+            self.alive.add(process)
+            return not self.stopping
+
+    def discard(self, process: subprocess.Popen) -> None:
+        with self.lock:
+            self.alive.discard(process)
+
+    def stop(self) -> None:
+        """SIGTERM every run still going, and wait for each to close its outputs."""
+        with self.lock:
+            self.stopping = True
+            alive = list(self.alive)
+        for process in alive:
+            process.terminate()
+        for process in alive:
+            try:
+                process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                process.kill()

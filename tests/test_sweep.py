@@ -1,0 +1,144 @@
+"""diffbot sweep: every combination as a row, resumed without loss or repeat, the same rows on Ray."""
+
+import csv
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from test_faults import SHORT_TOML
+
+DIFFBOT = [sys.executable, "-m", "sim.cli"]
+REQUIRED = {"scenario", "seed", "status", "reached_goal", "collision", "final_position_m", "final_heading_deg",
+            "cross_track_rms_m", "fused_position_rms_m", "detected", "frames", "sim_time_s", "wall_time_s",
+            "real_time_factor", "out"}  # fmt: skip
+TIMINGS = {"wall_time_s", "real_time_factor"}
+
+
+@pytest.fixture
+def short(tmp_path):
+    path = tmp_path / "short.toml"
+    path.write_text(SHORT_TOML)
+    return path
+
+
+def sweep(*args: str, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run([*DIFFBOT, "sweep", *args], capture_output=True, text=True, timeout=600, **kwargs)
+
+
+def rows(folder) -> list[dict[str, str]]:
+    with open(folder / "results.csv", newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def without_timings(table: list[dict[str, str]]) -> list[dict[str, str]]:
+    return sorted(({k: v for k, v in r.items() if k not in TIMINGS} for r in table), key=lambda r: r["id"])
+
+
+def test_a_sweep_writes_a_row_per_combination_and_a_second_call_runs_nothing(short, tmp_path):
+    out = tmp_path / "sweep"
+    args = (
+        str(short),
+        "--seeds",
+        "0-1",
+        "--set",
+        "controller.cruise_speed=0.25,0.35",
+        "--jobs",
+        "2",
+        "--out",
+        str(out),
+    )
+    first = sweep(*args)
+    assert first.returncode == 0, first.stderr
+    table = rows(out)
+    assert len(table) == 4 and REQUIRED | {"controller.cruise_speed"} <= set(table[0])
+    assert {(r["seed"], r["controller.cruise_speed"]) for r in table} == {
+        (s, v) for s in "01" for v in ("0.25", "0.35")
+    }
+    assert all(r["status"] == "ok" and r["reached_goal"] == "True" for r in table)
+    assert all((out / r["out"] / "summary.json").exists() and not (out / r["out"] / "run.rrd").exists() for r in table)
+    assert (out / "aggregate.csv").exists() and (out / "aggregate.png").stat().st_size > 0
+    started = time.monotonic()
+    again = sweep(*args)
+    assert again.returncode == 0 and time.monotonic() - started < 10
+    assert rows(out) == table  # nothing run twice
+
+
+def test_a_sweep_stopped_by_sigterm_resumes_with_no_run_lost_or_repeated(short, tmp_path):
+    out = tmp_path / "sweep"
+    args = [str(short), "--seeds", "0-5", "--out", str(out)]
+    process = subprocess.Popen([*DIFFBOT, "sweep", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (out / "results.csv").exists() or len(rows(out)) < 2:
+        assert process.poll() is None and time.monotonic() < deadline
+        time.sleep(0.1)
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 143 and "Traceback" not in stderr
+    partial = rows(out)
+    assert 2 <= len(partial) < 6
+    resumed = sweep(*args)
+    assert resumed.returncode == 0, resumed.stderr
+    final = rows(out)
+    assert final[: len(partial)] == partial and sorted(r["seed"] for r in final) == [str(s) for s in range(6)]
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["--set", "camera.nosuch=1"], "camera.nosuch: unknown key"),
+        (["--set", "camera.fps=fast"], "not a TOML value"),
+        (["--set", "camera.fps=30,true"], "camera.fps: must be a number"),
+        (["--seeds", "3-1"], "range is empty"),
+        (["--engine", "ray", "--address", "127.0.0.1:9"], "--address 127.0.0.1:9"),
+    ],
+)
+def test_sweep_bad_input_is_exit_2_before_any_run(short, tmp_path, args, message):
+    out = tmp_path / "sweep"
+    result = sweep(str(short), "--out", str(out), *args)
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr.strip().splitlines()[-1]
+    assert not (out / "results.csv").exists()
+
+
+def test_the_same_sweep_on_a_local_ray_cluster_gives_the_same_rows(short, tmp_path):
+    """--engine ray on a local Ray instance, inside a network namespace where only loopback exists."""
+    pytest.importorskip("ray")
+    if shutil.which("unshare") is None or subprocess.run(["unshare", "-n", "true"]).returncode != 0:
+        pytest.skip("no network namespaces here")
+    args = [str(short), "--seeds", "0-1", "--set", "controller.cruise_speed=0.25,0.35"]
+    local = sweep(*args, "--jobs", "2", "--out", str(tmp_path / "local"))
+    assert local.returncode == 0, local.stderr
+    command = " ".join([*DIFFBOT, "sweep", *args, "--engine", "ray", "--out", str(tmp_path / "ray")])
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    on_ray = subprocess.run(
+        ["unshare", "-n", "sh", "-c", f"ip link set lo up && {command}"], capture_output=True, text=True, env=env,
+        timeout=600,
+    )  # fmt: skip
+    assert on_ray.returncode == 0, on_ray.stderr[-3000:]
+    assert without_timings(rows(tmp_path / "ray")) == without_timings(rows(tmp_path / "local"))
+
+
+def test_a_run_that_hangs_or_crashes_is_one_error_row_not_the_sweeps_end(tmp_path):
+    """A controller that hangs (killed at --time-limit) and one that kills its process: two error rows with their
+    reasons, and the good run beside them still ok."""
+    (tmp_path / "bad.py").write_text(
+        "import os, time\n"
+        "class Hang:\n    done = False\n    def reset(self, path, goal):\n        pass\n"
+        "    def step(self, estimate, t):\n        time.sleep(3600)\n"
+        "class Crash(Hang):\n    def step(self, estimate, t):\n        os._exit(139)\n"
+    )
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(SHORT_TOML)
+    out = tmp_path / "sweep"
+    values = '"bad:Hang","bad:Crash","samson"'
+    result = sweep(str(scenario), "--set", f"controller.kind={values}", "--jobs", "2", "--time-limit", "8",
+                   "--out", str(out))  # fmt: skip
+    assert result.returncode == 1, result.stderr
+    by_kind = {r["controller.kind"]: r for r in rows(out)}
+    assert by_kind["bad:Hang"]["status"] == "error" and "time limit" in by_kind["bad:Hang"]["reason"]
+    assert by_kind["bad:Crash"]["status"] == "error" and "139" in by_kind["bad:Crash"]["reason"]
+    assert by_kind["samson"]["status"] == "ok"
