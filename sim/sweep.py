@@ -13,6 +13,7 @@ import itertools
 import math
 import os
 import re
+import socket
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
@@ -187,6 +188,7 @@ def connect_ray(address: str | None) -> None:
         import ray
     except ImportError:
         raise ScenarioError("--engine ray needs Ray, an optional extra: pip install 'diffbot[ray]'") from None
+    _probe(address)
     try:
         ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
                  runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})  # fmt: skip
@@ -194,6 +196,19 @@ def connect_ray(address: str | None) -> None:
         raise ScenarioError(
             f"--address {address}: cannot connect to a Ray cluster ({type(error).__name__}: {error})"
         ) from None
+
+
+def _probe(address: str | None, timeout_s: float = 5.0) -> None:
+    """A host:port address must answer a TCP connection: Ray itself retries an unreachable one for minutes."""
+    if address is None or address in ("auto", "local"):
+        return
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        raise ScenarioError(f"--address {address}: must be HOST:PORT, ray://HOST:PORT, auto or local")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as error:
+        raise ScenarioError(f"--address {address}: no Ray cluster answers there ({error.strerror or error})") from None
 
 
 class _locked:

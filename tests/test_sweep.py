@@ -93,7 +93,8 @@ def test_a_sweep_stopped_by_sigterm_resumes_with_no_run_lost_or_repeated(short, 
         (["--set", "camera.fps=fast"], "not a TOML value"),
         (["--set", "camera.fps=30,true"], "camera.fps: must be a number"),
         (["--seeds", "3-1"], "range is empty"),
-        (["--engine", "ray", "--address", "127.0.0.1:9"], "--address 127.0.0.1:9"),
+        (["--engine", "ray", "--address", "127.0.0.1:9"], "--address 127.0.0.1:9: no Ray cluster answers"),
+        (["--engine", "ray", "--address", "nonsense"], "must be HOST:PORT"),
     ],
 )
 def test_sweep_bad_input_is_exit_2_before_any_run(short, tmp_path, args, message):
