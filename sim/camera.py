@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from planner.bounds import bounded, check_bounds
+from planner.bounds import BoundsError, bounded, check_bounds
 
 CAMERA = "overhead"
 # MuJoCo cameras look along their -z with y up; OpenCV's look along +z with y down.
@@ -34,9 +34,19 @@ class CameraConfig:
     jpeg_quality: int = bounded(90, 1, 100, "JPEG's own scale")
     raw_images: bool = False
     noise_std: float = bounded(0.0, 0.0, 64.0, "grey levels; at 64 the image is mostly noise")
+    latency_s: float = bounded(0.0, 0.0, 1.0, "s from exposure to the pose reaching the estimator")
+    dropout: float = bounded(0.0, 0.0, 1.0, "probability that a frame is lost", open_hi=True)
+    dropout_burst_frames: float = bounded(1.0, 1.0, 1000.0, "mean length of a run of lost frames")
 
     def __post_init__(self) -> None:
         check_bounds(self)
+        # Lost frames come in bursts (a two-state chain); its chance of starting a burst cannot pass one.
+        burst = self.dropout_burst_frames
+        if self.dropout > burst / (burst + 1):
+            raise BoundsError(
+                "dropout",
+                f"{self.dropout:g} cannot come in bursts of {burst:g} frames on average: at most {burst / (burst + 1):.3g}",
+            )
 
 
 def camera_fovy(config: CameraConfig, arena_size: tuple[float, float], plate_height: float) -> float:
@@ -83,6 +93,24 @@ def pinhole_model(model: mujoco.MjModel, data: mujoco.MjData, width: int, height
     return PinholeModel(
         K=K, rotation=MJ_TO_CV @ cam_to_world.T, position=data.cam_xpos[camera].copy(), width=width, height=height
     )
+
+
+class FrameDropout:
+    """Frames lost in bursts (Gilbert's two-state channel): a burst lasts dropout_burst_frames on average, and
+    the long-run share of lost frames is `dropout`. Seeded by the rng passed in."""
+
+    def __init__(self, dropout: float, burst_frames: float, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self.stay_lost = 1.0 - 1.0 / burst_frames
+        self.start_losing = dropout / (burst_frames * (1.0 - dropout)) if dropout > 0 else 0.0
+        self.lost = False
+
+    def next_lost(self) -> bool:
+        """Whether the next frame is lost."""
+        if self.start_losing == 0.0:
+            return False
+        self.lost = self.rng.random() < (self.stay_lost if self.lost else self.start_losing)
+        return self.lost
 
 
 class SensorNoise:

@@ -16,11 +16,12 @@ import numpy as np
 
 from planner.geometry import wrap_angle
 from planner.pso_planner import Plan
-from sim.camera import OverheadCamera, SensorNoise, pinhole_model
+from sim.camera import FrameDropout, OverheadCamera, SensorNoise, pinhole_model
 from sim.controller import path_errors, path_geometry
-from sim.estimator import PoseTracker, ResetEstimator
+from sim.estimator import ESTIMATORS, PoseTracker
 from sim.kinematics import wheel_speeds
 from sim.motor import motor_params
+from sim.odometry import Encoders
 from sim.planning import make_plan, planner_name, problem_for
 from sim.plugins import Controller, Planner, make_controller, make_planner
 from sim.recording import NullLog, RunLog
@@ -146,9 +147,13 @@ class Simulation:
         # The camera's noise has its own stream, so it never shifts the planner's draws.
         self.noise = SensorNoise(s.camera.noise_std, s.camera.height, s.camera.width, np.random.default_rng([seed, 1]))
         self.detector = TagDetector(self.pinhole, s.robot.tag, self.robot.plate_height, s.detector)
+        self.dropout = FrameDropout(s.camera.dropout, s.camera.dropout_burst_frames, np.random.default_rng([seed, 2]))
         self.tracker = PoseTracker(s.estimator, max_gap_s=5.0 / s.camera.fps)
-        self.estimator = ResetEstimator(self.robot.wheel_radius, self.robot.half_track)
+        self.encoders = Encoders(s.odometry, self.robot.wheel_radius, self.robot.half_track)
+        estimator = ESTIMATORS[s.estimator.kind]
+        self.estimator = estimator(s.estimator, self.encoders.wheel_radius, self.encoders.half_track)
         self.estimator.reset(0.0, self._encoders())
+        self.in_flight: list[tuple[float, float, np.ndarray]] = []  # (arrival, exposure, pose) of decoded frames
         self.wheel_loops = [WheelSpeedPI(s.wheel_control, m) for m in self.motors]  # (left, right)
         self.scoring_path = path_geometry(self.plan.path)
         self.controller.reset(self.plan.path.copy(), np.array([s.goal.x, s.goal.y, s.goal.theta]))
@@ -169,6 +174,8 @@ class Simulation:
         for k in range(self.control_every):
             if d.time + 1e-9 >= st.next_frame:
                 self._frame()
+            if self.in_flight and self.in_flight[0][0] <= d.time + 1e-9:
+                self._deliver()
             if k == 0:
                 self._control()
                 if self.controller.done and self._stopped():
@@ -229,9 +236,16 @@ class Simulation:
         return "goal reached" if position <= s.goal_tolerance_m and heading <= s.goal_tolerance_deg else "off goal"
 
     def _encoders(self) -> tuple[float, float]:
-        """(left, right) wheel angles (rad)."""
+        """(left, right) wheel angles (rad) as the encoders count them."""
         left, right = self.ids.encoders
-        return float(self.data.sensordata[left]), float(self.data.sensordata[right])
+        return self.encoders.read((float(self.data.sensordata[left]), float(self.data.sensordata[right])))
+
+    def _deliver(self) -> None:
+        """Hand the estimator every decoded pose whose latency has passed, stamped with its exposure time."""
+        now, angles = self.data.time, self._encoders()
+        while self.in_flight and self.in_flight[0][0] <= now + 1e-9:
+            _, exposed, pose = self.in_flight.pop(0)
+            self.estimator.camera(exposed, pose, now, angles)
 
     def _frame(self) -> None:
         """Render, decode, update the estimate; score it against the truth and log the frame."""
@@ -241,15 +255,18 @@ class Simulation:
         t0 = time.perf_counter()
         rgb = self.camera.render(d)
         t1 = time.perf_counter()
+        lost = self.dropout.next_lost()
         gray = self.noise.apply(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
-        found = self.detector.detect(gray, self.estimator.pose)
+        found = None if lost else self.detector.detect(gray, self.estimator.pose)
         t2 = time.perf_counter()
         st.timing.render_s += t1 - t0
         st.timing.detect_s += t2 - t1
         now, truth = d.time, true_pose(d, self.ids)
         if found is not None:
             st.detected += 1
-            self.estimator.camera(now, found.pose, self._encoders())
+            self.in_flight.append((now + self.scenario.camera.latency_s, now, found.pose.copy()))
+            if self.scenario.camera.latency_s == 0.0:
+                self._deliver()
             moving = self.tracker.update(now, found.pose)
             velocity = true_velocity(d, self.ids)
             true_speed = velocity[0] * math.cos(truth[2]) + velocity[1] * math.sin(truth[2])

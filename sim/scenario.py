@@ -17,6 +17,7 @@ from planner.bounds import BoundsError, describe, ranges
 from sim.camera import CameraConfig
 from sim.controller import ControllerConfig
 from sim.estimator import EstimatorConfig
+from sim.odometry import OdometryConfig
 from sim.plugins import PluginError, make_controller, make_planner
 from sim.robot import MODELS_DIR
 from sim.tag_detect import DetectorConfig
@@ -117,6 +118,7 @@ class Scenario:
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     wheel_control: WheelControlConfig = field(default_factory=WheelControlConfig)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
     expect: Expectations = field(default_factory=Expectations)
 
     @property
@@ -135,6 +137,7 @@ OPTION_TABLES: dict[str, type] = {
     "detector": DetectorConfig,
     "estimator": EstimatorConfig,
     "wheel_control": WheelControlConfig,
+    "odometry": OdometryConfig,
 }
 REQUIRED = ("name", "arena", "start", "goal")
 
