@@ -55,7 +55,8 @@ def summarise(scenario: Scenario, seed: int, plan: Plan, outcome: Outcome, rrd: 
             "cross_track_rms_m": rounded(rms(ct), 6),
             "cross_track_max_m": rounded(float(np.abs(ct).max()) if len(ct) else None, 6),
         },
-        "camera": {"width": scenario.camera.width, "height": scenario.camera.height, "fps": scenario.camera.fps},
+        "camera": camera_settings(scenario),
+        "estimator": scenario.estimator.kind,
         "pose_estimate": {
             "frames": outcome.frames,
             "detected": outcome.detected,
@@ -67,6 +68,17 @@ def summarise(scenario: Scenario, seed: int, plan: Plan, outcome: Outcome, rrd: 
         "timing": {key: round(value, 3) for key, value in vars(outcome.timing).items()},
         "rrd": rrd,
     }
+
+
+def camera_settings(scenario: Scenario) -> dict:
+    """The overhead camera the run used, its realism settings included, and the odometry's."""
+    c, o = scenario.camera, scenario.odometry
+    return {
+        "width": c.width, "height": c.height, "fps": c.fps, "noise_std": c.noise_std, "latency_s": c.latency_s,
+        "dropout": c.dropout, "dropout_burst_frames": c.dropout_burst_frames,
+        "odometry": {"encoder_cpr": o.encoder_cpr, "wheel_radius_error": o.wheel_radius_error,
+                     "half_track_error": o.half_track_error},
+    }  # fmt: skip
 
 
 def fused_errors(outcome: Outcome) -> np.ndarray:
