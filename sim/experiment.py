@@ -147,3 +147,4 @@ def _log_static(rec, scenario: Scenario, simulation: Simulation, plan: Plan) -> 
     plate = scenario.robot.tag.plate_side_m
     robot_shape(rec, "/world/robot/true", (40, 170, 60), plate)
     robot_shape(rec, "/world/robot/estimated", (230, 120, 20), plate)
+    robot_shape(rec, "/world/robot/fused", (200, 40, 200), plate)

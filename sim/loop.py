@@ -275,6 +275,10 @@ class Simulation:
             log.velocity(st.step, now, (moving.speed, moving.yaw_rate), (true_speed, velocity[2]))
             log.pose("/world/robot/estimated", "/world/trail/estimated", st.step, now, found.pose)
             log.errors_estimate(st.step, now, error[0], math.degrees(error[1]))
+        if self.estimator.pose is not None:
+            covariance = self.estimator.covariance
+            spread = None if covariance is None else float(np.sqrt(np.linalg.eigvalsh(covariance[:2, :2]).max()))
+            log.fused(st.step, now, self.estimator.pose, spread)
         log.frame(st.step, now, rgb, None if found is None else found.corners)
         log.pose("/world/robot/true", "/world/trail/true", st.step, now, truth)
         st.timing.log_s += time.perf_counter() - t2

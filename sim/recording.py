@@ -22,6 +22,8 @@ OBSTACLE_COLOUR = (38, 89, 204)
 PLAN_COLOUR = (20, 20, 20)
 TRUE_COLOUR = (40, 170, 60)
 ESTIMATE_COLOUR = (230, 120, 20)
+FUSED_COLOUR = (200, 40, 200)
+TRAIL_COLOURS = {"true": TRUE_COLOUR, "estimated": ESTIMATE_COLOUR, "fused": FUSED_COLOUR}
 
 
 def blueprint() -> rrb.Blueprint:
@@ -242,6 +244,12 @@ class RunLog:
         self.scalar("/estimate/true_speed", step, time, true[0])
         self.scalar("/estimate/true_yaw_rate", step, time, true[1])
 
+    def fused(self, step: int, time: float, pose: np.ndarray, position_std: float | None) -> None:
+        """The estimate the controller uses (m, rad) and, from a filter, its 1-sigma position uncertainty (m)."""
+        self.pose("/world/robot/fused", "/world/trail/fused", step, time, pose)
+        if position_std is not None:
+            self.scalar("/estimate/fused_position_std", step, time, position_std)
+
     def errors_tracking(self, step: int, time: float, cross_track: float, heading_deg: float) -> None:
         """The true pose against the plan: cross-track (m, left positive) and heading error (deg)."""
         self.scalar("/errors/cross_track", step, time, cross_track)
@@ -282,7 +290,7 @@ class RunLog:
         if true_steps:
             self._at(true_steps[-1], true_times[-1])
             for trail, points in self.trails.items():
-                colour = TRUE_COLOUR if trail.endswith("true") else ESTIMATE_COLOUR
+                colour = TRAIL_COLOURS[trail.rsplit("/", 1)[-1]]
                 self.rec.log(trail, rr.LineStrips3D([np.array(points)], colors=[colour], radii=[0.003]))
         self.scalars.clear()
         self.poses.clear()
@@ -334,6 +342,9 @@ class NullLog:
         pass
 
     def velocity(self, *args) -> None:
+        pass
+
+    def fused(self, *args) -> None:
         pass
 
     def errors_tracking(self, *args) -> None:

@@ -203,6 +203,19 @@ def test_the_stepping_object_is_what_run_loops_over(short):
     assert outcome.status == reference.status == "goal reached"
 
 
+def test_a_simulation_reset_again_repeats_its_run_number_for_number(short):
+    """One Simulation (one renderer) run twice from seed 1 and once from seed 2: the same run, then another."""
+    simulation = sim.Simulation(short)
+    finals = []
+    for seed in (1, 1, 2):
+        simulation.reset(seed)
+        while not simulation.done:
+            simulation.step()
+        finals.append(simulation.result().true_poses)
+    simulation.close()
+    assert np.array_equal(finals[0], finals[1]) and not np.array_equal(finals[0], finals[2])
+
+
 @pytest.mark.parametrize("rate", [75.0, 333.0])
 def test_a_control_rate_that_is_not_a_whole_number_of_steps_is_bad_input(rate):
     with pytest.raises(ScenarioError, match="controller.rate_hz: .* not a whole number"):

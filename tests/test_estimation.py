@@ -79,7 +79,9 @@ def test_dead_reckoning_drifts_as_a_miscalibrated_robot_does():
     turn = 2 * math.pi * L / R
     estimator.camera(1.0, np.zeros(3), 1.0, (angle, angle))
     heading = estimator.odometry(2.0, (angle - turn, angle + turn))[2]
-    assert math.remainder(heading, 2 * math.pi) == pytest.approx(math.remainder(2 * math.pi * 1.008 / 0.985, 2 * math.pi))
+    assert math.remainder(heading, 2 * math.pi) == pytest.approx(
+        math.remainder(2 * math.pi * 1.008 / 0.985, 2 * math.pi)
+    )
 
 
 @pytest.mark.parametrize("loss,burst", [(0.2, 3.0), (0.6, 5.0)])

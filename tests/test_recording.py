@@ -18,6 +18,7 @@ CONTRACT_ENTITIES = {
     "/world/plan",
     "/world/robot/true",
     "/world/robot/estimated",
+    "/world/robot/fused",
     "/world/camera",
     "/world/camera/image",
     "/motors/left/voltage",
@@ -57,6 +58,10 @@ def test_one_image_per_rendered_frame(short_run):
     assert rows["/world/camera/image"] == summary["pose_estimate"]["frames"]
     assert rows["/world/robot/true"] == summary["pose_estimate"]["frames"]
     assert rows["/world/robot/estimated"] == summary["pose_estimate"]["detected"]
+    # The estimate the controller used, from the first decoded frame on, with the filter's uncertainty.
+    assert rows["/world/robot/fused"] == summary["pose_estimate"]["frames"]
+    _, spread = rrd.scalars(out / "run.rrd", "/estimate/fused_position_std")
+    assert len(spread) == rows["/world/robot/fused"] and 0 < spread.max() < 0.005
 
 
 def test_motor_series_have_one_value_per_control_step(short_run):
