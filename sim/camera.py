@@ -37,6 +37,10 @@ class CameraConfig:
     latency_s: float = bounded(0.0, 0.0, 1.0, "s from exposure to the pose reaching the estimator")
     dropout: float = bounded(0.0, 0.0, 1.0, "probability that a frame is lost", open_hi=True)
     dropout_burst_frames: float = bounded(1.0, 1.0, 1000.0, "mean length of a run of lost frames")
+    exposure_s: float = bounded(0.0, 0.0, 0.1, "s the shutter is open: renders over it blur the moving robot")
+    defocus_px: float = bounded(0.0, 0.0, 5.0, "px, the sigma of the lens's blur")
+    vignetting: float = bounded(0.0, 0.0, 0.9, "fraction darker at the image corners (cos^4 fall-off)")
+    stream_jpeg_quality: int = bounded(0, 0, 100, "0: raw frames reach the decoder; 1-100: JPEG-compressed")
 
     def __post_init__(self) -> None:
         check_bounds(self)

@@ -22,6 +22,7 @@ from sim.estimator import ESTIMATORS, PoseTracker
 from sim.kinematics import wheel_speeds
 from sim.motor import motor_params
 from sim.odometry import Encoders
+from sim.optics import Optics
 from sim.planning import make_plan, planner_name, problem_for
 from sim.plugins import Controller, Planner, make_controller, make_planner
 from sim.recording import NullLog, RunLog
@@ -147,6 +148,8 @@ class Simulation:
         # The camera's noise has its own stream, so it never shifts the planner's draws.
         self.noise = SensorNoise(s.camera.noise_std, s.camera.height, s.camera.width, np.random.default_rng([seed, 1]))
         self.detector = TagDetector(self.pinhole, s.robot.tag, self.robot.plate_height, s.detector)
+        self.optics = Optics(s.camera)
+        self.scratch = mujoco.MjData(model)
         self.dropout = FrameDropout(s.camera.dropout, s.camera.dropout_burst_frames, np.random.default_rng([seed, 2]))
         self.tracker = PoseTracker(s.estimator, max_gap_s=5.0 / s.camera.fps)
         self.encoders = Encoders(s.odometry, self.robot.wheel_radius, self.robot.half_track)
@@ -253,18 +256,22 @@ class Simulation:
         st.next_frame += 1.0 / self.scenario.camera.fps
         st.frames += 1
         t0 = time.perf_counter()
-        rgb = self.camera.render(d)
+        exposure = self.scenario.camera.exposure_s
+        rgb = self._exposed(exposure) if exposure > 0 else self.camera.render(d)
         t1 = time.perf_counter()
         lost = self.dropout.next_lost()
-        gray = self.noise.apply(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
+        gray = self.noise.apply(self.optics.lens(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)))
+        gray = self.optics.stream(gray)
         found = None if lost else self.detector.detect(gray, self.estimator.pose)
         t2 = time.perf_counter()
         st.timing.render_s += t1 - t0
         st.timing.detect_s += t2 - t1
-        now, truth = d.time, true_pose(d, self.ids)
+        # A frame integrates its exposure: its pose is the robot's at the middle of it.
+        now, exposed = d.time, d.time - exposure / 2
+        truth = self._true_pose_at(exposed) if exposure > 0 else true_pose(d, self.ids)
         if found is not None:
             st.detected += 1
-            self.in_flight.append((now + self.scenario.camera.latency_s, now, found.pose.copy()))
+            self.in_flight.append((now + self.scenario.camera.latency_s, exposed, found.pose.copy()))
             if self.scenario.camera.latency_s == 0.0:
                 self._deliver()
             moving = self.tracker.update(now, found.pose)
@@ -279,10 +286,40 @@ class Simulation:
             covariance = self.estimator.covariance
             spread = None if covariance is None else float(np.sqrt(np.linalg.eigvalsh(covariance[:2, :2]).max()))
             log.fused(st.step, now, self.estimator.pose, spread)
-        log.frame(st.step, now, rgb, None if found is None else found.corners)
-        log.pose("/world/robot/true", "/world/trail/true", st.step, now, truth)
+        # The recording shows what the decoder saw: the degraded frame whenever the camera is not ideal.
+        seen = rgb if self.optics.ideal and self.scenario.camera.noise_std == 0 else np.dstack([gray] * 3)
+        log.frame(st.step, now, seen, None if found is None else found.corners)
+        log.pose("/world/robot/true", "/world/trail/true", st.step, now, true_pose(d, self.ids))
         st.timing.log_s += time.perf_counter() - t2
         st.last_frame = rgb
+
+    def _exposed(self, exposure: float) -> np.ndarray:
+        """The frame as a shutter open for `exposure` s up to now sees it: the mean of renders at evenly spaced
+        instants of the exposure, the robot at its true pose of each instant (one render per 5 ms, 2 to 8)."""
+        count = int(min(max(math.ceil(exposure / 0.005), 2), 8))
+        now = self.data.time
+        scratch, root = self.scratch, self.ids.qpos_root
+        scratch.qpos[:] = self.data.qpos
+        total = None
+        for i in range(count):
+            x, y, theta = self._true_pose_at(now - exposure + exposure * (i + 0.5) / count)
+            scratch.qpos[root : root + 2] = x, y
+            scratch.qpos[root + 3 : root + 7] = math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2)
+            mujoco.mj_kinematics(self.model, scratch)
+            mujoco.mj_camlight(self.model, scratch)  # cameras and lights are placed here, not by kinematics
+            frame = self.camera.render(scratch).astype(np.float32)
+            total = frame if total is None else total + frame
+        return (total / count + 0.5).astype(np.uint8)
+
+    def _true_pose_at(self, t: float) -> np.ndarray:
+        """MuJoCo's pose at a recent time t, between the control steps recorded (and now)."""
+        st = self.state
+        times = np.array(st.times[-20:] + [self.data.time])
+        poses = np.array(st.true_poses[-20:] + [true_pose(self.data, self.ids)])
+        poses[:, 2] = np.unwrap(poses[:, 2])
+        pose = np.array([np.interp(t, times, poses[:, k]) for k in range(3)])
+        pose[2] = wrap_angle(pose[2])
+        return pose
 
     def _control(self) -> None:
         """Dead-reckon the estimate, step the controller on it, score the true cross-track against the plan."""

@@ -26,8 +26,11 @@ class DetectorConfig:
     upscale: int = bounded(4, 1, 8, "ROI magnification; 8 already makes a 1000 px ROI")
     roi_scale: float = bounded(2.5, 1.2, 10.0, "ROI side in plate widths")
     method: Literal["plane", "ippe"] = "plane"
-    # Plate blobs in the full frame are found by brightness; the floor and obstacles are darker.
-    plate_threshold: int = bounded(235, 1, 254, "grey level")
+    # Plate blobs in the full frame are found by brightness against their surroundings: brighter than the
+    # mean around them (a window of two plate widths) by plate_contrast grey levels, so the search follows the
+    # frame's exposure, vignetting and blur; plate_threshold 1-254 fixes a grey level instead (0: relative).
+    plate_threshold: int = bounded(0, 0, 254, "grey level; 0 for the relative threshold")
+    plate_contrast: int = bounded(20, 1, 200, "grey levels over the local mean")
     # Edge refinement: samples per side (0 turns it off) and how far across the edge to look (px).
     edge_samples: int = bounded(16, 0, 64, "per side; 0 turns the edge fit off")
     edge_reach_px: float = bounded(2.0, 0.5, 5.0, "px across each edge")
@@ -149,7 +152,15 @@ class TagDetector:
 
     def _plate_candidates(self, gray: np.ndarray) -> list[np.ndarray]:
         """Centres of bright blobs about the plate's size, largest first."""
-        _, mask = cv2.threshold(gray, self.config.plate_threshold, 255, cv2.THRESH_BINARY)
+        if self.config.plate_threshold:
+            _, mask = cv2.threshold(gray, self.config.plate_threshold, 255, cv2.THRESH_BINARY)
+        else:
+            # Smoothed first, so that read noise does not break the plate into specks.
+            block = 2 * int(self.plate_px) + 1
+            smooth = cv2.GaussianBlur(gray, (0, 0), 1.0)
+            mask = cv2.adaptiveThreshold(
+                smooth, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block, -self.config.plate_contrast
+            )
         count, _, stats, centroids = cv2.connectedComponentsWithStats(mask)
         expected = self.plate_px**2
         keep = [i for i in range(1, count) if 0.25 * expected <= stats[i, cv2.CC_STAT_AREA] <= 3.0 * expected]

@@ -1,0 +1,56 @@
+"""What the camera's optics and its link do to a frame before the decoder sees it, each physically derived:
+
+- defocus: a Gaussian point-spread function of `defocus_px` sigma (a lens focused off the floor's plane);
+- vignetting: the natural cos^4 fall-off of a wide lens, scaled so the image corners are `vignetting` darker;
+- the stream: frames that reach the decoder JPEG-compressed at `stream_jpeg_quality` (1-100; 0: raw),
+  as a USB webcam's MJPEG stream delivers them.
+Motion blur is not here: it integrates renders over the exposure (sim/loop.py). Read noise is sim/camera.py's.
+"""
+
+import cv2
+import numpy as np
+
+from sim.camera import CameraConfig
+
+
+class Optics:
+    """The frame's path from the lens to the decoder for one camera configuration; grey frames (H, W) uint8."""
+
+    def __init__(self, config: CameraConfig) -> None:
+        self.config = config
+        self.gain: np.ndarray | None = None
+        if config.vignetting > 0:
+            self.gain = vignetting_gain(config.height, config.width, config.vignetting)
+
+    @property
+    def ideal(self) -> bool:
+        c = self.config
+        return c.defocus_px == 0 and c.vignetting == 0 and c.stream_jpeg_quality == 0
+
+    def lens(self, gray: np.ndarray) -> np.ndarray:
+        """Defocus, then vignetting: what reaches the sensor (before its read noise)."""
+        c = self.config
+        if c.defocus_px > 0:
+            gray = cv2.GaussianBlur(gray, (0, 0), c.defocus_px)
+        if self.gain is not None:
+            gray = np.clip(gray.astype(np.float32) * self.gain + 0.5, 0, 255).astype(np.uint8)
+        return gray
+
+    def stream(self, gray: np.ndarray) -> np.ndarray:
+        """The frame as it arrives over a JPEG-compressed link."""
+        quality = self.config.stream_jpeg_quality
+        if quality == 0:
+            return gray
+        ok, data = cv2.imencode(".jpg", gray, [cv2.IMWRITE_JPEG_QUALITY, quality])
+        return cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if ok else gray
+
+
+def vignetting_gain(height: int, width: int, corner_loss: float) -> np.ndarray:
+    """(H, W) gain: cos^4 of each pixel's angle off the axis, for the field of view that darkens the corners by
+    corner_loss (1 at the centre, 1 - corner_loss at the corners)."""
+    # cos^4(atan(r / f)) = 1 / (1 + (r/f)^2)^2; choose f so that the corner (r = r_max) gets 1 - loss.
+    y, x = np.mgrid[0:height, 0:width].astype(np.float32)
+    r2 = (x - (width - 1) / 2) ** 2 + (y - (height - 1) / 2) ** 2
+    r2_max = float(r2.max())
+    ratio2 = (1.0 / np.sqrt(1.0 - corner_loss) - 1.0) / r2_max  # (1 / f^2) that makes the corner's gain 1 - loss
+    return (1.0 / (1.0 + r2 * ratio2) ** 2).astype(np.float32)
