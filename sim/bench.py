@@ -276,6 +276,47 @@ def bench_loop(quick: bool) -> str:
     )
 
 
+# Encoders as issue 12 puts them: 1920 counts a turn, a radius believed 0.8 % large, a half-track 1.5 % small.
+IMPERFECT_ODOMETRY = {"encoder_cpr": 1920, "wheel_radius_error": 0.008, "half_track_error": -0.015}
+ESTIMATOR_ROWS = [({"latency_s": latency}, kind) for latency in (0.0, 0.05, 0.1, 0.2) for kind in ("fused", "reset")]
+ESTIMATOR_ROWS += [({"dropout": dropout, "dropout_burst_frames": 3.0}, kind) for dropout in (0.3, 0.6)
+                   for kind in ("fused", "reset")]  # fmt: skip
+
+
+def bench_estimators(quick: bool) -> str:
+    """Latency and dropout against the two estimators, with imperfect encoders: the value of the fusion, measured."""
+    scenarios = [load_scenario(name) for name in (LOOP_SCENARIOS[:1] if quick else LOOP_SCENARIOS)]
+    odometry = dataclasses.replace(scenarios[0].odometry, **IMPERFECT_ODOMETRY)
+    rows = []
+    for camera_settings, kind in ESTIMATOR_ROWS:
+        outcomes = []
+        for scenario in scenarios:
+            variant = dataclasses.replace(
+                scenario,
+                camera=dataclasses.replace(scenario.camera, **camera_settings),
+                estimator=dataclasses.replace(scenario.estimator, kind=kind),
+                odometry=odometry,
+            )
+            outcomes.append(run(variant, seed=0).summary)
+        rows.append(
+            [
+                ", ".join(f"{k} {v:g}" for k, v in camera_settings.items()),
+                kind,
+                f"{sum(s['reached_goal'] for s in outcomes)} / {len(outcomes)}",
+                1e3 * statistics.median(s["final_error"]["position_m"] for s in outcomes),
+                1e3 * max(s["final_error"]["position_m"] for s in outcomes),
+                max(s["final_error"]["heading_deg"] for s in outcomes),
+                1e3 * statistics.median(s["tracking"]["cross_track_rms_m"] for s in outcomes),
+                1e3 * statistics.median(s["pose_estimate"]["fused_position_rms_m"] for s in outcomes),
+            ]
+        )
+    header = ["camera", "estimator", "goal", "final mm (median)", "final mm (worst)", "final deg (worst)",
+              "cross-track RMS mm", "estimate RMS mm"]  # fmt: skip
+    names = ", ".join(s.name for s in scenarios)
+    title = f"Estimators: {names}; encoders of 1920 counts, radius +0.8 %, half-track -1.5 %; seed 0"
+    return table(title, header, rows)
+
+
 CONTROLLERS = ("samson", "pure_pursuit")
 
 
@@ -317,7 +358,13 @@ def bench_controllers(quick: bool) -> str:
     return table(title, header, rows)
 
 
-PARTS = {"planner": bench_planner, "camera": bench_camera, "loop": bench_loop, "controllers": bench_controllers}
+PARTS = {
+    "planner": bench_planner,
+    "camera": bench_camera,
+    "loop": bench_loop,
+    "controllers": bench_controllers,
+    "estimators": bench_estimators,
+}
 
 
 def run_benchmarks(only: list[str] | None, quick: bool = False) -> None:

@@ -197,7 +197,10 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.set_defaults(handler=cmd_sweep)
     bench = commands.add_parser("bench", help="run the benchmarks and print their tables")
     bench.add_argument(
-        "--only", choices=["planner", "camera", "loop", "controllers"], action="append", help="one part (repeatable)"
+        "--only",
+        choices=["planner", "camera", "loop", "controllers", "estimators"],
+        action="append",
+        help="one part (repeatable)",
     )
     bench.add_argument("--quick", action="store_true", help="fewer scenarios and frames, for a smoke test")
     bench.set_defaults(handler=cmd_bench)

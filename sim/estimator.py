@@ -35,8 +35,8 @@ class EstimatorConfig:
     window: int = bounded(5, 2, 60, "frames in the velocity fit")
     degree: int = bounded(2, 1, 5, "of the velocity fit's polynomial")
     # The fused filter's noise: the camera's pose (std), and odometry's per metre driven and per radian turned.
-    camera_std_m: float = bounded(0.0005, 1e-5, 0.5, "m, the decoded position's standard deviation")
-    camera_std_deg: float = bounded(0.2, 0.001, 45.0, "deg, the decoded heading's standard deviation")
+    camera_std_m: float = bounded(0.0002, 1e-5, 0.5, "m, the decoded position's standard deviation")
+    camera_std_deg: float = bounded(0.1, 0.001, 45.0, "deg, the decoded heading's standard deviation")
     odometry_std_per_m: float = bounded(0.02, 1e-4, 1.0, "m of distance error per metre driven")
     odometry_turn_std: float = bounded(0.02, 1e-4, 1.0, "rad of heading error per radian turned, and per metre")
     gate_sigma: float = bounded(5.0, 1.0, 100.0, "Mahalanobis distance past which a camera pose is an outlier")

@@ -27,8 +27,9 @@ x = 1.3
 y = 1.2
 radius = 0.15
 """
-# A run long enough to be caught in the middle: 0.1 m/s makes the short scenario's path last about 20 s of sim.
-SLOW_TOML = SHORT_TOML + "[controller]\ncruise_speed = 0.1\n"
+# A run long enough to be caught in the middle on a busy machine: at 0.05 m/s the short scenario's path lasts
+# about 35 s of sim (5 s of wall time here).
+SLOW_TOML = SHORT_TOML + "[controller]\ncruise_speed = 0.05\n[sim]\ntimeout_per_m_s = 40.0\n"
 OUTPUTS = ("summary.json", "run.rrd", "plan.png")
 
 
@@ -46,16 +47,23 @@ def slow(tmp_path) -> Path:
     return path
 
 
+def default_sigint() -> None:
+    """In the child: Ctrl-C as a terminal delivers it, even when this suite was started in the background
+    (a background shell job inherits SIGINT ignored, and Python then keeps ignoring it)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_run(scenario: Path, out: Path, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
         [*DIFFBOT, "run", str(scenario), "--out", str(out), "--quiet", *extra],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=default_sigint,
     )
 
 
-def wait_until_running(process: subprocess.Popen, out: Path, extra_s: float = 1.0) -> None:
+def wait_until_running(process: subprocess.Popen, out: Path, extra_s: float = 0.7) -> None:
     """Until the run holds its folder (the lock file is written after planning starts), and then a little."""
     deadline = time.monotonic() + 60
     while not (out / ".diffbot.lock").exists():
