@@ -26,10 +26,10 @@ class DetectorConfig:
     upscale: int = bounded(4, 1, 8, "ROI magnification; 8 already makes a 1000 px ROI")
     roi_scale: float = bounded(2.5, 1.2, 10.0, "ROI side in plate widths")
     method: Literal["plane", "ippe"] = "plane"
-    # Plate blobs in the full frame are found by brightness against their surroundings: brighter than the
-    # mean around them (a window of two plate widths) by plate_contrast grey levels, so the search follows the
-    # frame's exposure, vignetting and blur; plate_threshold 1-254 fixes a grey level instead (0: relative).
-    plate_threshold: int = bounded(0, 0, 254, "grey level; 0 for the relative threshold")
+    # Plate blobs in the full frame are found by brightness: over plate_threshold first (0: skip that), then
+    # over the mean around them (a window of two plate widths) by plate_contrast grey levels, which follows
+    # the frame's exposure, vignetting and blur.
+    plate_threshold: int = bounded(235, 0, 254, "grey level; 0 for the relative search alone")
     plate_contrast: int = bounded(20, 1, 200, "grey levels over the local mean")
     # Edge refinement: samples per side (0 turns it off) and how far across the edge to look (px).
     edge_samples: int = bounded(16, 0, 64, "per side; 0 turns the edge fit off")
@@ -151,21 +151,27 @@ class TagDetector:
         return None
 
     def _plate_candidates(self, gray: np.ndarray) -> list[np.ndarray]:
-        """Centres of bright blobs about the plate's size, largest first."""
+        """Centres of bright blobs about the plate's size: those brighter than plate_threshold first (an evenly lit
+        white plate), then those brighter than their surroundings (a dim, vignetted or blurred one); largest first."""
+        masks = []
         if self.config.plate_threshold:
-            _, mask = cv2.threshold(gray, self.config.plate_threshold, 255, cv2.THRESH_BINARY)
-        else:
-            # Smoothed first, so that read noise does not break the plate into specks.
-            block = 2 * int(self.plate_px) + 1
-            smooth = cv2.GaussianBlur(gray, (0, 0), 1.0)
-            mask = cv2.adaptiveThreshold(
+            masks.append(cv2.threshold(gray, self.config.plate_threshold, 255, cv2.THRESH_BINARY)[1])
+        # Smoothed first, so that read noise does not break the plate into specks.
+        block = 2 * int(self.plate_px) + 1
+        smooth = cv2.GaussianBlur(gray, (0, 0), 1.0)
+        masks.append(
+            cv2.adaptiveThreshold(
                 smooth, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block, -self.config.plate_contrast
             )
-        count, _, stats, centroids = cv2.connectedComponentsWithStats(mask)
-        expected = self.plate_px**2
-        keep = [i for i in range(1, count) if 0.25 * expected <= stats[i, cv2.CC_STAT_AREA] <= 3.0 * expected]
-        keep.sort(key=lambda i: -stats[i, cv2.CC_STAT_AREA])
-        return [centroids[i] for i in keep]
+        )
+        centres: list[np.ndarray] = []
+        for mask in masks:
+            count, _, stats, centroids = cv2.connectedComponentsWithStats(mask)
+            expected = self.plate_px**2
+            keep = [i for i in range(1, count) if 0.25 * expected <= stats[i, cv2.CC_STAT_AREA] <= 3.0 * expected]
+            keep.sort(key=lambda i: -stats[i, cv2.CC_STAT_AREA])
+            centres += [centroids[i] for i in keep]
+        return centres
 
     def refine_edges(self, gray: np.ndarray, corners: np.ndarray, strict: bool = False) -> np.ndarray | None:
         """Corners re-estimated as intersections of lines fitted to each side's sub-pixel edge (4, 2).
