@@ -236,6 +236,8 @@ def _guarded(handler: Callable[[argparse.Namespace], int], args: argparse.Namesp
 
     try:
         return handler(args)
+    except CliError:
+        raise
     except ScenarioError as error:
         raise CliError(f"bad scenario: {error}", EXIT_BAD_INPUT) from None
     except OutputUnusable as error:

@@ -4,6 +4,7 @@ A scenario without an [expect] table is held to reaching its goal without a coll
 meets its expectations, 1 when any does not (or could not run), 2 for bad input before any run starts.
 """
 
+import os
 import tempfile
 import time
 import xml.etree.ElementTree as ET
@@ -69,6 +70,8 @@ def judge(scenario: Scenario, record: RunRecord) -> Verdict:
 
 def run_suite(paths: list[str], seeds: list[int], jobs: int, junit: str | None, time_limit_s: float = 600.0) -> int:
     """Run and judge every scenario x seed; print the table; write JUnit XML if asked; the exit code."""
+    if junit:
+        check_writable(Path(junit))
     files = scenario_files(paths)
     scenarios = [load_scenario(str(path)) for path in files]  # every file is checked before any run starts
     started = time.perf_counter()
@@ -108,6 +111,13 @@ def verdict_table(verdicts: list[Verdict]) -> str:
             f"{v.scenario.name:<{width}}  {v.record.spec.seed:>4}  {'pass' if v.passed else 'FAIL':<6}  {failures}"
         )
     return "\n".join(lines)
+
+
+def check_writable(path: Path) -> None:
+    """--junit must name a file that can be written, checked before the runs rather than after them."""
+    folder = path.parent
+    if path.is_dir() or not folder.is_dir() or not os.access(folder, os.W_OK):
+        raise ScenarioError(f"--junit {path}: cannot write a file there")
 
 
 def write_junit(verdicts: list[Verdict], path: Path, seconds: float) -> None:

@@ -119,7 +119,10 @@ def done_ids(path: Path, header: list[str]) -> set[str]:
 
 def execute(sweep: Sweep, out: Path, jobs: int, engine: str, address: str | None, progress: bool) -> int:
     """Run what results.csv does not hold yet, a row each as they finish; then aggregate. The exit code."""
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise OutputUnusable(f"--out {out}: cannot create the sweep's folder ({error.strerror or error})") from None
     with _locked(out):
         header = columns(sweep)
         results = out / RESULTS

@@ -143,3 +143,28 @@ def test_a_run_that_hangs_or_crashes_is_one_error_row_not_the_sweeps_end(tmp_pat
     assert by_kind["bad:Hang"]["status"] == "error" and "time limit" in by_kind["bad:Hang"]["reason"]
     assert by_kind["bad:Crash"]["status"] == "error" and "139" in by_kind["bad:Crash"]["reason"]
     assert by_kind["samson"]["status"] == "ok"
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["--out", "/etc/hostname"], "cannot create the sweep's folder"),
+        (["--address", "127.0.0.1:9", "--out", "OUT"], "--address is for --engine ray"),
+    ],
+)
+def test_sweep_option_misuse_is_exit_2(short, tmp_path, args, message):
+    args = [str(tmp_path / "out") if a == "OUT" else a for a in args]
+    result = sweep(str(short), *args)
+    assert result.returncode == 2 and message in result.stderr.strip().splitlines()[-1]
+    assert "internal error" not in result.stderr
+
+
+def test_run_takes_one_value_per_set_and_suite_checks_its_junit_path_first(short, tmp_path):
+    run = subprocess.run([*DIFFBOT, "run", str(short), "--set", "camera.fps=30,60", "--out", str(tmp_path / "o")],
+                         capture_output=True, text=True)  # fmt: skip
+    assert run.returncode == 2 and "run takes one value" in run.stderr.strip().splitlines()[-1]
+    started = time.monotonic()
+    suite = subprocess.run([*DIFFBOT, "suite", str(short), "--junit", str(tmp_path / "no" / "such.xml")],
+                           capture_output=True, text=True)  # fmt: skip
+    assert suite.returncode == 2 and "--junit" in suite.stderr.strip().splitlines()[-1]
+    assert time.monotonic() - started < 10  # refused before the run, not after it
