@@ -67,14 +67,15 @@ def plan_json(scenario_name: str, seed: int, plan) -> dict:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from sim.planning import plan_scenario, scenario_robot
+    from sim.planning import plan_scenario
+    from sim.robot import robot_params
     from sim.scenario import load_scenario
     from sim.validate import check_world
     from sim.world import build_model
 
     scenario = load_scenario(args.scenario)
     model = build_model(scenario)
-    robot = scenario_robot(scenario)
+    robot = robot_params(model)
     # The same world checks as `run`, so the two agree on what is valid.
     check_world(scenario, model, robot)
     plan = plan_scenario(scenario, args.seed, robot)
@@ -110,15 +111,24 @@ def overrides(options: list[str]) -> dict:
     return values
 
 
-def jobs_value(text: str) -> int:
-    """--jobs: how many runs at once, 1 to 64."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, not {text!r}") from None
-    if not 1 <= value <= 64:
-        raise argparse.ArgumentTypeError(f"must lie in 1..64, not {value}")
-    return value
+def ranged(cast: type, lo: float, hi: float, unit: str = "") -> Callable[[str], float]:
+    """An argparse type: a number of `cast` (int or float) in [lo, hi]."""
+    kind = "a whole number" if cast is int else "a number"
+
+    def parse(text: str):
+        try:
+            value = cast(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {kind}, not {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must lie in {lo:g}..{hi:g}{unit}, not {value:g}")
+        return value
+
+    return parse
+
+
+jobs_value = ranged(int, 1, 64)
+time_limit_value = ranged(float, 1.0, 86400.0, " s")
 
 
 def cmd_suite(args: argparse.Namespace) -> int:
@@ -142,16 +152,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     elif args.address:
         raise CliError("--address is for --engine ray", EXIT_BAD_INPUT)
     return execute(sweep, out, args.jobs, args.engine, args.address, progress=sys.stderr.isatty())
-
-
-def time_limit_value(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number of seconds, not {text!r}") from None
-    if not 1.0 <= value <= 86400.0:
-        raise argparse.ArgumentTypeError(f"must lie in 1..86400 s, not {value:g}")
-    return value
 
 
 def cmd_bench(args: argparse.Namespace) -> int:

@@ -268,7 +268,7 @@ class Simulation:
         st.timing.detect_s += t2 - t1
         # A frame integrates its exposure: its pose is the robot's at the middle of it.
         now, exposed = d.time, d.time - exposure / 2
-        truth = self._true_pose_at(exposed) if exposure > 0 else true_pose(d, self.ids)
+        truth = self._true_poses_at(np.array([exposed]))[0] if exposure > 0 else true_pose(d, self.ids)
         if found is not None:
             st.detected += 1
             self.in_flight.append((now + self.scenario.camera.latency_s, exposed, found.pose.copy()))
@@ -301,8 +301,8 @@ class Simulation:
         scratch, root = self.scratch, self.ids.qpos_root
         scratch.qpos[:] = self.data.qpos
         total = None
-        for i in range(count):
-            x, y, theta = self._true_pose_at(now - exposure + exposure * (i + 0.5) / count)
+        instants = now - exposure + exposure * (np.arange(count) + 0.5) / count
+        for x, y, theta in self._true_poses_at(instants):
             scratch.qpos[root : root + 2] = x, y
             scratch.qpos[root + 3 : root + 7] = math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2)
             mujoco.mj_kinematics(self.model, scratch)
@@ -311,15 +311,15 @@ class Simulation:
             total = frame if total is None else total + frame
         return (total / count + 0.5).astype(np.uint8)
 
-    def _true_pose_at(self, t: float) -> np.ndarray:
-        """MuJoCo's pose at a recent time t, between the control steps recorded (and now)."""
+    def _true_poses_at(self, instants: np.ndarray) -> np.ndarray:
+        """MuJoCo's poses (k, 3) at recent times (k,), between the control steps recorded (and now)."""
         st = self.state
         times = np.array(st.times[-20:] + [self.data.time])
         poses = np.array(st.true_poses[-20:] + [true_pose(self.data, self.ids)])
         poses[:, 2] = np.unwrap(poses[:, 2])
-        pose = np.array([np.interp(t, times, poses[:, k]) for k in range(3)])
-        pose[2] = wrap_angle(pose[2])
-        return pose
+        out = np.column_stack([np.interp(instants, times, poses[:, k]) for k in range(3)])
+        out[:, 2] = wrap_angle(out[:, 2])
+        return out
 
     def _control(self) -> None:
         """Dead-reckon the estimate, step the controller on it, score the true cross-track against the plan."""

@@ -88,16 +88,15 @@ def run_one(spec: RunSpec, jobs: int = 1, children: "Children | None" = None) ->
     if children is not None and children.stopping:
         raise Interrupted(spec.id)
     wall = time.perf_counter() - started
-    done = subprocess.CompletedProcess(process.args, process.returncode, "", stderr)
-    lines = done.stderr.strip().splitlines()
+    code, lines = process.returncode, stderr.strip().splitlines()
     reason = lines[-1].removeprefix("diffbot: ") if lines else ""
     summary_path = Path(spec.out) / "summary.json"
-    summary = json.loads(summary_path.read_text()) if done.returncode in (0, 1) and summary_path.exists() else None
-    if done.returncode == 0:
+    summary = json.loads(summary_path.read_text()) if code in (0, 1) and summary_path.exists() else None
+    if code == 0:
         return RunRecord(spec=spec, status="ok", summary=summary, reason="", wall_s=wall)
-    if done.returncode == 1:
+    if code == 1:
         return RunRecord(spec=spec, status="failed", summary=summary, reason=reason, wall_s=wall)
-    return RunRecord(spec=spec, status="error", summary=None, reason=reason or f"exit {done.returncode}", wall_s=wall)
+    return RunRecord(spec=spec, status="error", summary=None, reason=reason or f"exit {code}", wall_s=wall)
 
 
 class Children:

@@ -6,6 +6,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import copy  # noqa: E402
+import math  # noqa: E402
 
 import mujoco  # noqa: E402
 import pytest  # noqa: E402
@@ -48,6 +49,15 @@ def lifted_robot(*, timestep: float = 0.002, inductance: bool = True) -> mujoco.
             actuator.dynprm[0] = 0.0
             actuator.actdim = 0
     return spec.compile()
+
+
+def ring_toml(x: float, y: float) -> str:
+    """[[obstacles]] tables for eight discs of 0.1 m around (x, y) at 0.45 m: the point is enclosed."""
+    angles = [k * math.pi / 4 for k in range(8)]
+    return "".join(
+        f"[[obstacles]]\nx = {x + 0.45 * math.cos(a):.4f}\ny = {y + 0.45 * math.sin(a):.4f}\nradius = 0.1\n"
+        for a in angles
+    )
 
 
 SHORT = dict(

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import SHORT, scenario_dict
+from conftest import SHORT, ring_toml, scenario_dict
 
 from sim.cli import plan_json
 from sim.experiment import run
@@ -26,19 +26,7 @@ x = 3.5
 y = 2.5
 theta_deg = 90.0
 """
-ENCLOSED = VALID + "".join(
-    f"[[obstacles]]\nx = {3.5 + 0.45 * c:.4f}\ny = {2.5 + 0.45 * s:.4f}\nradius = 0.1\n"
-    for c, s in [
-        (1, 0),
-        (0.7071, 0.7071),
-        (0, 1),
-        (-0.7071, 0.7071),
-        (-1, 0),
-        (-0.7071, -0.7071),
-        (0, -1),
-        (0.7071, -0.7071),
-    ]
-)
+ENCLOSED = VALID + ring_toml(3.5, 2.5)
 
 # (id, file text or None for a missing file, expected exit code, text the last stderr line must contain)
 BAD = [

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import ring_toml
 from test_recording import verify
 
 DIFFBOT = [sys.executable, "-m", "sim.cli"]
@@ -123,20 +124,7 @@ def test_a_failed_run_removes_the_outputs_of_the_run_it_replaces(short, tmp_path
     ok = subprocess.run([*DIFFBOT, "run", str(short), "--out", str(out), "--quiet"], capture_output=True, text=True)
     assert ok.returncode == 0 and all((out / name).exists() for name in OUTPUTS)
     enclosed = tmp_path / "enclosed.toml"
-    ring = "".join(
-        f"[[obstacles]]\nx = {2.0 + 0.45 * c:.4f}\ny = {1.4 + 0.45 * s:.4f}\nradius = 0.1\n"
-        for c, s in [
-            (1, 0),
-            (0.7071, 0.7071),
-            (0, 1),
-            (-0.7071, 0.7071),
-            (-1, 0),
-            (-0.7071, -0.7071),
-            (0, -1),
-            (0.7071, -0.7071),
-        ]
-    )
-    enclosed.write_text(SHORT_TOML.split("[[obstacles]]")[0] + ring)
+    enclosed.write_text(SHORT_TOML.split("[[obstacles]]")[0] + ring_toml(2.0, 1.4))
     failed = subprocess.run(
         [*DIFFBOT, "run", str(enclosed), "--out", str(out), "--quiet"], capture_output=True, text=True
     )
