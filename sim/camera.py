@@ -8,6 +8,7 @@ not render: the frame is rendered as a pinhole canvas and warped.
 import math
 import os
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import mujoco
 import numpy as np
@@ -130,9 +131,15 @@ class PinholeModel:
 
     def intersect_plane(self, pixels: np.ndarray, z: float) -> np.ndarray:
         """World points (n, 3) where the rays through pixels (n, 2) meet the plane at height z."""
-        rays = self.rays(pixels)
-        t = (z - self.position[2]) / rays[:, 2]
-        return self.position + rays * t[:, None]
+        to_world = self._pixel_to_world
+        directions = self.ideal(pixels) @ to_world[:2] + to_world[2]  # along the rays, not unit
+        t = (z - self.position[2]) / directions[:, 2]
+        return self.position + directions * t[:, None]
+
+    @cached_property
+    def _pixel_to_world(self) -> np.ndarray:
+        """(3, 3): a homogeneous ideal pixel (u, v, 1) times it is its ray's direction in the world."""
+        return np.linalg.inv(self.K).T @ self.rotation
 
 
 def set_intrinsics(
@@ -204,13 +211,21 @@ class SensorNoise:
             bank = rng.standard_normal((self.FIELDS, height + self.PAD, width + self.PAD), dtype=np.float32) * std
             self.bank = np.round(bank).astype(np.int16)
 
+    def draw(self) -> tuple[int, int, int] | None:
+        """The next frame's field and offset into it (field, dy, dx); None when std is 0 (nothing is drawn). A
+        frame that is not rendered still draws, so the frames after it get the noise they would have."""
+        if self.std <= 0:
+            return None
+        k = int(self.rng.integers(self.FIELDS))
+        dy, dx = (int(v) for v in self.rng.integers(0, self.PAD, 2))
+        return k, dy, dx
+
     def apply(self, gray: np.ndarray, offset: tuple[int, int] = (0, 0)) -> np.ndarray:
         """The frame with noise added, clipped to 0..255; the frame itself when std is 0. A window of the frame
         (its top-left pixel at `offset`, (x, y)) gets the noise the full frame would have had there."""
         if self.std <= 0:
             return gray
-        k = int(self.rng.integers(self.FIELDS))
-        dy, dx = (int(v) for v in self.rng.integers(0, self.PAD, 2))
+        k, dy, dx = self.draw()
         h, w = gray.shape
         dy, dx = dy + offset[1], dx + offset[0]
         noisy = gray.astype(np.int16) + self.bank[k, dy : dy + h, dx : dx + w]

@@ -70,10 +70,12 @@ def rigid_fit(body: np.ndarray, world: np.ndarray) -> tuple[np.ndarray, float, f
     """Least-squares (x, y, theta) with world = R(theta) body + (x, y), for points (n, 2); also the RMS residual."""
     bc, wc = body.mean(axis=0), world.mean(axis=0)
     b, w = body - bc, world - wc
-    theta = math.atan2(float(np.sum(b[:, 0] * w[:, 1] - b[:, 1] * w[:, 0])), float(np.sum(b * w)))
-    rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+    theta = math.atan2(float(b[:, 0] @ w[:, 1] - b[:, 1] @ w[:, 0]), float(np.einsum("ij,ij->", b, w)))
+    c, s = math.cos(theta), math.sin(theta)
+    rot = np.array([[c, -s], [s, c]])
     t = wc - rot @ bc
-    residual = float(np.sqrt(np.mean(np.sum((body @ rot.T + t - world) ** 2, axis=1))))
+    misfit = b @ rot.T - w  # the fit's point minus the world's, both about their centroids
+    residual = math.sqrt(float(np.einsum("ij,ij->", misfit, misfit)) / len(body))
     return np.array([t[0], t[1], theta]), theta, residual
 
 
@@ -207,33 +209,35 @@ class TagDetector:
         """
         centre = corners.mean(axis=0)
         # Work on a float crop just around the tag: remap needs float input for sub-grey-level profiles.
-        reach_px = self.config.edge_reach_px
-        reach = reach_px + 2
-        x0, y0 = np.maximum(np.floor(corners.min(axis=0) - reach).astype(int), 0)
-        x1, y1 = np.ceil(corners.max(axis=0) + reach).astype(int) + 1
-        patch = gray[y0:y1, x0:x1].astype(np.float32)
+        reach = self.config.edge_reach_px + 2
+        (left, top), (right, bottom) = (corners.min(axis=0) - reach).tolist(), (corners.max(axis=0) + reach).tolist()
+        x0, y0 = max(math.floor(left), 0), max(math.floor(top), 0)
+        patch = gray[y0 : math.ceil(bottom) + 1, x0 : math.ceil(right) + 1].astype(np.float32)
         t, offsets = self._along, self._across
-        a, b = corners, np.roll(corners, -1, axis=0)
-        along = (b - a) / np.linalg.norm(b - a, axis=1, keepdims=True)
-        normal = np.column_stack([along[:, 1], -along[:, 0]])
-        outward = np.sum(normal * (0.5 * (a + b) - centre), axis=1) < 0
-        normal[outward] *= -1
-        base = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]  # (4, samples, 2)
-        points = base[:, :, None, :] + offsets[None, None, :, None] * normal[:, None, None, :] - [x0, y0]
-        points = points.reshape(-1, len(offsets), 2).astype(np.float32)
-        profile = cv2.remap(patch, points[..., 0], points[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        a = corners
+        side = a[NEXT_CORNER] - a
+        along = side / np.sqrt(np.einsum("ij,ij->i", side, side))[:, None]
+        normal = along[:, ::-1] * [1.0, -1.0]
+        inward = np.einsum("ij,ij->i", normal, a + 0.5 * side - centre) < 0
+        normal[inward] *= -1
+        base = a[:, None, :] + t[None, :, None] * side[:, None, :]  # (4, samples, 2)
+        # Sample points across each edge, split in x and y for remap: (4 samples, offsets) each.
+        n = base.shape[0] * base.shape[1]
+        map_x = (base[:, :, 0, None] - x0 + offsets * normal[:, 0, None, None]).reshape(n, -1).astype(np.float32)
+        map_y = (base[:, :, 1, None] - y0 + offsets * normal[:, 1, None, None]).reshape(n, -1).astype(np.float32)
+        profile = cv2.remap(patch, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         levels = _levels(patch)
-        gradient = np.diff(profile, axis=1)
+        gradient = profile[:, 1:] - profile[:, :-1]
         blurred = _blur_sigma_px(profile, gradient, offsets) > BLURRED_SIGMA_PX
         locate = _steepest if blurred else _gradient_centroid
         crossing = locate(profile, gradient, offsets, levels, strict).reshape(4, -1)
-        if strict and (np.isfinite(crossing).sum(axis=1) < 0.75 * len(t)).any():
+        found = np.isfinite(crossing)
+        if strict and (found.sum(axis=1) < 0.75 * len(t)).any():
             return None
         # The sides are straight in the ideal pinhole image: lines are fitted there, the corners put back.
         edges = base + crossing[..., None] * normal[:, None, :]
         edges = self.pinhole.ideal(edges.reshape(-1, 2)).reshape(edges.shape)
-        lines = [_fit_line(side[np.isfinite(side).all(axis=1)]) for side in edges]
-        return self.pinhole.distorted(np.array([_intersect(lines[(i - 1) % 4], lines[i]) for i in range(4)]))
+        return self.pinhole.distorted(_corners_of_lines(*_fit_lines(edges, found)))
 
     def fit(self, corners: np.ndarray, full_frame: bool = True) -> Detection:
         """The robot's pose from the marker's four corners (4, 2), pixels in the marker's own order."""
@@ -263,6 +267,8 @@ class TagDetector:
         return in_world[:, :2]
 
 
+# Each corner's successor and predecessor round the marker.
+NEXT_CORNER, PREVIOUS_CORNER = [1, 2, 3, 0], [3, 0, 1, 2]
 # The share of each side left out at either end of the edge fit (measured best of 0.03 / 0.06 / 0.12 on
 # the camera bench: 0.12 costs read noise 8 %, 0.03 lets the corners in).
 SIDE_MARGIN = 0.06
@@ -322,7 +328,7 @@ def _half_way(
             & (profile[:, 0] < level[:, 0])
             & (profile[:, -1] > level[:, 0])
         )
-    k = np.clip(k, 1, profile.shape[1] - 1)
+    k = np.maximum(k, 1)  # argmax is never past the last column
     rows = np.arange(len(profile))
     p0, p1 = profile[rows, k - 1], profile[rows, k]
     frac = (level[:, 0] - p0) / np.where(p1 != p0, p1 - p0, 1.0)
@@ -337,12 +343,12 @@ def _gradient_centroid(
     crossing, re-centred twice: the profile's own extremes, which set the half-way level, are pulled by the cells
     and the plate's rim on either side; the gradient's centroid much less."""
     centre = _half_way(profile, offsets, levels, strict)
-    gradient = np.clip(gradient, 0.0, None)
+    gradient = np.maximum(gradient, 0.0)
     middles = 0.5 * (offsets[1:] + offsets[:-1])
     for _ in range(3):
-        weight = gradient * (np.abs(middles[None, :] - centre[:, None]) <= CENTROID_REACH_PX)
+        weight = np.where(np.abs(middles - centre[:, None]) <= CENTROID_REACH_PX, gradient, 0.0)
         total = weight.sum(axis=1)
-        centre = np.where(total > 0, (weight * middles).sum(axis=1) / np.where(total > 0, total, 1.0), np.nan)
+        centre = (weight @ middles) / np.where(total > 0, total, np.nan)  # NaN where nothing rises
     return centre
 
 
@@ -352,12 +358,12 @@ def _steepest(
     """Offset (n,) of each profile's steepest rise, to sub-sample by a parabola through the gradient's peak: on a
     defocused edge the neighbouring cells' falling edges overlap its gradient's tails, not its peak."""
     half = _half_way(profile, offsets, levels, strict)
-    k = np.clip(np.argmax(gradient, axis=1), 1, gradient.shape[1] - 2)
+    k = np.minimum(np.maximum(np.argmax(gradient, axis=1), 1), gradient.shape[1] - 2)
     rows = np.arange(len(profile))
     g0, g1, g2 = gradient[rows, k - 1], gradient[rows, k], gradient[rows, k + 1]
     denominator = g0 - 2 * g1 + g2
     shift = np.where(denominator < 0, 0.5 * (g0 - g2) / np.where(denominator < 0, denominator, -1.0), 0.0)
-    peak = offsets[0] + (k + 0.5 + np.clip(shift, -0.5, 0.5)) * (offsets[1] - offsets[0])
+    peak = offsets[0] + (k + 0.5 + np.minimum(np.maximum(shift, -0.5), 0.5)) * (offsets[1] - offsets[0])
     return np.where(np.isfinite(half), peak, np.nan)
 
 
@@ -368,20 +374,36 @@ def _blur_sigma_px(profile: np.ndarray, gradient: np.ndarray, offsets: np.ndarra
     height = profile.max(axis=1) - profile.min(axis=1)
     steepest = gradient.max(axis=1)
     ok = steepest > 0
-    return float(np.median(height[ok] / (steepest[ok] * math.sqrt(2 * math.pi)))) if ok.any() else 0.0
+    return _median(height[ok] / (steepest[ok] * math.sqrt(2 * math.pi))) if ok.any() else 0.0
 
 
-def _fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Total-least-squares line through points (n, 2): (a point on it, unit direction), the scatter's major axis."""
-    centre = points.mean(axis=0)
-    d = points - centre
-    sxx, syy, sxy = float(d[:, 0] @ d[:, 0]), float(d[:, 1] @ d[:, 1]), float(d[:, 0] @ d[:, 1])
-    angle = 0.5 * math.atan2(2 * sxy, sxx - syy)
-    return centre, np.array([math.cos(angle), math.sin(angle)])
+def _median(values: np.ndarray) -> float:
+    """np.median of a 1-D array, from a partial sort."""
+    n = len(values)
+    middle = n // 2
+    if n % 2:
+        return float(np.partition(values, middle)[middle])
+    low, high = np.partition(values, [middle - 1, middle])[middle - 1 : middle + 1].tolist()
+    return 0.5 * (low + high)
 
 
-def _intersect(first: tuple[np.ndarray, np.ndarray], second: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    (p, u), (q, v) = first, second
-    cross = u[0] * v[1] - u[1] * v[0]
+def _fit_lines(points: np.ndarray, found: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Total-least-squares lines through each side's points (4, n, 2), those where `found` (4, n): (a point on
+    each (4, 2), its unit direction (4, 2)), each the major axis of its side's scatter."""
+    weight = found.astype(float)
+    points = np.where(found[..., None], points, 0.0)
+    centre = np.einsum("ijk,ij->ik", points, weight) / weight.sum(axis=1)[:, None]
+    d = (points - centre[:, None, :]) * weight[..., None]
+    sxx, syy, sxy = np.einsum("ij,ij->i", d[..., 0], d[..., 0]), np.einsum("ij,ij->i", d[..., 1], d[..., 1]), \
+        np.einsum("ij,ij->i", d[..., 0], d[..., 1])  # fmt: skip
+    angle = 0.5 * np.arctan2(2 * sxy, sxx - syy)
+    return centre, np.column_stack([np.cos(angle), np.sin(angle)])
+
+
+def _corners_of_lines(points: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """Corner i (4, 2) where side i - 1's line meets side i's, for lines through points (4, 2) along directions."""
+    p, u = points[PREVIOUS_CORNER], directions[PREVIOUS_CORNER]
+    q, v = points, directions
+    cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
     w = q - p
-    return p + ((w[0] * v[1] - w[1] * v[0]) / cross) * u
+    return p + ((w[:, 0] * v[:, 1] - w[:, 1] * v[:, 0]) / cross)[:, None] * u
