@@ -57,6 +57,9 @@ class FrameJob:
     predicted: np.ndarray | None
     lost: bool
     record: bool
+    # Without a recording to take it, a frame to record is not rendered, but its read noise is drawn in its turn,
+    # so the frames after it are the same with a recording or without.
+    recording: bool = True
 
 
 @dataclass(frozen=True)
@@ -85,7 +88,9 @@ class Capture:
         self.scenario, self.decoder, self.plate_height, self.root = scenario, decoder, plate_height, qpos_root
         c = scenario.camera
         self.camera = OverheadCamera(model, self.data, c)
-        _ = self.camera.offscreen  # made now, so a missing GL fails the set-up, not the first frame
+        # Made and drawn once now, so a missing GL fails the set-up, not the first frame, and the renderer's shaders
+        # are compiled here (15 ms under llvmpipe) rather than in the run.
+        self.camera.render(self.data)
         self.windows: WindowCamera | None = None
         if c.aoi:
             plate_px = self.camera.truth.pixels_per_m(plate_height) * scenario.robot.tag.plate_side_m
@@ -124,7 +129,9 @@ class Capture:
             render_s += t1 - t0
             detect_s += time.perf_counter() - t1
         search = found is None and not job.lost
-        if search or job.record:
+        if not search and job.record and not job.recording:
+            self.noise.draw()
+        elif search or job.record:
             t0 = time.perf_counter()
             # A frame only for the recording is one render at mid-exposure: the window shows the exposure's blur.
             rgb = (self.rendered(job, None) if search else self._still(job)).copy()

@@ -353,6 +353,7 @@ class Simulation:
             predicted=None if predicted is None else predicted.copy(),
             lost=lost,
             record=record,
+            recording=type(self.log) is not NullLog,
         )
         now_pose = true_pose(d, self.ids)
         frame = _Frame(

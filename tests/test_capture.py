@@ -50,6 +50,17 @@ def test_a_run_captured_in_a_process_gives_the_numbers_of_one_captured_inline(mo
     assert _summary_without_timing(beside) == _summary_without_timing(inline)
 
 
+def test_a_run_without_a_recording_gives_the_numbers_of_one_recorded(tmp_path):
+    """Frames the recording would take whole are not rendered without one, but their read noise is still drawn:
+    the noisy frames after them, and so every number, are the same either way."""
+    scenario = parse_scenario(scenario_dict(**SHORT, camera={**CHAIN, "record_fps": 10.0}), "short.toml")
+    recorded = run(scenario, seed=2, out=tmp_path / "recorded").summary
+    unrecorded = run(scenario, seed=2, out=tmp_path / "summary", record="summary").summary
+    assert recorded["pose_estimate"]["detected"] > 0 and recorded["rrd"] and not unrecorded["rrd"]
+    recorded.pop("rrd"), unrecorded.pop("rrd")
+    assert _summary_without_timing(recorded) == _summary_without_timing(unrecorded)
+
+
 def test_the_capture_process_ends_with_its_run():
     before = capture_processes()
     scenario = parse_scenario(scenario_dict(**SHORT, camera=CHAIN), "short.toml")
