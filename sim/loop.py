@@ -36,7 +36,7 @@ from sim.state import true_pose, true_velocity
 from sim.tag_detect import TagDetector
 from sim.validate import check_world
 from sim.wheel_control import WheelSpeedPI
-from sim.world import build_model, obstacle_geoms
+from sim.world import TOUCH_SENSOR, build_model
 
 # Stopped means slower than this at the axle centre (m/s) and in yaw (rad/s).
 STOPPED_SPEED, STOPPED_YAW = 0.002, 0.01
@@ -95,21 +95,10 @@ class Outcome:
         return self.true_poses[:, :2]
 
 
-def is_touching(data: mujoco.MjData, touching_pairs: np.ndarray) -> bool:
-    """Whether any current contact is one of touching_pairs (ngeom, ngeom), a robot geom with an obstacle geom."""
-    if data.ncon == 0:
-        return False
-    pairs = data.contact.geom
-    return bool(touching_pairs[pairs[:, 0], pairs[:, 1]].any())
-
-
-def robot_obstacle_pairs(model: mujoco.MjModel, robot: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
-    """(ngeom, ngeom) bool: true where one geom is the robot's and the other an obstacle, either way round."""
-    is_robot = np.zeros(model.ngeom, dtype=bool)
-    is_robot[robot] = True
-    is_obstacle = np.zeros(model.ngeom, dtype=bool)
-    is_obstacle[obstacles] = True
-    return np.outer(is_robot, is_obstacle) | np.outer(is_obstacle, is_robot)
+def is_touching(sensors: np.ndarray, address: int | None) -> bool:
+    """Whether the robot touches an obstacle: its contact sensor's count at `address` in sensordata (None: a world
+    without obstacles)."""
+    return address is not None and sensors.item(address) > 0
 
 
 def position_spread(covariance: np.ndarray | None) -> float | None:
@@ -168,7 +157,7 @@ class Simulation:
         self.optics_ideal = Optics(scenario.camera).ideal and scenario.camera.noise_std == 0
         self.motors = [motor_params(self.model, a) for a in self.ids.motors]
         self.max_wheel_speed = WHEEL_SPEED_MARGIN * min(m.no_load_speed(m.supply_voltage) for m in self.motors)
-        self.touching_pairs = robot_obstacle_pairs(self.model, self.ids.geoms, obstacle_geoms(self.model))
+        self.touch_sensor = int(self.model.sensor(TOUCH_SENSOR).adr[0]) if scenario.obstacles else None
         self.control_every = control_steps(scenario.controller.rate_hz, self.model.opt.timestep)
         # Frames handed to the capture and not yet settled, in order; and those that reached the decoder, found or
         # not, on their way to the estimator: [arrival time, frame, (time, encoder angles) once due].
@@ -474,7 +463,7 @@ class Simulation:
         t1 = time.perf_counter()
         mujoco.mj_step(self.model, d)
         t2 = time.perf_counter()
-        touching = is_touching(d, self.touching_pairs)
+        touching = is_touching(sensors, self.touch_sensor)
         if type(self.log) is not NullLog:
             currents = (self._current(0, left), self._current(1, right))
             self.log.motors(st.step, now, (volts_left, volts_right), currents, (left, right), st.setpoints)

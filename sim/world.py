@@ -23,6 +23,11 @@ if TYPE_CHECKING:
 FLOOR = "floor"
 OBSTACLE_PREFIX = "obstacle_"
 OBSTACLES_VISUAL = "obstacles_visual"
+OBSTACLES_BODY = "obstacles"
+# A contact sensor on the robot's subtree (the chassis and all under it) against the obstacles' body: its one
+# value is the number of such contacts (its data "found", bit 0; no reduction; one slot).
+TOUCH_SENSOR = "touching_obstacle"
+CONTACT_FOUND = 1
 # Geom group the renderer leaves out (MjvOption shows groups 0-2): the obstacles' collision cylinders.
 HIDDEN_GROUP = 3
 VISUAL_SIDES = 32
@@ -80,8 +85,17 @@ def build_spec(scenario: Scenario) -> mujoco.MjSpec:
     floor.size = [size_x / 2, size_y / 2, floor.size[2]]
     _place_camera(spec, scenario)
     height = scenario.sim.obstacle_height
+    if scenario.obstacles:
+        # The obstacles' cylinders in a static body of their own, so a contact sensor counts the robot's touches
+        # of any of them inside mj_step (the loop reads one number a step, not the contact list).
+        obstacles = spec.worldbody.add_body(name=OBSTACLES_BODY)
+        spec.add_sensor(
+            name=TOUCH_SENSOR, type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=mujoco.mjtObj.mjOBJ_XBODY,
+            objname=names.CHASSIS, reftype=mujoco.mjtObj.mjOBJ_BODY, refname=OBSTACLES_BODY,
+            intprm=[CONTACT_FOUND, 0, 1],
+        )  # fmt: skip
     for i, obstacle in enumerate(scenario.obstacles):
-        spec.worldbody.add_geom(
+        obstacles.add_geom(
             name=f"{OBSTACLE_PREFIX}{i}",
             type=mujoco.mjtGeom.mjGEOM_CYLINDER,
             size=[obstacle.radius, height / 2, 0.0],
