@@ -221,10 +221,12 @@ class PoseTracker:
             times = np.array([t for t, _ in self.history]) - time
             poses = np.array([p for _, p in self.history])
             degree = min(self.config.degree, len(self.history) - 1)
-            # Columns 1, t, t^2 ... about the newest frame: the t coefficient is the velocity now.
-            basis = np.vander(times, degree + 1, increasing=True)
-            coefficients, *_ = np.linalg.lstsq(basis, poses, rcond=None)
-            velocity = coefficients[1]
+            # Columns 1, u, u^2 ... in u = t / span about the newest frame (so the normal equations are well
+            # conditioned): the u coefficient over the span is the velocity now.
+            span = -float(times[0])
+            basis = np.vander(times / span, degree + 1, increasing=True)
+            coefficients = np.linalg.solve(basis.T @ basis, basis.T @ poses)
+            velocity = coefficients[1] / span
         pose_out = unwrapped.copy()
         pose_out[2] = wrap_angle(pose_out[2])
         self.latest = Estimate(time=time, pose=pose_out, velocity=velocity)
