@@ -15,8 +15,11 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 APPLICATION = "diffbot"
-SCALAR_FLUSH_STEPS = 1500  # send buffered series every 3 s of sim time at 2 ms: few, large chunks
-IMAGE_BATCH = 45  # encoded frames sent together (1.5 s at 30 Hz)
+# Buffered series are sent every 30 s of sim time at 2 ms (each send costs the loop its columns' conversion: few,
+# large chunks), the trails as they stand every 3 s, encoded frames in batches of 5 s at 30 Hz.
+SCALAR_FLUSH_STEPS = 15000
+TRAIL_STEPS = 1500
+IMAGE_BATCH = 150
 THREAD_ENCODE_PIXELS = 100_000  # frames of at least this many pixels are encoded on a thread of their own
 
 OBSTACLE_COLOUR = (38, 89, 204)
@@ -174,7 +177,8 @@ def encode_jpeg(image: np.ndarray, quality: int) -> bytes:
 
 class RunLog:
     """Per-run logging state: series, poses and tag outlines are buffered and sent as columns every
-    SCALAR_FLUSH_STEPS physics steps, frames JPEG-encoded as they come and sent in batches of IMAGE_BATCH.
+    SCALAR_FLUSH_STEPS physics steps (and at close), the trails every TRAIL_STEPS, frames JPEG-encoded as they
+    come and sent in batches of IMAGE_BATCH.
 
     Small frames are encoded on the loop's own thread: a 96 x 96 window takes 35 us there, against 230-300 us
     handed to an encoder thread and waited back for the GIL. A full frame (0.55 ms at 640 x 480) goes to an
@@ -192,7 +196,10 @@ class RunLog:
         self.scalars: dict[str, tuple[list[int], list[float], list[float]]] = defaultdict(lambda: ([], [], []))
         self.poses: dict[str, tuple[list[int], list[float], list[np.ndarray]]] = defaultdict(lambda: ([], [], []))
         self.tags: tuple[list[int], list[float], list[np.ndarray]] = ([], [], [])
-        self.trails: dict[str, list[np.ndarray]] = defaultdict(list)
+        self.trails: dict[str, list[tuple]] = defaultdict(list)
+        # The trails are stamped at the newest true pose; they are logged again only once it has moved on.
+        self.trail_stamp: tuple[int, float] | None = None
+        self.trails_at: tuple[int, float] | None = None
         self.motor_rows: list[tuple] = []  # (step, time, 8 values) per wheel-control step
         self.encoded: list[tuple[str, int, float, bytes | Future]] = []  # (entity, step, time, JPEG) not yet sent
         self.encoder: ThreadPoolExecutor | None = None  # for full frames, made when the first comes
@@ -210,6 +217,8 @@ class RunLog:
         self.motor_rows.append((step, time, *volts, *currents, *speeds, *setpoints))
         if len(self.motor_rows) >= SCALAR_FLUSH_STEPS:
             self.flush()
+        elif len(self.motor_rows) % TRAIL_STEPS == 0:
+            self._log_trails()
 
     def pose(self, entity: str, trail: str, step: int, time: float, pose: np.ndarray) -> None:
         """A robot pose (true or estimated, m and rad), and a point of its trail."""
@@ -217,7 +226,9 @@ class RunLog:
         steps.append(step)
         times.append(time)
         values.append(np.array(pose, dtype=float))
-        self.trails[trail].append(np.array([pose[0], pose[1], 0.005]))
+        self.trails[trail].append((pose[0], pose[1], 0.005))
+        if entity == "/world/robot/true":
+            self.trail_stamp = step, time
 
     def frame(self, step: int, time: float, image: np.ndarray | None, corners: np.ndarray | None) -> None:
         """One camera frame: the full image (RGB, or grey as the decoder saw it) under the pinhole when one is
@@ -329,16 +340,20 @@ class RunLog:
                 times,
                 rr.LineStrips2D.columns(strips=strips, labels=[self.tag_label] * len(strips)),
             )
-        # Trails are stamped at the newest true pose buffered; with none since the last flush, they stand.
-        true_steps, true_times, _ = self.poses.get("/world/robot/true", ([], [], []))
-        if true_steps:
-            self._at(true_steps[-1], true_times[-1])
-            for trail, points in self.trails.items():
-                colour = TRAIL_COLOURS[trail.rsplit("/", 1)[-1]]
-                self.rec.log(trail, rr.LineStrips3D([np.array(points)], colors=[colour], radii=[0.003]))
+        self._log_trails()
         self.scalars.clear()
         self.poses.clear()
         self.tags = ([], [], [])
+
+    def _log_trails(self) -> None:
+        """Each trail as it stands, stamped at the newest true pose (nothing when none has come since the last)."""
+        if self.trail_stamp is None or self.trail_stamp == self.trails_at:
+            return
+        self.trails_at = self.trail_stamp
+        self._at(*self.trail_stamp)
+        for trail, points in self.trails.items():
+            colour = TRAIL_COLOURS[trail.rsplit("/", 1)[-1]]
+            self.rec.log(trail, rr.LineStrips3D([np.array(points)], colors=[colour], radii=[0.003]))
 
     def _columns(self, entity: str, steps, times, columns) -> None:
         indexes = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=nanoseconds(times))]
