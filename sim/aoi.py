@@ -102,3 +102,66 @@ class WindowView:
 
     def render(self, data: mujoco.MjData) -> np.ndarray:
         return self.finish(self.canvas(data))
+
+
+def window_over(pixels: np.ndarray, width: int, height: int, margin: float) -> Window | None:
+    """The smallest window on the ALIGN grid that holds every pixel (n, 2) with `margin` pixels round them, cut to
+    the width x height image; None when none of it is in the image."""
+    (left, top), (right, bottom) = pixels.min(axis=0) - margin, pixels.max(axis=0) + margin
+    x0, y0 = max(ALIGN * math.floor(left / ALIGN), 0), max(ALIGN * math.floor(top / ALIGN), 0)
+    x1, y1 = min(math.ceil(right) + 1, width), min(math.ceil(bottom) + 1, height)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return Window(int(x0), int(y0), int(x1 - x0), int(y1 - y0))
+
+
+class Backdrop:
+    """Full frames for the recording at the cost of a window: the static scene (everything but the robot) rendered
+    once, and each frame only the robot's window rendered over it. A window render is the full render's window
+    (tests/test_aoi.py) and nothing else in the scene moves (a fixed camera, its headlight the only light, no
+    shadows or reflections), so the composite is the full render (tests/test_aoi.py holds them equal).
+
+    radius: the robot's footprint about its axle centre (m); top: its highest point over the floor (m).
+    """
+
+    MARGIN_PX = 3.0  # round the robot's projected box: the rasteriser's edge pixels and the lens's rounding
+
+    def __init__(self, camera: OverheadCamera, root: int, radius: float, top: float) -> None:
+        self.camera, self.root = camera, root
+        self.windows = WindowCamera(camera, ALIGN)
+        # The robot's box at the floor and at its top: where the camera can see any of it.
+        square = radius * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]])
+        self.box = np.vstack([np.column_stack([square, np.full(4, z)]) for z in (0.0, top)])
+        self.scene: np.ndarray | None = None  # rendered at the first frame
+
+    def render(self, scratch: mujoco.MjData, pose: np.ndarray | None = None) -> np.ndarray:
+        """The full frame (RGB (H, W, 3), an array of its own) of `scratch`'s state, its kinematics done; or, with a
+        planar pose (3,), with the robot's free joint moved there (as OverheadCamera.render_exposure does)."""
+        if self.scene is None:
+            self.scene = self._static_scene(scratch)
+        root, c = self.root, self.camera.config
+        x, y = (pose[0], pose[1]) if pose is not None else scratch.qpos[root : root + 2]
+        window = window_over(self.camera.truth.project(self.box + [x, y, 0.0]), c.width, c.height, self.MARGIN_PX)
+        frame = self.scene.copy()
+        if window is not None:
+            view = self.windows.view(window)
+            if pose is None:
+                piece = view.render(scratch)
+            else:
+                piece = self.camera.render_exposure(scratch, root, pose[None, :], view)
+            window.crop(frame)[:] = piece
+        return frame
+
+    def _static_scene(self, scratch: mujoco.MjData) -> np.ndarray:
+        """The full render with the robot taken far out of the camera's view (its state put back after)."""
+        model, root = self.camera.model, self.root
+        kept = scratch.qpos[root : root + 3].copy()
+        scratch.qpos[root : root + 3] = [1e4, 1e4, -1e4]
+        try:
+            mujoco.mj_kinematics(model, scratch)
+            mujoco.mj_camlight(model, scratch)
+            return self.camera.render(scratch).copy()
+        finally:
+            scratch.qpos[root : root + 3] = kept
+            mujoco.mj_kinematics(model, scratch)
+            mujoco.mj_camlight(model, scratch)

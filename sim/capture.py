@@ -28,10 +28,11 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sim.aoi import Window, WindowCamera, window_side
+from sim.aoi import Backdrop, Window, WindowCamera, window_side
 from sim.calibrate import DecoderCamera
 from sim.camera import OverheadCamera, SensorNoise
 from sim.optics import Optics
+from sim.robot import robot_params
 from sim.scenario import Scenario
 from sim.tag_detect import Detection, TagDetector
 
@@ -100,6 +101,8 @@ class Capture:
         self.window_frame = np.zeros((c.height, c.width), dtype=np.uint8)
         self.last_window: Window | None = None
         self.optics = Optics(c)
+        robot = robot_params(model)
+        self.backdrop = Backdrop(self.camera, qpos_root, robot.circumscribed_radius, robot.plate_height)
 
     def reset(self, seed: int) -> None:
         """A new run: the read noise's own stream from the seed (so it never shifts the planner's draws), a decoder
@@ -134,7 +137,7 @@ class Capture:
         elif search or job.record:
             t0 = time.perf_counter()
             # A frame only for the recording is one render at mid-exposure: the window shows the exposure's blur.
-            rgb = (self.rendered(job, None) if search else self._still(job)).copy()
+            rgb = self.rendered(job, None).copy() if search else self._still(job)
             t1 = time.perf_counter()
             gray = self.optics.deliver(rgb, self.noise)
             full = rgb, gray
@@ -168,11 +171,13 @@ class Capture:
         return self.windows.around(self.decoder.model.project(centre)[0])
 
     def _still(self, job: FrameJob) -> np.ndarray:
-        """One full render with the robot at mid-exposure."""
-        if job.still_pose is None:
-            return self.rendered(job, None)
+        """One full frame with the robot at mid-exposure, for the recording: the static scene with the robot's window
+        rendered over it (sim/aoi.py's Backdrop)."""
         self.data.qpos[:] = job.qpos
-        return self.camera.render_exposure(self.data, self.root, job.still_pose[None, :])
+        if job.still_pose is None:
+            mujoco.mj_kinematics(self.model, self.data)
+            mujoco.mj_camlight(self.model, self.data)
+        return self.backdrop.render(self.data, job.still_pose)
 
 
 class Ticket:

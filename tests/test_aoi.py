@@ -9,7 +9,7 @@ import pytest
 from conftest import SHORT, scenario_dict
 from test_camera import Rig, poses
 
-from sim.aoi import ALIGN, WindowCamera, window_side
+from sim.aoi import ALIGN, Backdrop, WindowCamera, window_side
 from sim.loop import Simulation
 from sim.scenario import parse_scenario
 
@@ -112,3 +112,21 @@ def test_windows_and_full_frames_land_in_the_recording(short_run):
         offset = full[:2, 2] - K[:2, 2]
         assert np.allclose(K[[0, 1], [0, 1]], full[[0, 1], [0, 1]]) and K[2, 2] == 1.0
         assert np.allclose(offset % ALIGN, 0.0) and (offset >= 0).all()
+
+
+@pytest.mark.parametrize("camera", [{}, {"distortion": [-0.2, 0.0, 0.0, 0.0, 0.0]}], ids=["pinhole", "barrel lens"])
+def test_a_recorded_frame_is_the_full_render(camera):
+    """The recording's full frame, the static scene with the robot's window rendered over it, against a full render
+    of the same state: grey levels within 2 on at least 99.9 % of the frame, the robot whole in it, in the middle,
+    at the edges and corners, and half out of the image; placed through a planar pose as well."""
+    rig = Rig(camera=camera)
+    backdrop = Backdrop(rig.camera, rig.ids.qpos_root, rig.params.circumscribed_radius, rig.params.plate_height)
+    for x, y, theta in ((2.0, 1.5, 0.3), (0.15, 1.5, 2.0), (3.85, 0.15, -1.0), (0.3, 2.75, 3.0), (4.05, 1.0, 0.0)):
+        full = rig.place(x, y, theta)
+        for composite in (backdrop.render(rig.data), backdrop.render(rig.data, np.array([x, y, theta]))):
+            gray = cv2.cvtColor(composite, cv2.COLOR_RGB2GRAY).astype(int)
+            close = np.abs(gray - full.astype(int)) <= 2
+            # The robot's own pixels (where the full render is not the static scene) count on their own: all there.
+            robot = np.abs(full.astype(int) - cv2.cvtColor(backdrop.scene, cv2.COLOR_RGB2GRAY)) > 2
+            assert robot.sum() > 100 or x > 4.0, (x, y, robot.sum())
+            assert close.mean() >= 0.999 and close[robot].mean() >= 0.99, (x, y, close.mean(), close[robot].mean())
