@@ -68,6 +68,7 @@ def run_one(spec: RunSpec, children: "Children | None" = None) -> RunRecord:
     env = {
         **os.environ,
         "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", "0"),
+        "OPENCV_FOR_THREADS_NUM": os.environ.get("OPENCV_FOR_THREADS_NUM", "1"),
         "DIFFBOT_CAPTURE": os.environ.get("DIFFBOT_CAPTURE", "inline"),
     }
     started = time.perf_counter()

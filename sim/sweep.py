@@ -33,7 +33,12 @@ FIGURES = ("reached_goal", "collision", "final_position_m", "final_heading_deg",
 AGGREGATED = ("final_position_m", "cross_track_rms_m", "real_time_factor")
 # What a Ray worker's runs need in their environment, as this process has it (sim/__init__.py sets the defaults);
 # a Ray task holds one CPU, so its run captures inline.
-RENDER_ENV = (("MUJOCO_GL", "egl"), ("LP_NUM_THREADS", "0"), ("DIFFBOT_CAPTURE", "inline"))
+RENDER_ENV = (
+    ("MUJOCO_GL", "egl"),
+    ("LP_NUM_THREADS", "0"),
+    ("OPENCV_FOR_THREADS_NUM", "1"),
+    ("DIFFBOT_CAPTURE", "inline"),
+)
 
 
 @dataclass(frozen=True)
