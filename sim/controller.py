@@ -13,6 +13,7 @@ Each is a controller as the contract's protocol has it: `reset(path, goal)`, `st
 import math
 from dataclasses import dataclass
 from enum import Enum
+from functools import cached_property
 
 import numpy as np
 
@@ -66,6 +67,14 @@ class PathGeometry:
     def length(self) -> float:
         return float(self.s[-1])
 
+    @cached_property
+    def segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(x, y) of each segment's start, its (dx, dy), and 1 / its squared length, each (n - 1,): what the
+        nearest-point search reads at every control step, worked out once."""
+        start, step = self.points[:-1], np.diff(self.points, axis=0)
+        inverse = 1.0 / np.einsum("ij,ij->i", step, step)
+        return start[:, 0].copy(), start[:, 1].copy(), step[:, 0].copy(), step[:, 1].copy(), inverse
+
 
 def path_geometry(points: np.ndarray) -> PathGeometry:
     """Arc length, tangent heading and curvature of a polyline, curvature from heading change per metre."""
@@ -98,16 +107,15 @@ def path_errors(path: PathGeometry, pose: np.ndarray, hint: int) -> tuple[int, f
     """
     lo, hi = max(hint - 25, 0), min(hint + 100, len(path.points) - 1)
     x, y = float(pose[0]), float(pose[1])
-    ax, ay = path.points[lo:hi, 0], path.points[lo:hi, 1]
-    abx, aby = path.points[lo + 1 : hi + 1, 0] - ax, path.points[lo + 1 : hi + 1, 1] - ay
-    t = (((x - ax) * abx + (y - ay) * aby) / (abx * abx + aby * aby)).clip(
-        0.0, 1.0
-    )  # the method: a third of np.clip's cost
-    dx, dy = x - (ax + t * abx), y - (ay + t * aby)
-    k = int(np.argmin(dx * dx + dy * dy))
+    x0, y0, dx, dy, inverse = (column[lo:hi] for column in path.segments)
+    ex, ey = x - x0, y - y0
+    # ndarray.clip, not np.clip: a third of the cost at this size.
+    t = ((ex * dx + ey * dy) * inverse).clip(0.0, 1.0)
+    rx, ry = ex - t * dx, ey - t * dy  # from the segment's nearest point to the pose
+    k = int(np.argmin(rx * rx + ry * ry))
     i, tk = lo + k, float(t[k])
     heading = float(path.heading[i])
-    e_y = -math.sin(heading) * float(dx[k]) + math.cos(heading) * float(dy[k])
+    e_y = -math.sin(heading) * float(rx[k]) + math.cos(heading) * float(ry[k])
     s = path.s[i] + tk * (path.s[i + 1] - path.s[i])
     curvature = path.curvature[i] + tk * (path.curvature[i + 1] - path.curvature[i])
     return i, float(s), e_y, wrap_angle(pose[2] - heading), float(curvature)

@@ -224,9 +224,13 @@ class PoseTracker:
             # Columns 1, u, u^2 ... in u = t / span about the newest frame (so the normal equations are well
             # conditioned): the u coefficient over the span is the velocity now.
             span = -float(times[0])
-            basis = np.vander(times / span, degree + 1, increasing=True)
-            coefficients = np.linalg.solve(basis.T @ basis, basis.T @ poses)
-            velocity = coefficients[1] / span
+            if span > 0:
+                basis = np.vander(times / span, degree + 1, increasing=True)
+                try:
+                    coefficients = np.linalg.solve(basis.T @ basis, basis.T @ poses)
+                except np.linalg.LinAlgError:  # frames at repeated times: the least-squares fit of what is there
+                    coefficients = np.linalg.lstsq(basis, poses, rcond=None)[0]
+                velocity = coefficients[1] / span
         pose_out = unwrapped.copy()
         pose_out[2] = wrap_angle(pose_out[2])
         self.latest = Estimate(time=time, pose=pose_out, velocity=velocity)
