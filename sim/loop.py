@@ -85,7 +85,7 @@ class Outcome:
     # (steps, 2) the (left, right) motor voltages of each physics step: the run's physics, to replay bare
     voltages: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     timing: Timing = field(default_factory=Timing)
-    last_frame: np.ndarray | None = None
+    last_frame: np.ndarray | None = None  # the last full frame recorded (RGB); None for a run with no recording
     calibration: dict = field(default_factory=lambda: {"source": "truth", "reprojection_rms_px": None})
     control: dict | None = None  # an external controller's link: what it carried (sim/external.py)
 
