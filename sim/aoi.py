@@ -132,13 +132,12 @@ class Backdrop:
         # The robot's box at the floor and at its top: where the camera can see any of it.
         square = radius * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]])
         self.box = np.vstack([np.column_stack([square, np.full(4, z)]) for z in (0.0, top)])
-        self.scene: np.ndarray | None = None  # rendered at the first frame
+        self.scene: np.ndarray | None = None  # rendered by prepare(), or at the first frame
 
     def render(self, scratch: mujoco.MjData, pose: np.ndarray | None = None) -> np.ndarray:
         """The full frame (RGB (H, W, 3), an array of its own) of `scratch`'s state, its kinematics done; or, with a
         planar pose (3,), with the robot's free joint moved there (as OverheadCamera.render_exposure does)."""
-        if self.scene is None:
-            self.scene = self._static_scene(scratch)
+        self.prepare(scratch)
         root, c = self.root, self.camera.config
         x, y = (pose[0], pose[1]) if pose is not None else scratch.qpos[root : root + 2]
         window = window_over(self.camera.truth.project(self.box + [x, y, 0.0]), c.width, c.height, self.MARGIN_PX)
@@ -151,6 +150,11 @@ class Backdrop:
                 piece = self.camera.render_exposure(scratch, root, pose[None, :], view)
             window.crop(frame)[:] = piece
         return frame
+
+    def prepare(self, scratch: mujoco.MjData) -> None:
+        """Render the static scene now, if it is not yet."""
+        if self.scene is None:
+            self.scene = self._static_scene(scratch)
 
     def _static_scene(self, scratch: mujoco.MjData) -> np.ndarray:
         """The full render with the robot taken far out of the camera's view (its state put back after)."""

@@ -89,9 +89,6 @@ class Capture:
         self.scenario, self.decoder, self.plate_height, self.root = scenario, decoder, plate_height, qpos_root
         c = scenario.camera
         self.camera = OverheadCamera(model, self.data, c)
-        # Made and drawn once now, so a missing GL fails the set-up, not the first frame, and the renderer's shaders
-        # are compiled here (15 ms under llvmpipe) rather than in the run.
-        self.camera.render(self.data)
         self.windows: WindowCamera | None = None
         if c.aoi:
             plate_px = self.camera.truth.pixels_per_m(plate_height) * scenario.robot.tag.plate_side_m
@@ -103,6 +100,9 @@ class Capture:
         self.optics = Optics(c)
         robot = robot_params(model)
         self.backdrop = Backdrop(self.camera, qpos_root, robot.circumscribed_radius, robot.plate_height)
+        # The recording's static scene is drawn now: so a missing GL fails the set-up, not the first frame, and the
+        # renderer's shaders are compiled here (15 ms under llvmpipe) rather than in the run.
+        self.backdrop.prepare(self.data)
 
     def reset(self, seed: int) -> None:
         """A new run: the read noise's own stream from the seed (so it never shifts the planner's draws), a decoder
