@@ -1,5 +1,6 @@
 """`sim.run`: one experiment from a scenario and a seed, in memory or into an output folder (contract's Python API)."""
 
+import gc
 import json
 import sys
 import time
@@ -146,18 +147,29 @@ def _recorded(
 
 
 def _drive(simulation: Simulation, progress: bool) -> Outcome:
-    """Step until done, with a one-line progress report on stderr if asked."""
-    started = last = time.perf_counter()
-    while not simulation.done:
-        simulation.step()
-        if progress and time.perf_counter() - last > 0.5:
-            last = time.perf_counter()
-            t = simulation.data.time
-            sys.stderr.write(f"\r  sim {t:6.2f} s  {t / (last - started):5.1f}x real time")
-            sys.stderr.flush()
-    if progress:
-        sys.stderr.write("\r" + " " * 60 + "\r")
-    return simulation.result()
+    """Step until done, with a one-line progress report on stderr if asked.
+
+    Python's cyclic garbage collector is paused meanwhile: the loop's objects are freed by reference counting (a
+    `paper_ideal` loop leaves no cycle for it to find), and its passes over the run's growing records cost the loop
+    3 % (A/B in one process: 1.015 s against 0.980 s).
+    """
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        started = last = time.perf_counter()
+        while not simulation.done:
+            simulation.step()
+            if progress and time.perf_counter() - last > 0.5:
+                last = time.perf_counter()
+                t = simulation.data.time
+                sys.stderr.write(f"\r  sim {t:6.2f} s  {t / (last - started):5.1f}x real time")
+                sys.stderr.flush()
+        if progress:
+            sys.stderr.write("\r" + " " * 60 + "\r")
+        return simulation.result()
+    finally:
+        if collecting:
+            gc.enable()
 
 
 def _log_static(rec, scenario: Scenario, simulation: Simulation, plan: Plan) -> None:
