@@ -128,7 +128,7 @@ class Backdrop:
 
     def __init__(self, camera: OverheadCamera, root: int, radius: float, top: float) -> None:
         self.camera, self.root = camera, root
-        self.windows = WindowCamera(camera, ALIGN)
+        self.windows = WindowCamera(camera, ALIGN)  # its views only: each frame's window is the robot's box
         # The robot's box at the floor and at its top: where the camera can see any of it.
         square = radius * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]])
         self.box = np.vstack([np.column_stack([square, np.full(4, z)]) for z in (0.0, top)])

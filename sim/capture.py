@@ -32,7 +32,7 @@ from sim.aoi import Backdrop, Window, WindowCamera, window_side
 from sim.calibrate import DecoderCamera
 from sim.camera import OverheadCamera, SensorNoise
 from sim.optics import Optics
-from sim.robot import robot_params
+from sim.robot import RobotParams
 from sim.scenario import Scenario
 from sim.tag_detect import Detection, TagDetector
 
@@ -81,24 +81,24 @@ class Capture:
     tag decoder."""
 
     def __init__(
-        self, model: mujoco.MjModel, scenario: Scenario, decoder: DecoderCamera, plate_height: float, qpos_root: int
+        self, model: mujoco.MjModel, scenario: Scenario, decoder: DecoderCamera, robot: RobotParams, qpos_root: int
     ) -> None:
         self.model = model
         self.data = mujoco.MjData(model)
         mujoco.mj_forward(model, self.data)
-        self.scenario, self.decoder, self.plate_height, self.root = scenario, decoder, plate_height, qpos_root
+        self.scenario, self.decoder, self.root = scenario, decoder, qpos_root
+        self.plate_height = robot.plate_height
         c = scenario.camera
         self.camera = OverheadCamera(model, self.data, c)
         self.windows: WindowCamera | None = None
         if c.aoi:
-            plate_px = self.camera.truth.pixels_per_m(plate_height) * scenario.robot.tag.plate_side_m
+            plate_px = self.camera.truth.pixels_per_m(self.plate_height) * scenario.robot.tag.plate_side_m
             side = window_side(plate_px, scenario.detector.roi_scale, scenario.detector.edge_reach_px)
             self.windows = WindowCamera(self.camera, side)
         # The decoder's frame when it reads a window: zero but for the last window read into it.
         self.window_frame = np.zeros((c.height, c.width), dtype=np.uint8)
         self.last_window: Window | None = None
         self.optics = Optics(c)
-        robot = robot_params(model)
         self.backdrop = Backdrop(self.camera, qpos_root, robot.circumscribed_radius, robot.plate_height)
         # The recording's static scene is drawn now: so a missing GL fails the set-up, not the first frame, and the
         # renderer's shaders are compiled here (15 ms under llvmpipe) rather than in the run.
@@ -132,9 +132,7 @@ class Capture:
             render_s += t1 - t0
             detect_s += time.perf_counter() - t1
         search = found is None and not job.lost
-        if not search and job.record and not job.recording:
-            self.noise.draw()
-        elif search or job.record:
+        if search or (job.record and job.recording):
             t0 = time.perf_counter()
             # A frame only for the recording is one render at mid-exposure: the window shows the exposure's blur.
             rgb = self.rendered(job, None).copy() if search else self._still(job)
@@ -146,6 +144,8 @@ class Capture:
                 window, read = None, None
             render_s += t1 - t0
             detect_s += time.perf_counter() - t1
+        elif job.record:  # a frame to record with no recording to take it: its noise drawn in its turn all the same
+            self.noise.draw()
         return FrameResult(found=found, read=read, window=window, full=full, render_s=render_s, detect_s=detect_s)
 
     def rendered(self, job: FrameJob, window: Window | None) -> np.ndarray:
@@ -198,9 +198,9 @@ class InlineCapture:
     def __init__(self) -> None:
         self.capture: Capture | None = None
 
-    def setup(self, model: mujoco.MjModel, scenario: Scenario, decoder: DecoderCamera, plate_height: float,
+    def setup(self, model: mujoco.MjModel, scenario: Scenario, decoder: DecoderCamera, robot: RobotParams,
               qpos_root: int) -> None:  # fmt: skip
-        self.capture = Capture(model, scenario, decoder, plate_height, qpos_root)
+        self.capture = Capture(model, scenario, decoder, robot, qpos_root)
 
     def reset(self, seed: int) -> None:
         self.capture.reset(seed)
@@ -237,10 +237,10 @@ class ProcessCapture:
         self.pending: list[Ticket] = []
         self.unanswered = 0  # set-ups and resets sent and not yet answered
 
-    def setup(self, model: mujoco.MjModel, scenario: Scenario, decoder: DecoderCamera, plate_height: float,
+    def setup(self, model: mujoco.MjModel, scenario: Scenario, decoder: DecoderCamera, robot: RobotParams,
               qpos_root: int) -> None:  # fmt: skip
         """What the process must capture: it builds the scenario's model itself (`model` is the caller's)."""
-        self._send(("setup", scenario, decoder, plate_height, qpos_root))
+        self._send(("setup", scenario, decoder, robot, qpos_root))
         self.unanswered += 1
 
     def reset(self, seed: int) -> None:

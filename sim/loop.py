@@ -150,7 +150,7 @@ class Simulation:
         self.capture = open_capture(scenario)  # a process of its own starts now, while the board is calibrated
         try:
             self.decoder_camera = decoder_camera(scenario, self.pinhole)
-            self.capture.setup(self.model, scenario, self.decoder_camera, self.robot.plate_height, self.ids.qpos_root)
+            self.capture.setup(self.model, scenario, self.decoder_camera, self.robot, self.ids.qpos_root)
         except BaseException:
             self.capture.close()
             raise
@@ -271,6 +271,11 @@ class Simulation:
             self.camera.close()
 
     @property
+    def recording(self) -> bool:
+        """Whether a recording takes the run (the log is not the NullLog)."""
+        return type(self.log) is not NullLog
+
+    @property
     def detector(self) -> TagDetector:
         """The loop's tag decoder, when it captures inline (between steps only)."""
         if not isinstance(self.capture, InlineCapture):
@@ -342,7 +347,7 @@ class Simulation:
             predicted=None if predicted is None else predicted.copy(),
             lost=lost,
             record=record,
-            recording=type(self.log) is not NullLog,
+            recording=self.recording,
         )
         now_pose = true_pose(d, self.ids)
         frame = _Frame(
@@ -464,7 +469,7 @@ class Simulation:
         mujoco.mj_step(self.model, d)
         t2 = time.perf_counter()
         touching = is_touching(sensors, self.touch_sensor)
-        if type(self.log) is not NullLog:
+        if self.recording:
             currents = (self._current(0, left), self._current(1, right))
             self.log.motors(st.step, now, (volts_left, volts_right), currents, (left, right), st.setpoints)
         st.step += 1

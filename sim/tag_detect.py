@@ -394,8 +394,8 @@ def _fit_lines(points: np.ndarray, found: np.ndarray) -> tuple[np.ndarray, np.nd
     points = np.where(found[..., None], points, 0.0)
     centre = np.einsum("ijk,ij->ik", points, weight) / weight.sum(axis=1)[:, None]
     d = (points - centre[:, None, :]) * weight[..., None]
-    sxx, syy, sxy = np.einsum("ij,ij->i", d[..., 0], d[..., 0]), np.einsum("ij,ij->i", d[..., 1], d[..., 1]), \
-        np.einsum("ij,ij->i", d[..., 0], d[..., 1])  # fmt: skip
+    dx, dy = d[..., 0], d[..., 1]
+    sxx, syy, sxy = (dx * dx).sum(axis=1), (dy * dy).sum(axis=1), (dx * dy).sum(axis=1)
     angle = 0.5 * np.arctan2(2 * sxy, sxx - syy)
     return centre, np.column_stack([np.cos(angle), np.sin(angle)])
 

@@ -94,14 +94,14 @@ def build_spec(scenario: Scenario) -> mujoco.MjSpec:
             objname=names.CHASSIS, reftype=mujoco.mjtObj.mjOBJ_BODY, refname=OBSTACLES_BODY,
             intprm=[CONTACT_FOUND, 0, 1],
         )  # fmt: skip
-    for i, obstacle in enumerate(scenario.obstacles):
-        obstacles.add_geom(
-            name=f"{OBSTACLE_PREFIX}{i}",
-            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-            size=[obstacle.radius, height / 2, 0.0],
-            pos=[obstacle.x, obstacle.y, height / 2],
-            group=HIDDEN_GROUP,
-        )
+        for i, obstacle in enumerate(scenario.obstacles):
+            obstacles.add_geom(
+                name=f"{OBSTACLE_PREFIX}{i}",
+                type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                size=[obstacle.radius, height / 2, 0.0],
+                pos=[obstacle.x, obstacle.y, height / 2],
+                group=HIDDEN_GROUP,
+            )
     if scenario.obstacles:
         _add_obstacles_visual(spec, scenario, height)
     chassis = spec.body(names.CHASSIS)
