@@ -31,6 +31,13 @@ class Window:
     def crop(self, image: np.ndarray) -> np.ndarray:
         return image[self.y0 : self.y0 + self.height, self.x0 : self.x0 + self.width]
 
+    def holds(self, other: "Window") -> bool:
+        """Whether `other` lies wholly inside this window."""
+        return (
+            self.x0 <= other.x0 and other.x0 + other.width <= self.x0 + self.width
+            and self.y0 <= other.y0 and other.y0 + other.height <= self.y0 + self.height
+        )  # fmt: skip
+
 
 def window_side(plate_px: float, roi_scale: float, reach_px: float) -> int:
     """The window's side (px): the decoder's ROI around the tag plus the edge fit's reach and the alignment's
@@ -138,17 +145,29 @@ class Backdrop:
         """The full frame (RGB (H, W, 3), an array of its own) of `scratch`'s state, its kinematics done; or, with a
         planar pose (3,), with the robot's free joint moved there (as OverheadCamera.render_exposure does)."""
         self.prepare(scratch)
-        root, c = self.root, self.camera.config
+        root = self.root
         x, y = (pose[0], pose[1]) if pose is not None else scratch.qpos[root : root + 2]
-        window = window_over(self.camera.truth.project(self.box + [x, y, 0.0]), c.width, c.height, self.MARGIN_PX)
+        window = self.robot_window(x, y)
+        if window is None:
+            return self.scene.copy()
+        view = self.windows.view(window)
+        if pose is None:
+            piece = view.render(scratch)
+        else:
+            piece = self.camera.render_exposure(scratch, root, pose[None, :], view)
+        return self.over(piece, window)
+
+    def robot_window(self, x: float, y: float) -> Window | None:
+        """The window that holds every pixel of the robot with its axle centre at (x, y) (m); None if it is out of
+        the image."""
+        c = self.camera.config
+        return window_over(self.camera.truth.project(self.box + [x, y, 0.0]), c.width, c.height, self.MARGIN_PX)
+
+    def over(self, piece: np.ndarray, window: Window) -> np.ndarray:
+        """The full frame: the static scene with a render of `window` (RGB) over it. Any window that holds the
+        robot's gives the full render, the robot's own or a larger one rendered for something else (a decoder's)."""
         frame = self.scene.copy()
-        if window is not None:
-            view = self.windows.view(window)
-            if pose is None:
-                piece = view.render(scratch)
-            else:
-                piece = self.camera.render_exposure(scratch, root, pose[None, :], view)
-            window.crop(frame)[:] = piece
+        window.crop(frame)[:] = piece
         return frame
 
     def prepare(self, scratch: mujoco.MjData) -> None:

@@ -117,11 +117,11 @@ class Capture:
         """Render, degrade and decode one frame. With area-of-interest readout the decoder reads a window around
         the predicted tag, and a full frame only when it must search (no prediction, or the window missed)."""
         window = None if job.lost else self._window_for(job.predicted)
-        found, full, read = None, None, None
+        found, full, read, piece = None, None, None, None
         render_s = detect_s = 0.0
         if window is not None:
             t0 = time.perf_counter()
-            rgb = self.rendered(job, window)
+            rgb = piece = self.rendered(job, window)
             t1 = time.perf_counter()
             read = self.optics.deliver(rgb, self.noise, (window.x0, window.y0))
             if self.last_window is not None:
@@ -135,7 +135,7 @@ class Capture:
         if search or (job.record and job.recording):
             t0 = time.perf_counter()
             # A frame only for the recording is one render at mid-exposure: the window shows the exposure's blur.
-            rgb = self.rendered(job, None).copy() if search else self._still(job)
+            rgb = self.rendered(job, None).copy() if search else self._still(job, window, piece)
             t1 = time.perf_counter()
             gray = self.optics.deliver(rgb, self.noise)
             full = rgb, gray
@@ -170,9 +170,14 @@ class Capture:
         centre = np.array([[predicted[0], predicted[1], self.plate_height]])
         return self.windows.around(self.decoder.model.project(centre)[0])
 
-    def _still(self, job: FrameJob) -> np.ndarray:
+    def _still(self, job: FrameJob, window: Window | None, piece: np.ndarray | None) -> np.ndarray:
         """One full frame with the robot at mid-exposure, for the recording: the static scene with the robot's window
-        rendered over it (sim/aoi.py's Backdrop)."""
+        rendered over it (sim/aoi.py's Backdrop). With no exposure, the decoder's window `piece` (its RGB render)
+        shows the same instant: when it holds the robot's window, it is pasted instead, and nothing is rendered."""
+        if window is not None and job.still_pose is None:
+            robot = self.backdrop.robot_window(*job.qpos[self.root : self.root + 2])
+            if robot is None or window.holds(robot):
+                return self.backdrop.over(piece, window)
         self.data.qpos[:] = job.qpos
         if job.still_pose is None:
             mujoco.mj_kinematics(self.model, self.data)

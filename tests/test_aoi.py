@@ -10,6 +10,7 @@ from conftest import SHORT, scenario_dict
 from test_camera import Rig, poses
 
 from sim.aoi import ALIGN, Backdrop, WindowCamera, window_side
+from sim.capture import FrameJob
 from sim.loop import Simulation
 from sim.scenario import parse_scenario
 
@@ -130,3 +131,32 @@ def test_a_recorded_frame_is_the_full_render(camera):
             robot = np.abs(full.astype(int) - cv2.cvtColor(backdrop.scene, cv2.COLOR_RGB2GRAY)) > 2
             assert robot.sum() > 100 or x > 4.0, (x, y, robot.sum())
             assert close.mean() >= 0.999 and close[robot].mean() >= 0.99, (x, y, close.mean(), close[robot].mean())
+
+
+@pytest.mark.parametrize("camera", [{}, {"distortion": [-0.2, 0.0, 0.0, 0.0, 0.0]}], ids=["pinhole", "barrel lens"])
+def test_a_frame_recorded_at_a_windows_instant_is_the_window_over_the_static_scene(camera, monkeypatch):
+    """With no exposure, the frame to record shows the instant the decoder's window does: the window is pasted over
+    the static scene, nothing else rendered, and the result is the full render (grey levels within 2 on 99.9 % of
+    the frame, and on 99 % of the robot's own pixels)."""
+    simulation = Simulation(parse_scenario(scenario_dict(**SHORT, camera=camera), "short.toml"))
+    simulation.reset(0)
+    for _ in range(20):
+        simulation.step()
+    capture = simulation.capture.capture
+
+    def rendered_again(*_):
+        raise AssertionError("the robot's window was rendered again")
+
+    monkeypatch.setattr(capture.backdrop, "render", rendered_again)
+    job = FrameJob(
+        qpos=simulation.data.qpos.copy(), exposure_poses=np.zeros((0, 3)), still_pose=None,
+        predicted=simulation.estimator.pose.copy(), lost=False, record=True,
+    )  # fmt: skip
+    result = capture.capture(job)
+    assert result.found is not None and result.window is not None and result.full is not None
+    full = cv2.cvtColor(capture.camera.render(capture.data), cv2.COLOR_RGB2GRAY).astype(int)
+    close = np.abs(cv2.cvtColor(result.full[0], cv2.COLOR_RGB2GRAY).astype(int) - full) <= 2
+    robot = np.abs(full - cv2.cvtColor(capture.backdrop.scene, cv2.COLOR_RGB2GRAY)) > 2
+    assert robot.sum() > 100
+    assert close.mean() >= 0.999 and close[robot].mean() >= 0.99, (close.mean(), close[robot].mean())
+    simulation.close()
