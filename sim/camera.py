@@ -109,15 +109,20 @@ class PinholeModel:
         """World points (n, 3) to pixels (n, 2)."""
         cam = (points - self.position) @ self.rotation.T
         uv = cam @ self.K.T
-        return to_distorted_pixels(uv[:, :2] / uv[:, 2:3], self.K, self.distortion)
+        return self.distorted(uv[:, :2] / uv[:, 2:3])
 
     def ideal(self, pixels: np.ndarray) -> np.ndarray:
         """Pixels (n, 2) where an ideal pinhole with this K would have seen what the lens put at `pixels`."""
-        return to_ideal_pixels(pixels, self.K, self.distortion)
+        return to_ideal_pixels(pixels, self.K, self.distortion) if self.has_lens else pixels
 
     def distorted(self, pixels: np.ndarray) -> np.ndarray:
         """The inverse of ideal()."""
-        return to_distorted_pixels(pixels, self.K, self.distortion)
+        return to_distorted_pixels(pixels, self.K, self.distortion) if self.has_lens else pixels
+
+    @cached_property
+    def has_lens(self) -> bool:
+        """Whether the lens distorts at all (the decoder asks for every frame)."""
+        return bool(np.any(self.distortion))
 
     def rays(self, pixels: np.ndarray) -> np.ndarray:
         """Unit rays in the world frame (n, 3) through pixels (n, 2)."""
@@ -262,6 +267,7 @@ class Offscreen:
         self.options = options
         self.perturb = mujoco.MjvPerturb()
         self.buffers: dict[tuple[int, int], np.ndarray] = {}  # read-back buffers by size, reused
+        self.is_current = _current_test(self.gl)
 
     def render(self, data: mujoco.MjData, width: int, height: int) -> np.ndarray:
         """The camera's view of `data` over width x height pixels (H, W, 3) uint8; the array is reused."""
@@ -270,7 +276,9 @@ class Offscreen:
         mujoco.mjv_updateScene(
             self.model, data, self.options, self.perturb, self.camera, mujoco.mjtCatBit.mjCAT_ALL, self.scene
         )
-        self.gl.make_current()  # other contexts (a calibration's, a user's renderer) may have been current since
+        # Other contexts (a calibration's, a user's renderer) may have been made current since.
+        if self.is_current is None or not self.is_current():
+            self.gl.make_current()
         viewport = mujoco.MjrRect(0, 0, width, height)
         mujoco.mjr_render(viewport, self.scene, self.context)
         rows = self.buffers.get((width, height))
@@ -286,6 +294,23 @@ class Offscreen:
             self.context.free()
             self.gl.free()
             self.context = None
+
+
+def _current_test(gl: mujoco.GLContext):
+    """A test of whether `gl` is this thread's current context, where the backend has a cheap one (EGL: a sixth
+    of making it current again, which Mesa does in full even when it is); None where it has not."""
+    context = getattr(gl, "_context", None)
+    if os.environ.get("MUJOCO_GL") != "egl" or not hasattr(context, "address"):
+        return None
+    from OpenGL import EGL  # PyOpenGL, which mujoco's EGL backend is made with
+
+    address = context.address
+
+    def is_current() -> bool:
+        current = EGL.eglGetCurrentContext()
+        return bool(current) and current.address == address
+
+    return is_current
 
 
 class OverheadCamera:
