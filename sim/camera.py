@@ -215,6 +215,7 @@ class SensorNoise:
         if std > 0:
             bank = rng.standard_normal((self.FIELDS, height + self.PAD, width + self.PAD), dtype=np.float32) * std
             self.bank = np.round(bank).astype(np.int16)
+        self.last: tuple[int, int, int] | None = None  # the last frame's draw, for another window of it
 
     def draw(self) -> tuple[int, int, int] | None:
         """The next frame's field and offset into it (field, dy, dx); None when std is 0 (nothing is drawn). A
@@ -225,12 +226,15 @@ class SensorNoise:
         dy, dx = (int(v) for v in self.rng.integers(0, self.PAD, 2))
         return k, dy, dx
 
-    def apply(self, gray: np.ndarray, offset: tuple[int, int] = (0, 0)) -> np.ndarray:
+    def apply(self, gray: np.ndarray, offset: tuple[int, int] = (0, 0), again: bool = False) -> np.ndarray:
         """The frame with noise added, clipped to 0..255; the frame itself when std is 0. A window of the frame
-        (its top-left pixel at `offset`, (x, y)) gets the noise the full frame would have had there."""
+        (its top-left pixel at `offset`, (x, y)) gets the noise the full frame would have had there. again: the
+        last frame's noise, not a new draw (another window read out of the same exposure)."""
         if self.std <= 0:
             return gray
-        k, dy, dx = self.draw()
+        if not again:
+            self.last = self.draw()
+        k, dy, dx = self.last
         h, w = gray.shape
         dy, dx = dy + offset[1], dx + offset[0]
         noisy = gray.astype(np.int16) + self.bank[k, dy : dy + h, dx : dx + w]

@@ -14,6 +14,8 @@ depend on where the Capture runs:
 Sweeps and suites already run a process per core; their runs capture inline (DIFFBOT_CAPTURE=inline).
 """
 
+import dataclasses
+import math
 import os
 import pickle
 import queue
@@ -28,7 +30,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sim.aoi import Backdrop, Window, WindowCamera, window_side
+from sim.aoi import ALIGN, Backdrop, Window, WindowCamera, window_over, window_side
 from sim.calibrate import DecoderCamera
 from sim.camera import OverheadCamera, SensorNoise
 from sim.optics import Optics
@@ -120,17 +122,17 @@ class Capture:
         found, full, read, piece = None, None, None, None
         render_s = detect_s = 0.0
         if window is not None:
-            t0 = time.perf_counter()
-            rgb = piece = self.rendered(job, window)
-            t1 = time.perf_counter()
-            read = self.optics.deliver(rgb, self.noise, (window.x0, window.y0))
-            if self.last_window is not None:
-                self.last_window.crop(self.window_frame)[:] = 0
-            window.crop(self.window_frame)[:] = read
-            self.last_window = window
-            found = self.detector.detect(self.window_frame, job.predicted, search=False)
-            render_s += t1 - t0
-            detect_s += time.perf_counter() - t1
+            # A frame to be tracked reads only the tag's surroundings; if its edges do not hold, the same exposure is
+            # read out over the decoder's window and decoded there.
+            tag = self._tag_window(job.predicted) if self.detector.tracks(job.predicted) else None
+            if tag is not None:
+                found, read, piece, seconds = self._read(job, tag, decode=False)
+                render_s, detect_s = render_s + seconds[0], detect_s + seconds[1]
+            if found is None:
+                found, read, piece, seconds = self._read(job, window, track=tag is None, again=tag is not None)
+                render_s, detect_s = render_s + seconds[0], detect_s + seconds[1]
+            else:
+                window = tag
         search = found is None and not job.lost
         if search or (job.record and job.recording):
             t0 = time.perf_counter()
@@ -169,6 +171,37 @@ class Capture:
             return None
         centre = np.array([[predicted[0], predicted[1], self.plate_height]])
         return self.windows.around(self.decoder.model.project(centre)[0])
+
+    def _read(
+        self, job: FrameJob, window: Window, track: bool = True, decode: bool = True, again: bool = False
+    ) -> tuple[Detection | None, np.ndarray, np.ndarray, tuple[float, float]]:
+        """One window read out and decoded (track / decode as TagDetector.detect takes them; again: a second
+        window of this frame's exposure): what was found, the grey window read, its RGB render, and the
+        seconds spent rendering and decoding."""
+        t0 = time.perf_counter()
+        rgb = self.rendered(job, window)
+        t1 = time.perf_counter()
+        read = self.optics.deliver(rgb, self.noise, (window.x0, window.y0), again)
+        if self.last_window is not None:
+            self.last_window.crop(self.window_frame)[:] = 0
+        window.crop(self.window_frame)[:] = read
+        self.last_window = window
+        found = self.detector.detect(self.window_frame, job.predicted, search=False, track=track, decode=decode)
+        return found, read, rgb, (t1 - t0, time.perf_counter() - t1)
+
+    def _tag_window(self, predicted: np.ndarray) -> Window | None:
+        """The smallest window that tracking the tag from this prediction reads all of as the full frame would
+        give it: the edge fit's crop round the expected corners, and past it the band at a window's border that
+        the optics change (Optics.window_border_px), on whole blocks of the grid windows start on; None when the
+        corners are out of the image."""
+        c = self.scenario.camera
+        margin = self.detector.track_reach_px() + self.optics.window_border_px + 1
+        window = window_over(self.detector.expected_corners(predicted), c.width, c.height, margin)
+        if window is None:
+            return None
+        width = min(ALIGN * math.ceil(window.width / ALIGN), c.width - window.x0)
+        height = min(ALIGN * math.ceil(window.height / ALIGN), c.height - window.y0)
+        return dataclasses.replace(window, width=width, height=height)
 
     def _still(self, job: FrameJob, window: Window | None, piece: np.ndarray | None) -> np.ndarray:
         """One full frame with the robot at mid-exposure, for the recording: the static scene with the robot's window

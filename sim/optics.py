@@ -7,10 +7,14 @@
 Motion blur is not here: it integrates renders over the exposure (sim/loop.py). Read noise is sim/camera.py's.
 """
 
+import math
+
 import cv2
 import numpy as np
 
 from sim.camera import CameraConfig, SensorNoise
+
+JPEG_BLOCK = 8  # px: the stream's blocks (sim/aoi.py starts windows on them)
 
 
 class Optics:
@@ -39,11 +43,26 @@ class Optics:
             gray = np.clip(gray.astype(np.float32) * gain + 0.5, 0, 255).astype(np.uint8)
         return gray
 
-    def deliver(self, rgb: np.ndarray, noise: SensorNoise, offset: tuple[int, int] = (0, 0)) -> np.ndarray:
+    def deliver(
+        self, rgb: np.ndarray, noise: SensorNoise, offset: tuple[int, int] = (0, 0), again: bool = False
+    ) -> np.ndarray:
         """The grey frame the decoder receives from a render: lens, read noise, then the stream. A window of the
-        frame (top-left pixel at `offset`) gets what the full frame would there, but at its own borders."""
+        frame (top-left pixel at `offset`) gets what the full frame would there, but at its own borders (see
+        window_border_px). again: another window of the last frame's exposure, with
+        its read noise."""
         gray = self.lens(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), offset)
-        return self.stream(noise.apply(gray, offset))
+        return self.stream(noise.apply(gray, offset, again))
+
+    @property
+    def window_border_px(self) -> int:
+        """How far in from a window's border (px) its pixels may differ from the full frame's: the defocus blur's
+        kernel (OpenCV's for 8-bit images reaches 3 sigma, rounded), widened to whole 8 x 8 blocks when the stream
+        compresses them (windows start on the block grid)."""
+        sigma = self.config.defocus_px
+        reach = int(round(3 * sigma)) if sigma > 0 else 0
+        if reach and self.config.stream_jpeg_quality:
+            return JPEG_BLOCK * math.ceil(reach / JPEG_BLOCK)
+        return reach
 
     def stream(self, gray: np.ndarray) -> np.ndarray:
         """The frame as it arrives over a JPEG-compressed link."""

@@ -105,17 +105,24 @@ class TagDetector:
         self._along = np.linspace(SIDE_MARGIN, 1 - SIDE_MARGIN, config.edge_samples)
         self._across = np.arange(-config.edge_reach_px, config.edge_reach_px + 1e-9, 0.25)
 
-    def detect(self, gray: np.ndarray, predicted: np.ndarray | None, search: bool = True) -> Detection | None:
+    def detect(
+        self, gray: np.ndarray, predicted: np.ndarray | None, search: bool = True, track: bool = True,
+        decode: bool = True,
+    ) -> Detection | None:  # fmt: skip
         """The tag's pose in this frame, or None. predicted: (x, y) or (x, y, theta) of the robot, if known.
 
         With a full predicted pose and a recent decode, the edges are tracked; else the marker is decoded
-        around the predicted position, and failing that (when `search`) in the whole frame.
+        around the predicted position, and failing that (when `search`) in the whole frame. track / decode
+        false leave that stage out (a caller that reads the tag's surroundings only to track it, then more of
+        the frame to decode it).
         """
-        if predicted is not None and len(predicted) == 3 and 0 < self.since_decode < self.config.verify_every:
+        if track and self.tracks(predicted):
             tracked = self._track(gray, np.asarray(predicted, dtype=float))
             if tracked is not None:
                 self.since_decode += 1
                 return dataclasses.replace(tracked, tracked=True)
+        if not decode:
+            return None
         found = self._decode(gray, predicted, search)
         self.since_decode = 0 if found is None else 1
         if found is not None:
@@ -136,11 +143,23 @@ class TagDetector:
                 return self.fit(found, full_frame=True)
         return None
 
-    def _track(self, gray: np.ndarray, predicted: np.ndarray) -> Detection | None:
-        """Fit the edges around the corners the predicted pose projects to; None unless the fit is clean."""
+    def tracks(self, predicted: np.ndarray | None) -> bool:
+        """Whether a frame with this prediction is tracked first (a full pose, and a decode not long ago)."""
+        return predicted is not None and len(predicted) == 3 and 0 < self.since_decode < self.config.verify_every
+
+    def expected_corners(self, predicted: np.ndarray) -> np.ndarray:
+        """The pixels (4, 2) that the tag's corners project to with the robot at the predicted pose (x, y, theta)."""
         c, s = math.cos(predicted[2]), math.sin(predicted[2])
         xy = self.layout @ np.array([[c, s], [-s, c]]) + predicted[:2]
-        expected = self.pinhole.project(np.column_stack([xy, np.full(4, self.plate_height)]))
+        return self.pinhole.project(np.column_stack([xy, np.full(4, self.plate_height)]))
+
+    def track_reach_px(self) -> float:
+        """How far (px) past the expected corners tracking reads the frame: the edge fit's crop."""
+        return self.config.edge_reach_px + EDGE_CROP_PX
+
+    def _track(self, gray: np.ndarray, predicted: np.ndarray) -> Detection | None:
+        """Fit the edges around the corners the predicted pose projects to; None unless the fit is clean."""
+        expected = self.expected_corners(predicted)
         corners = self.refine_edges(gray, expected, strict=True)
         if corners is None or np.abs(corners - expected).max() > self.config.track_max_shift_px:
             return None
@@ -209,7 +228,7 @@ class TagDetector:
         """
         centre = corners.mean(axis=0)
         # Work on a float crop just around the tag: remap needs float input for sub-grey-level profiles.
-        reach = self.config.edge_reach_px + 2
+        reach = self.config.edge_reach_px + EDGE_CROP_PX
         (left, top), (right, bottom) = (corners.min(axis=0) - reach).tolist(), (corners.max(axis=0) + reach).tolist()
         x0, y0 = max(math.floor(left), 0), max(math.floor(top), 0)
         patch = gray[y0 : math.ceil(bottom) + 1, x0 : math.ceil(right) + 1].astype(np.float32)
@@ -267,6 +286,8 @@ class TagDetector:
         return in_world[:, :2]
 
 
+# The edge fit's crop reaches this far (px) past its profiles, for their bilinear samples.
+EDGE_CROP_PX = 2
 # Each corner's successor and predecessor round the marker.
 NEXT_CORNER, PREVIOUS_CORNER = [1, 2, 3, 0], [3, 0, 1, 2]
 # The share of each side left out at either end of the edge fit (measured best of 0.03 / 0.06 / 0.12 on

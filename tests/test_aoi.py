@@ -135,14 +135,16 @@ def test_a_recorded_frame_is_the_full_render(camera):
 
 @pytest.mark.parametrize("camera", [{}, {"distortion": [-0.2, 0.0, 0.0, 0.0, 0.0]}], ids=["pinhole", "barrel lens"])
 def test_a_frame_recorded_at_a_windows_instant_is_the_window_over_the_static_scene(camera, monkeypatch):
-    """With no exposure, the frame to record shows the instant the decoder's window does: the window is pasted over
-    the static scene, nothing else rendered, and the result is the full render (grey levels within 2 on 99.9 % of
-    the frame, and on 99 % of the robot's own pixels)."""
+    """With no exposure, the frame to record shows the instant the decoder's window does: on a frame the decoder
+    decodes there (not one it tracks, which reads the tag's surroundings only), the window is pasted over the
+    static scene, nothing else rendered, and the result is the full render (grey levels within 2 on 99.9 % of the
+    frame, and on 99 % of the robot's own pixels)."""
     simulation = Simulation(parse_scenario(scenario_dict(**SHORT, camera=camera), "short.toml"))
     simulation.reset(0)
     for _ in range(20):
         simulation.step()
     capture = simulation.capture.capture
+    capture.detector.since_decode = capture.detector.config.verify_every  # due to be decoded again
 
     def rendered_again(*_):
         raise AssertionError("the robot's window was rendered again")
@@ -159,4 +161,62 @@ def test_a_frame_recorded_at_a_windows_instant_is_the_window_over_the_static_sce
     robot = np.abs(full - cv2.cvtColor(capture.backdrop.scene, cv2.COLOR_RGB2GRAY)) > 2
     assert robot.sum() > 100
     assert close.mean() >= 0.999 and close[robot].mean() >= 0.99, (close.mean(), close[robot].mean())
+    simulation.close()
+
+
+def _reads(capture, monkeypatch) -> list:
+    """Every window the capture reads from now on: (window, grey read, what was found)."""
+    reads, read = [], capture._read
+
+    def recorded(job, window, **stages):
+        found, gray, rgb, seconds = read(job, window, **stages)
+        reads.append((window, gray.copy(), found))
+        return found, gray, rgb, seconds
+
+    monkeypatch.setattr(capture, "_read", recorded)
+    return reads
+
+
+def _job(simulation: Simulation, predicted: np.ndarray) -> FrameJob:
+    return FrameJob(
+        qpos=simulation.data.qpos.copy(), exposure_poses=np.zeros((0, 3)), still_pose=None, predicted=predicted,
+        lost=False, record=False,
+    )  # fmt: skip
+
+
+def test_a_tracked_frame_reads_only_the_tags_surroundings_and_a_failed_track_the_decoders_window(monkeypatch):
+    """A frame to be tracked reads a window just round the tag's expected corners (the edge fit's crop inside it);
+    when the track fails (the prediction 1.5 cm off, past the 1 px gate) the same exposure, its read noise
+    included, is read over the decoder's window and decoded there."""
+    scenario = parse_scenario(scenario_dict(**SHORT, camera={"noise_std": 4.0}), "short.toml")
+    simulation = Simulation(scenario)
+    simulation.reset(0)
+    for _ in range(20):
+        simulation.step()
+    capture, side = simulation.capture.capture, simulation.capture.capture.windows.side
+    reads = _reads(capture, monkeypatch)
+    predicted = simulation.estimator.pose.copy()
+    assert capture.detector.tracks(predicted)
+    result = capture.capture(_job(simulation, predicted))
+    ((window, _, _),) = reads
+    assert result.found is not None and result.found.tracked and result.window == window
+    assert window.width < 0.75 * side and window.height < 0.75 * side
+    corners = capture.detector.expected_corners(predicted)
+    reach = capture.detector.track_reach_px()
+    assert (corners - reach >= [window.x0, window.y0]).all()
+    assert (corners + reach < [window.x0 + window.width, window.y0 + window.height]).all()
+
+    reads.clear()
+    off = predicted + [0.015, 0.0, 0.0]
+    assert capture.detector.tracks(off)
+    result = capture.capture(_job(simulation, off))
+    (tag, tag_read, tag_found), (whole, whole_read, found) = reads
+    assert tag_found is None and found is not None and not found.tracked and result.window == whole
+    assert whole.width == side and whole.holds(tag)
+    # The same exposure's noise: the two reads agree where they overlap (a fresh draw would differ by ~4 levels
+    # nearly everywhere), but for the tag window's border, which the blur-free optics leave alone.
+    overlap = whole_read[
+        tag.y0 - whole.y0 : tag.y0 - whole.y0 + tag.height, tag.x0 - whole.x0 : tag.x0 - whole.x0 + tag.width
+    ]
+    assert (np.abs(overlap.astype(int) - tag_read) <= 2).mean() >= 0.99
     simulation.close()
