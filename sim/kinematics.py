@@ -41,7 +41,7 @@ def rolling_residuals(
 
 def integrate_odometry(pose: np.ndarray, v: float, omega: float, dt: float) -> np.ndarray:
     """Advance (x, y, theta) by v, omega held for dt, exactly along the arc (m, rad)."""
-    x, y, theta = (float(value) for value in pose)
+    x, y, theta = pose.tolist() if isinstance(pose, np.ndarray) else (float(value) for value in pose)
     half = 0.5 * omega * dt
     # The chord of an arc of constant curvature points along the mean heading.
     chord = v * dt * (math.sin(half) / half if half != 0.0 else 1.0)

@@ -10,9 +10,8 @@ from sim.robot import RobotIds
 
 def true_pose(data: mujoco.MjData, ids: RobotIds) -> np.ndarray:
     """(x, y, theta) of the axle centre; theta is the yaw of the chassis."""
-    q = data.qpos[ids.qpos_root : ids.qpos_root + 7]
-    w, x, y, z = q[3:7]
-    return np.array([q[0], q[1], math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))])
+    px, py, _, w, x, y, z = data.qpos[ids.qpos_root : ids.qpos_root + 7].tolist()  # floats: a tenth of the cost
+    return np.array([px, py, math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))])
 
 
 def true_velocity(data: mujoco.MjData, ids: RobotIds) -> np.ndarray:

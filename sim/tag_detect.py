@@ -247,9 +247,10 @@ class TagDetector:
         profile = cv2.remap(patch, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         levels = _levels(patch)
         gradient = profile[:, 1:] - profile[:, :-1]
-        blurred = _blur_sigma_px(profile, gradient, offsets) > BLURRED_SIGMA_PX
+        extremes = profile.min(axis=1), profile.max(axis=1)  # each profile's (lowest, highest)
+        blurred = _blur_sigma_px(extremes, gradient, offsets) > BLURRED_SIGMA_PX
         locate = _steepest if blurred else _gradient_centroid
-        crossing = locate(profile, gradient, offsets, levels, strict).reshape(4, -1)
+        crossing = locate(profile, extremes, gradient, offsets, levels, strict).reshape(4, -1)
         found = np.isfinite(crossing)
         if strict and (found.sum(axis=1) < 0.75 * len(t)).any():
             return None
@@ -332,12 +333,14 @@ def _lerp(a: float, b: float, t: float) -> float:
 
 
 def _half_way(
-    profile: np.ndarray, offsets: np.ndarray, levels: tuple[float, float], strict: bool = False
-) -> np.ndarray:
-    """Offset (n,) where each profile (n, m), dark to bright, first crosses half-way between its extremes; NaN if none."""
+    profile: np.ndarray, extremes: tuple[np.ndarray, np.ndarray], offsets: np.ndarray, levels: tuple[float, float],
+    strict: bool = False,
+) -> np.ndarray:  # fmt: skip
+    """Offset (n,) where each profile (n, m), dark to bright, first crosses half-way between its extremes (their
+    (lowest, highest), (n,) each); NaN if none."""
     black, white = levels
     contrast = max(white - black, 1e-6)
-    lo, hi = profile.min(axis=1, keepdims=True), profile.max(axis=1, keepdims=True)
+    lo, hi = extremes[0][:, None], extremes[1][:, None]
     level = 0.5 * (lo + hi)
     above = profile >= level
     k = np.argmax(above, axis=1)
@@ -358,12 +361,13 @@ def _half_way(
 
 
 def _gradient_centroid(
-    profile: np.ndarray, gradient: np.ndarray, offsets: np.ndarray, levels: tuple[float, float], strict: bool = False
-) -> np.ndarray:
+    profile: np.ndarray, extremes: tuple[np.ndarray, np.ndarray], gradient: np.ndarray, offsets: np.ndarray,
+    levels: tuple[float, float], strict: bool = False,
+) -> np.ndarray:  # fmt: skip
     """Offset (n,) of each edge as the centroid of its rising gradient within CENTROID_REACH_PX of the half-way
     crossing, re-centred twice: the profile's own extremes, which set the half-way level, are pulled by the cells
     and the plate's rim on either side; the gradient's centroid much less."""
-    centre = _half_way(profile, offsets, levels, strict)
+    centre = _half_way(profile, extremes, offsets, levels, strict)
     gradient = np.maximum(gradient, 0.0)
     middles = 0.5 * (offsets[1:] + offsets[:-1])
     for _ in range(3):
@@ -374,11 +378,12 @@ def _gradient_centroid(
 
 
 def _steepest(
-    profile: np.ndarray, gradient: np.ndarray, offsets: np.ndarray, levels: tuple[float, float], strict: bool = False
-) -> np.ndarray:
+    profile: np.ndarray, extremes: tuple[np.ndarray, np.ndarray], gradient: np.ndarray, offsets: np.ndarray,
+    levels: tuple[float, float], strict: bool = False,
+) -> np.ndarray:  # fmt: skip
     """Offset (n,) of each profile's steepest rise, to sub-sample by a parabola through the gradient's peak: on a
     defocused edge the neighbouring cells' falling edges overlap its gradient's tails, not its peak."""
-    half = _half_way(profile, offsets, levels, strict)
+    half = _half_way(profile, extremes, offsets, levels, strict)
     k = np.minimum(np.maximum(np.argmax(gradient, axis=1), 1), gradient.shape[1] - 2)
     rows = np.arange(len(profile))
     g0, g1, g2 = gradient[rows, k - 1], gradient[rows, k], gradient[rows, k + 1]
@@ -388,12 +393,11 @@ def _steepest(
     return np.where(np.isfinite(half), peak, np.nan)
 
 
-def _blur_sigma_px(profile: np.ndarray, gradient: np.ndarray, offsets: np.ndarray) -> float:
-    """The edges' blur (px, median over the profiles): a Gaussian-blurred step of height h rises at most
-    h / (sigma sqrt(2 pi)) per pixel."""
-    gradient = gradient / (offsets[1] - offsets[0])
-    height = profile.max(axis=1) - profile.min(axis=1)
-    steepest = gradient.max(axis=1)
+def _blur_sigma_px(extremes: tuple[np.ndarray, np.ndarray], gradient: np.ndarray, offsets: np.ndarray) -> float:
+    """The edges' blur (px, median over the profiles, from their (lowest, highest) values): a Gaussian-blurred
+    step of height h rises at most h / (sigma sqrt(2 pi)) per pixel."""
+    height = extremes[1] - extremes[0]
+    steepest = gradient.max(axis=1) / (offsets[1] - offsets[0])  # per pixel
     ok = steepest > 0
     return _median(height[ok] / (steepest[ok] * math.sqrt(2 * math.pi))) if ok.any() else 0.0
 
