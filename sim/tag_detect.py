@@ -92,6 +92,13 @@ class TagDetector:
         params.cornerRefinementWinSize = max(3, config.upscale)
         params.cornerRefinementMaxIterations = 50
         params.cornerRefinementMinAccuracy = 0.01
+        # Adaptive thresholds over windows of one cell of the upscaled ROI to two (OpenCV's default also tries
+        # 3 px, which on cells ~11 px wide only binarises noise, at 40 % of detectMarkers' time).
+        cell_px = config.upscale * pinhole.pixels_per_m(plate_height) * tag.cell_m
+        smallest = max(3, 2 * math.ceil((cell_px - 1) / 2) + 1)  # odd sizes only
+        largest = max(smallest, 2 * math.ceil((2 * cell_px - 1) / 2) + 1)
+        params.adaptiveThreshWinSizeMin, params.adaptiveThreshWinSizeMax = smallest, largest
+        params.adaptiveThreshWinSizeStep = max(largest - smallest, 1)
         self.detector = cv2.aruco.ArucoDetector(dictionary(), params)
         self.layout = tag_layout(tag)
         # The plate's side in pixels at the plate's height, from the camera model.
