@@ -14,7 +14,6 @@ depend on where the Capture runs:
 Sweeps and suites already run a process per core; their runs capture inline (DIFFBOT_CAPTURE=inline).
 """
 
-import dataclasses
 import math
 import os
 import pickle
@@ -30,7 +29,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sim.aoi import ALIGN, Backdrop, Window, WindowCamera, window_over, window_side
+from sim.aoi import ALIGN, Backdrop, Window, WindowCamera, window_side
 from sim.calibrate import DecoderCamera
 from sim.camera import OverheadCamera, SensorNoise
 from sim.optics import Optics
@@ -118,10 +117,9 @@ class Capture:
     def capture(self, job: FrameJob) -> FrameResult:
         """Render, degrade and decode one frame. With area-of-interest readout the decoder reads a window around
         the predicted tag, and a full frame only when it must search (no prediction, or the window missed)."""
-        window = None if job.lost else self._window_for(job.predicted)
-        found, full, read, piece = None, None, None, None
+        window, found, full, read, piece = None, None, None, None, None
         render_s = detect_s = 0.0
-        if window is not None:
+        if not job.lost and self._reads_window(job.predicted):
             # A frame to be tracked reads only the tag's surroundings; if its edges do not hold, the same exposure is
             # read out over the decoder's window and decoded there.
             tag = self._tag_window(job.predicted) if self.detector.tracks(job.predicted) else None
@@ -129,6 +127,7 @@ class Capture:
                 found, read, piece, seconds = self._read(job, tag, decode=False)
                 render_s, detect_s = render_s + seconds[0], detect_s + seconds[1]
             if found is None:
+                window = self._window_for(job.predicted)
                 found, read, piece, seconds = self._read(job, window, track=tag is None, again=tag is not None)
                 render_s, detect_s = render_s + seconds[0], detect_s + seconds[1]
             else:
@@ -164,11 +163,13 @@ class Capture:
         """Free the renderer's GL context."""
         self.camera.close()
 
-    def _window_for(self, predicted: np.ndarray | None) -> Window | None:
-        """The window around where the decoder's camera model puts the predicted tag; None to read a full frame
-        (no area-of-interest readout, no prediction, or the last frame lost the tag)."""
-        if self.windows is None or predicted is None or self.detector.since_decode == 0:
-            return None
+    def _reads_window(self, predicted: np.ndarray | None) -> bool:
+        """Whether the decoder reads a window, not the full frame: area-of-interest readout, a prediction, and the
+        tag not lost by the last frame."""
+        return self.windows is not None and predicted is not None and self.detector.since_decode != 0
+
+    def _window_for(self, predicted: np.ndarray) -> Window:
+        """The decoder's window, round where its camera model puts the predicted tag."""
         centre = np.array([[predicted[0], predicted[1], self.plate_height]])
         return self.windows.around(self.decoder.model.project(centre)[0])
 
@@ -196,12 +197,17 @@ class Capture:
         corners are out of the image."""
         c = self.scenario.camera
         margin = self.detector.track_reach_px() + self.optics.window_border_px + 1
-        window = window_over(self.detector.expected_corners(predicted), c.width, c.height, margin)
-        if window is None:
+        # sim/aoi.py's window_over, in floats (a frame's numpy calls cost more than the sums), its ends on the grid.
+        xs, ys = self.detector.expected_corners(predicted).T.tolist()
+        x0, y0 = (
+            max(ALIGN * math.floor((min(xs) - margin) / ALIGN), 0),
+            max(ALIGN * math.floor((min(ys) - margin) / ALIGN), 0),
+        )
+        x1 = min(ALIGN * math.ceil((math.ceil(max(xs) + margin) + 1) / ALIGN), c.width)
+        y1 = min(ALIGN * math.ceil((math.ceil(max(ys) + margin) + 1) / ALIGN), c.height)
+        if x1 <= x0 or y1 <= y0:
             return None
-        width = min(ALIGN * math.ceil(window.width / ALIGN), c.width - window.x0)
-        height = min(ALIGN * math.ceil(window.height / ALIGN), c.height - window.y0)
-        return dataclasses.replace(window, width=width, height=height)
+        return Window(x0, y0, x1 - x0, y1 - y0)
 
     def _still(self, job: FrameJob, window: Window | None, piece: np.ndarray | None) -> np.ndarray:
         """One full frame with the robot at mid-exposure, for the recording: the static scene with the robot's window

@@ -107,6 +107,7 @@ class TagDetector:
         self.white_pixels = max(4, int(0.1 * self.plate_px**2 * (1 - (tag.size_m / tag.plate_side_m) ** 2)))
         self.decoded_residual_m = 0.0  # the layout's misfit at the last decode
         self.since_decode = 0  # frames since the marker was last decoded; 0 when it was lost
+        self._expected: tuple[tuple, np.ndarray] | None = None  # (predicted pose, its corners), the last asked for
         # The edge fit's sampling, fixed by the config: along each side but its last SIDE_MARGIN at either end,
         # where the corners round the edge off, and across it in quarter pixels.
         self._along = np.linspace(SIDE_MARGIN, 1 - SIDE_MARGIN, config.edge_samples)
@@ -155,10 +156,14 @@ class TagDetector:
         return predicted is not None and len(predicted) == 3 and 0 < self.since_decode < self.config.verify_every
 
     def expected_corners(self, predicted: np.ndarray) -> np.ndarray:
-        """The pixels (4, 2) that the tag's corners project to with the robot at the predicted pose (x, y, theta)."""
-        c, s = math.cos(predicted[2]), math.sin(predicted[2])
-        xy = self.layout @ np.array([[c, s], [-s, c]]) + predicted[:2]
-        return self.pinhole.project(np.column_stack([xy, np.full(4, self.plate_height)]))
+        """The pixels (4, 2) that the tag's corners project to with the robot at the predicted pose (x, y, theta);
+        the last pose's kept (a capture asks for its window, then the track for its corners)."""
+        key = tuple(predicted.tolist())
+        if self._expected is None or self._expected[0] != key:
+            c, s = math.cos(key[2]), math.sin(key[2])
+            xy = self.layout @ np.array([[c, s], [-s, c]]) + predicted[:2]
+            self._expected = key, self.pinhole.project(np.column_stack([xy, np.full(4, self.plate_height)]))
+        return self._expected[1]
 
     def track_reach_px(self) -> float:
         """How far (px) past the expected corners tracking reads the frame: the edge fit's crop."""
