@@ -67,16 +67,21 @@ def tag_layout(tag: TagConfig) -> np.ndarray:
 
 
 def rigid_fit(body: np.ndarray, world: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """Least-squares (x, y, theta) with world = R(theta) body + (x, y), for points (n, 2); also the RMS residual."""
-    bc, wc = body.mean(axis=0), world.mean(axis=0)
-    b, w = body - bc, world - wc
-    theta = math.atan2(float(b[:, 0] @ w[:, 1] - b[:, 1] @ w[:, 0]), float(np.einsum("ij,ij->", b, w)))
+    """Least-squares (x, y, theta) with world = R(theta) body + (x, y), for points (n, 2); also the RMS residual.
+    In floats: for the tag's four corners, a frame's worth of numpy calls costs more than the sums."""
+    n = len(body)
+    bx, by = body.T.tolist()
+    wx, wy = world.T.tolist()
+    bcx, bcy, wcx, wcy = sum(bx) / n, sum(by) / n, sum(wx) / n, sum(wy) / n
+    bx, by = [v - bcx for v in bx], [v - bcy for v in by]
+    wx, wy = [v - wcx for v in wx], [v - wcy for v in wy]
+    cross = sum(p * q for p, q in zip(bx, wy)) - sum(p * q for p, q in zip(by, wx))
+    dot = sum(p * q for p, q in zip(bx, wx)) + sum(p * q for p, q in zip(by, wy))
+    theta = math.atan2(cross, dot)
     c, s = math.cos(theta), math.sin(theta)
-    rot = np.array([[c, -s], [s, c]])
-    t = wc - rot @ bc
-    misfit = b @ rot.T - w  # the fit's point minus the world's, both about their centroids
-    residual = math.sqrt(float(np.einsum("ij,ij->", misfit, misfit)) / len(body))
-    return np.array([t[0], t[1], theta]), theta, residual
+    # The fit's points minus the world's, both about their centroids.
+    misfit = sum((c * x - s * y - u) ** 2 + (s * x + c * y - v) ** 2 for x, y, u, v in zip(bx, by, wx, wy))
+    return np.array([wcx - (c * bcx - s * bcy), wcy - (s * bcx + c * bcy), theta]), theta, math.sqrt(misfit / n)
 
 
 class TagDetector:
@@ -173,7 +178,7 @@ class TagDetector:
         """Fit the edges around the corners the predicted pose projects to; None unless the fit is clean."""
         expected = self.expected_corners(predicted)
         corners = self.refine_edges(gray, expected, strict=True)
-        if corners is None or np.abs(corners - expected).max() > self.config.track_max_shift_px:
+        if corners is None or max(map(abs, (corners - expected).ravel().tolist())) > self.config.track_max_shift_px:
             return None
         found = self.fit(corners, full_frame=False)
         # A blurred tag's fitted square is as far from its layout when decoded: the gate scales with that misfit.
@@ -433,14 +438,16 @@ def _fit_lines(points: np.ndarray, found: np.ndarray) -> tuple[np.ndarray, np.nd
     d = (points - centre[:, None, :]) * weight[..., None]
     dx, dy = d[..., 0], d[..., 1]
     sxx, syy, sxy = (dx * dx).sum(axis=1), (dy * dy).sum(axis=1), (dx * dy).sum(axis=1)
-    angle = 0.5 * np.arctan2(2 * sxy, sxx - syy)
-    return centre, np.column_stack([np.cos(angle), np.sin(angle)])
+    angles = [0.5 * math.atan2(2 * c, a - b) for a, b, c in zip(sxx.tolist(), syy.tolist(), sxy.tolist())]
+    return centre, np.array([[math.cos(angle), math.sin(angle)] for angle in angles])
 
 
 def _corners_of_lines(points: np.ndarray, directions: np.ndarray) -> np.ndarray:
-    """Corner i (4, 2) where side i - 1's line meets side i's, for lines through points (4, 2) along directions."""
-    p, u = points[PREVIOUS_CORNER], directions[PREVIOUS_CORNER]
-    q, v = points, directions
-    cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-    w = q - p
-    return p + ((w[:, 0] * v[:, 1] - w[:, 1] * v[:, 0]) / cross)[:, None] * u
+    """Corner i (4, 2) where side i - 1's line meets side i's, for lines through points (4, 2) along directions
+    (in floats: four intersections cost less so than as numpy calls)."""
+    lines = list(zip(points.tolist(), directions.tolist()))
+    corners = []
+    for ((px, py), (ux, uy)), ((qx, qy), (vx, vy)) in zip([lines[i] for i in PREVIOUS_CORNER], lines):
+        along = ((qx - px) * vy - (qy - py) * vx) / (ux * vy - uy * vx)
+        corners.append([px + along * ux, py + along * uy])
+    return np.array(corners)
