@@ -5,6 +5,7 @@ and, in its user data, the lens's distortion [k1, k2, p1, p2, k3] (sim/lens.py),
 not render: the frame is rendered as a pinhole canvas and warped.
 """
 
+import ctypes
 import math
 import os
 from dataclasses import dataclass, field
@@ -306,15 +307,13 @@ def _current_test(gl: mujoco.GLContext):
     context = getattr(gl, "_context", None)
     if os.environ.get("MUJOCO_GL") != "egl" or not hasattr(context, "address"):
         return None
-    from OpenGL import EGL  # PyOpenGL, which mujoco's EGL backend is made with
-
+    try:  # the library mujoco's EGL backend (PyOpenGL) loaded, called directly: a third of PyOpenGL's wrapper
+        current = ctypes.CDLL("libEGL.so.1").eglGetCurrentContext
+    except (OSError, AttributeError):
+        return None
+    current.restype, current.argtypes = ctypes.c_void_p, []
     address = context.address
-
-    def is_current() -> bool:
-        current = EGL.eglGetCurrentContext()
-        return bool(current) and current.address == address
-
-    return is_current
+    return lambda: current() == address
 
 
 class OverheadCamera:

@@ -16,10 +16,11 @@ def true_pose(data: mujoco.MjData, ids: RobotIds) -> np.ndarray:
 
 def true_velocity(data: mujoco.MjData, ids: RobotIds) -> np.ndarray:
     """(xdot, ydot, thetadot) of the axle centre in the world frame."""
-    v = data.qvel[ids.qvel_root : ids.qvel_root + 6]
-    # A free joint's angular velocity is in the body frame; rotate it to the world for the yaw rate.
-    omega_world = data.xmat[ids.chassis].reshape(3, 3) @ v[3:6]
-    return np.array([v[0], v[1], omega_world[2]])
+    vx, vy, _, wx, wy, wz = data.qvel[ids.qvel_root : ids.qvel_root + 6].tolist()
+    # A free joint's angular velocity is in the body frame; rotate it to the world for the yaw rate (the rotation's
+    # last row; in floats, as true_pose).
+    _, _, _, _, _, _, r20, r21, r22 = data.xmat[ids.chassis].tolist()
+    return np.array([vx, vy, r20 * wx + r21 * wy + r22 * wz])
 
 
 def wheel_speeds(data: mujoco.MjData, ids: RobotIds) -> tuple[float, float]:
