@@ -243,20 +243,26 @@ class TagDetector:
         corners. strict (tracking without a decode): every profile must run from the marker's black to the
         quiet zone's white (relative to the tag's own levels), on 3/4 of each side's samples, or None.
         """
-        centre = corners.mean(axis=0)
+        # The four corners' geometry in floats (numpy's per-call cost outweighs the arithmetic of four points).
+        xs, ys = corners.T.tolist()
+        cx, cy = sum(xs) / len(xs), sum(ys) / len(ys)
         # Work on a float crop just around the tag: remap needs float input for sub-grey-level profiles.
         reach = self.config.edge_reach_px + EDGE_CROP_PX
-        (left, top), (right, bottom) = (corners.min(axis=0) - reach).tolist(), (corners.max(axis=0) + reach).tolist()
+        left, top, right, bottom = min(xs) - reach, min(ys) - reach, max(xs) + reach, max(ys) + reach
         x0, y0 = max(math.floor(left), 0), max(math.floor(top), 0)
         patch = gray[y0 : math.ceil(bottom) + 1, x0 : math.ceil(right) + 1].astype(np.float32)
         t, offsets = self._along, self._across
-        a = corners
-        side = a[NEXT_CORNER] - a
-        along = side / np.sqrt(np.einsum("ij,ij->i", side, side))[:, None]
-        normal = along[:, ::-1] * [1.0, -1.0]
-        inward = np.einsum("ij,ij->i", normal, a + 0.5 * side - centre) < 0
-        normal[inward] *= -1
-        base = a[:, None, :] + t[None, :, None] * side[:, None, :]  # (4, samples, 2)
+        sides, normals = [], []
+        for i, j in enumerate(NEXT_CORNER):
+            sx, sy = xs[j] - xs[i], ys[j] - ys[i]
+            length = math.sqrt(sx * sx + sy * sy)
+            nx, ny = sy / length, -(sx / length)  # the side's unit direction turned a quarter clockwise
+            if nx * (xs[i] + 0.5 * sx - cx) + ny * (ys[i] + 0.5 * sy - cy) < 0:  # outward, away from the centre
+                nx, ny = -nx, -ny
+            sides.append((sx, sy))
+            normals.append((nx, ny))
+        side, normal = np.array(sides), np.array(normals)
+        base = corners[:, None, :] + t[None, :, None] * side[:, None, :]  # (4, samples, 2)
         # Sample points across each edge, split in x and y for remap: (4 samples, offsets) each.
         n = base.shape[0] * base.shape[1]
         map_x = (base[:, :, 0, None] - x0 + offsets * normal[:, 0, None, None]).reshape(n, -1).astype(np.float32)
