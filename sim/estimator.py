@@ -165,13 +165,13 @@ class FusedEstimator(ResetEstimator):
             return z.copy(), self.measurement.copy()
         innovation = z - x
         innovation[2] = wrap_angle(innovation[2])
-        s = p + self.measurement
-        distance2 = float(innovation @ np.linalg.solve(s, innovation))
+        s_inverse = np.linalg.inv(p + self.measurement)  # one inverse for the gate and the gain
+        distance2 = float(innovation @ s_inverse @ innovation)
         if distance2 > self.config.gate_sigma**2:
             self.rejected += 1
             return x, p
         self.rejected = 0
-        gain = p @ np.linalg.inv(s)
+        gain = p @ s_inverse
         x_new = x + gain @ innovation
         x_new[2] = wrap_angle(x_new[2])
         identity_minus = np.eye(3) - gain
