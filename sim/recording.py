@@ -338,7 +338,8 @@ class RunLog:
                 "/world/camera/image/tag",
                 steps,
                 times,
-                rr.LineStrips2D.columns(strips=strips, labels=[self.tag_label] * len(strips)),
+                # One (frames, 5, 2) array: the SDK converts it at once, a list strip by strip (30 us each).
+                rr.LineStrips2D.columns(strips=np.stack(strips), labels=[self.tag_label] * len(strips)),
             )
         self._log_trails()
         self.scalars.clear()
