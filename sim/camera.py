@@ -302,8 +302,8 @@ class Offscreen:
 
 
 def _current_test(gl: mujoco.GLContext):
-    """A test of whether `gl` is this thread's current context, where the backend has a cheap one (EGL: a sixth
-    of making it current again, which Mesa does in full even when it is); None where it has not."""
+    """A test of whether `gl` is this thread's current context, where the backend has a cheap one (EGL's, 0.3 us,
+    against 6-20 us to make it current again, which Mesa does in full even when it is); None where it has not."""
     context = getattr(gl, "_context", None)
     if os.environ.get("MUJOCO_GL") != "egl" or not hasattr(context, "address"):
         return None
