@@ -111,15 +111,25 @@ class WindowView:
         return self.finish(self.canvas(data))
 
 
-def window_over(pixels: np.ndarray, width: int, height: int, margin: float) -> Window | None:
-    """The smallest window on the ALIGN grid that holds every pixel (n, 2) with `margin` pixels round them, cut to
-    the width x height image; None when none of it is in the image."""
-    (left, top), (right, bottom) = pixels.min(axis=0) - margin, pixels.max(axis=0) + margin
-    x0, y0 = max(ALIGN * math.floor(left / ALIGN), 0), max(ALIGN * math.floor(top / ALIGN), 0)
-    x1, y1 = min(math.ceil(right) + 1, width), min(math.ceil(bottom) + 1, height)
+def window_over(
+    pixels: np.ndarray, width: int, height: int, margin: float, whole_blocks: bool = False
+) -> Window | None:
+    """The smallest window starting on the ALIGN grid that holds every pixel (n, 2) with `margin` pixels round them,
+    cut to the width x height image; None when none of it is in the image. whole_blocks: its ends on the grid too
+    (a JPEG stream's blocks inside it are then the full frame's). In floats: a frame's worth of numpy calls on a few
+    points costs more than their sums."""
+    xs, ys = pixels.T.tolist()
+    x0, y0 = (
+        max(ALIGN * math.floor((min(xs) - margin) / ALIGN), 0),
+        max(ALIGN * math.floor((min(ys) - margin) / ALIGN), 0),
+    )
+    x1, y1 = math.ceil(max(xs) + margin) + 1, math.ceil(max(ys) + margin) + 1
+    if whole_blocks:
+        x1, y1 = ALIGN * math.ceil(x1 / ALIGN), ALIGN * math.ceil(y1 / ALIGN)
+    x1, y1 = min(x1, width), min(y1, height)
     if x1 <= x0 or y1 <= y0:
         return None
-    return Window(int(x0), int(y0), int(x1 - x0), int(y1 - y0))
+    return Window(x0, y0, x1 - x0, y1 - y0)
 
 
 class Backdrop:

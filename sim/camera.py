@@ -125,12 +125,6 @@ class PinholeModel:
         """Whether the lens distorts at all (the decoder asks for every frame)."""
         return bool(np.any(self.distortion))
 
-    def rays(self, pixels: np.ndarray) -> np.ndarray:
-        """Unit rays in the world frame (n, 3) through pixels (n, 2)."""
-        homogeneous = np.column_stack([self.ideal(pixels), np.ones(len(pixels))])
-        directions = np.linalg.solve(self.K, homogeneous.T).T @ self.rotation
-        return directions / np.linalg.norm(directions, axis=1, keepdims=True)
-
     def pixels_per_m(self, z: float) -> float:
         """Image scale (px per m) of the horizontal plane at height z, on the optical axis of a camera looking down."""
         return float(self.K[0, 0] / (self.position[2] - z))

@@ -14,7 +14,6 @@ depend on where the Capture runs:
 Sweeps and suites already run a process per core; their runs capture inline (DIFFBOT_CAPTURE=inline).
 """
 
-import math
 import os
 import pickle
 import queue
@@ -29,7 +28,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sim.aoi import ALIGN, Backdrop, Window, WindowCamera, window_side
+from sim.aoi import Backdrop, Window, WindowCamera, window_over, window_side
 from sim.calibrate import DecoderCamera
 from sim.camera import OverheadCamera, SensorNoise
 from sim.optics import Optics
@@ -197,17 +196,7 @@ class Capture:
         corners are out of the image."""
         c = self.scenario.camera
         margin = self.detector.track_reach_px() + self.optics.window_border_px + 1
-        # sim/aoi.py's window_over, in floats (a frame's numpy calls cost more than the sums), its ends on the grid.
-        xs, ys = self.detector.expected_corners(predicted).T.tolist()
-        x0, y0 = (
-            max(ALIGN * math.floor((min(xs) - margin) / ALIGN), 0),
-            max(ALIGN * math.floor((min(ys) - margin) / ALIGN), 0),
-        )
-        x1 = min(ALIGN * math.ceil((math.ceil(max(xs) + margin) + 1) / ALIGN), c.width)
-        y1 = min(ALIGN * math.ceil((math.ceil(max(ys) + margin) + 1) / ALIGN), c.height)
-        if x1 <= x0 or y1 <= y0:
-            return None
-        return Window(x0, y0, x1 - x0, y1 - y0)
+        return window_over(self.detector.expected_corners(predicted), c.width, c.height, margin, whole_blocks=True)
 
     def _still(self, job: FrameJob, window: Window | None, piece: np.ndarray | None) -> np.ndarray:
         """One full frame with the robot at mid-exposure, for the recording: the static scene with the robot's window

@@ -48,8 +48,7 @@ class Optics:
     ) -> np.ndarray:
         """The grey frame the decoder receives from a render: lens, read noise, then the stream. A window of the
         frame (top-left pixel at `offset`) gets what the full frame would there, but at its own borders (see
-        window_border_px). again: another window of the last frame's exposure, with
-        its read noise."""
+        window_border_px). again: another window of the last frame's exposure, with its read noise."""
         gray = self.lens(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), offset)
         return self.stream(noise.apply(gray, offset, again))
 

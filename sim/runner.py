@@ -52,6 +52,22 @@ def toml_literal(value: Any) -> str:
     return repr(value)
 
 
+# What each run's process needs in its environment, as this process has it (sim/__init__.py sets the defaults):
+# one rasterizer and one OpenCV thread, and, with a process per core already (a local job, a Ray task holding one
+# CPU), its frames captured inline rather than in a process of its own beside it.
+RUN_ENV = (
+    ("MUJOCO_GL", "egl"),
+    ("LP_NUM_THREADS", "0"),
+    ("OPENCV_FOR_THREADS_NUM", "1"),
+    ("DIFFBOT_CAPTURE", "inline"),
+)
+
+
+def run_env() -> dict[str, str]:
+    """RUN_ENV's variables as this process has them, their defaults where it has none."""
+    return {key: os.environ.get(key, default) for key, default in RUN_ENV}
+
+
 def command(spec: RunSpec) -> list[str]:
     sets = [f"--set={key}={toml_literal(value)}" for key, value in spec.overrides.items()]
     return [sys.executable, "-m", "sim.cli", "run", spec.scenario, "--seed", str(spec.seed), "--out", spec.out,
@@ -64,13 +80,7 @@ class Interrupted(Exception):
 
 def run_one(spec: RunSpec, children: "Children | None" = None) -> RunRecord:
     """Run the spec in a child process within its time limit and read back what it wrote."""
-    # A process per core already: each run captures its frames inline, not in a process of its own beside it.
-    env = {
-        **os.environ,
-        "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", "0"),
-        "OPENCV_FOR_THREADS_NUM": os.environ.get("OPENCV_FOR_THREADS_NUM", "1"),
-        "DIFFBOT_CAPTURE": os.environ.get("DIFFBOT_CAPTURE", "inline"),
-    }
+    env = {**os.environ, **run_env()}
     started = time.perf_counter()
     process = subprocess.Popen(
         command(spec), stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, env=env

@@ -24,21 +24,13 @@ from typing import Any
 import numpy as np
 
 from sim.outputs import OutputBusy, OutputUnusable
-from sim.runner import Children, Interrupted, RunRecord, RunSpec, run_one
+from sim.runner import Children, Interrupted, RunRecord, RunSpec, run_env, run_one
 from sim.scenario import ScenarioError, load_scenario, resolve_path
 
 RESULTS, AGGREGATE, PLOT = "results.csv", "aggregate.csv", "aggregate.png"
 FIGURES = ("reached_goal", "collision", "final_position_m", "final_heading_deg", "cross_track_rms_m",
            "fused_position_rms_m", "detected", "frames", "sim_time_s", "wall_time_s", "real_time_factor")  # fmt: skip
 AGGREGATED = ("final_position_m", "cross_track_rms_m", "real_time_factor")
-# What a Ray worker's runs need in their environment, as this process has it (sim/__init__.py sets the defaults);
-# a Ray task holds one CPU, so its run captures inline.
-RENDER_ENV = (
-    ("MUJOCO_GL", "egl"),
-    ("LP_NUM_THREADS", "0"),
-    ("OPENCV_FOR_THREADS_NUM", "1"),
-    ("DIFFBOT_CAPTURE", "inline"),
-)
 
 
 @dataclass(frozen=True)
@@ -202,7 +194,7 @@ def connect_ray(address: str | None) -> None:
     _probe(address)
     try:
         ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
-                 runtime_env={"env_vars": {key: os.environ.get(key, default) for key, default in RENDER_ENV}})  # fmt: skip
+                 runtime_env={"env_vars": run_env()})  # fmt: skip
     except Exception as error:  # Ray raises several types for an unreachable cluster
         raise ScenarioError(
             f"--address {address}: cannot connect to a Ray cluster ({type(error).__name__}: {error})"

@@ -102,7 +102,6 @@ def build_spec(scenario: Scenario) -> mujoco.MjSpec:
                 pos=[obstacle.x, obstacle.y, height / 2],
                 group=HIDDEN_GROUP,
             )
-    if scenario.obstacles:
         _add_obstacles_visual(spec, scenario, height)
     chassis = spec.body(names.CHASSIS)
     start = scenario.start
