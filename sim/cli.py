@@ -377,5 +377,15 @@ def _fail(message: str, code: int) -> int:
     return code
 
 
+def console() -> int:
+    """The `diffbot` command: main(), then the process's end. Its outputs are whole by then, and the interpreter's
+    teardown (MuJoCo's EGL display, the recording's sinks) runs exit handlers, where Python's Ctrl-C would surface as
+    a KeyboardInterrupt traceback: a late Ctrl-C ends the process by the signal instead, as a late SIGTERM does."""
+    code = main()
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # an ignored SIGINT stays ignored
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+    return code
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console())

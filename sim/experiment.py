@@ -2,7 +2,9 @@
 
 import gc
 import json
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -77,6 +79,7 @@ def run(
     lockstep, or as they come with realtime; it replaces the scenario's controller."""
     simulation = Simulation(scenario, planner=planner, controller=controller)
     simulation.realtime = realtime
+    held: tuple[dict, list] | None = None
     try:
         _wire(simulation, scenario, realtime, control, control_timeout_s)
         if out is None:
@@ -93,11 +96,42 @@ def run(
                 outcome, summary = _recorded(scenario, seed, simulation, plan, folder, progress)
             folder.write(SUMMARY, (json.dumps(summary, indent=2, allow_nan=False) + "\n").encode())
             folder.commit()
+            # The outputs are whole: releasing the folder, the renderers and the capture process is not to be cut
+            # short (a GL context half freed fails again at exit), so a Ctrl-C or SIGTERM waits until it is done.
+            held = _hold_signals()
             return RunResult(summary, plan, outcome)
     finally:
-        for sink in simulation.frame_sinks:  # the TUIO stream and the external controller, if any
-            sink.close()
-        simulation.close()
+        try:
+            for sink in simulation.frame_sinks:  # the TUIO stream and the external controller, if any
+                sink.close()
+            simulation.close()
+        finally:
+            if held is not None:
+                _release_signals(held)
+
+
+# What a committed run's clean-up holds back.
+HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def _hold_signals() -> tuple[dict, list] | None:
+    """Hold HELD_SIGNALS back: each is noted, not handled, until _release_signals. Python runs its handlers in the
+    main thread only (blocking the signals there would not do: the kernel hands a process's signal to any of its
+    threads, the recording's among them); None off it."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    arrived: list[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, frame: arrived.append(signum)) for sig in HELD_SIGNALS}
+    return previous, arrived
+
+
+def _release_signals(held: tuple[dict, list]) -> None:
+    """Put the handlers back, then deliver the first signal held back to them, as if it came now."""
+    previous, arrived = held
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+    if arrived:
+        signal.raise_signal(arrived[0])
 
 
 def _wire(simulation: Simulation, scenario: Scenario, realtime: bool, control: str | None, timeout_s: float) -> None:

@@ -129,6 +129,47 @@ def test_ctrl_c_during_start_up_prints_no_traceback(short, tmp_path, delay):
     assert not (out / "summary.json").exists() or process.returncode == 0
 
 
+def test_a_signal_once_the_outputs_are_whole_waits_for_the_clean_up(short, tmp_path, monkeypatch):
+    """A Ctrl-C that comes while a finished run lets go of its renderers and its camera process is held back until
+    they are closed (a GL context freed halfway fails again at the interpreter's exit), then delivered."""
+    import sim.loop
+    from sim import load_scenario, run
+
+    closed, close = [], sim.loop.Simulation.close
+
+    def interrupted_close(simulation):
+        os.kill(os.getpid(), signal.SIGINT)
+        close(simulation)
+        closed.append(True)
+
+    monkeypatch.setattr(sim.loop.Simulation, "close", interrupted_close)
+    with pytest.raises(KeyboardInterrupt):
+        run(load_scenario(str(short)), out=tmp_path / "out")
+    assert closed, "the clean-up was cut short"
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(OUTPUTS)
+
+
+def test_ctrl_c_as_a_finished_run_exits_prints_no_traceback(short, tmp_path):
+    """Ctrl-C pressed again and again from the moment the summary is in place until the process is gone (its
+    clean-up, then the interpreter's own teardown with MuJoCo's EGL display): the outputs stay whole and nothing
+    but one line reaches stderr."""
+    for trial in range(3):
+        out = tmp_path / f"out{trial}"
+        process = start_run(short, out)
+        deadline = time.monotonic() + 60
+        while not (out / "summary.json").exists() and process.poll() is None:
+            assert time.monotonic() < deadline
+            time.sleep(0.001)
+        time.sleep(0.01 * trial)
+        while process.poll() is None:
+            process.send_signal(signal.SIGINT)
+            time.sleep(0.005)
+        _, stderr = process.communicate(timeout=60)
+        assert "Traceback" not in stderr and "Exception ignored" not in stderr, stderr
+        assert process.returncode in (0, 130, -signal.SIGINT), stderr
+        assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUTS)
+
+
 def test_a_second_run_into_a_held_folder_is_refused_at_once(slow, short, tmp_path):
     """Exit 2 naming the folder and the holder's pid, within seconds; the first run finishes whole."""
     out = tmp_path / "out"
