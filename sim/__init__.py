@@ -24,11 +24,11 @@ os.environ.setdefault("OPENCV_FOR_THREADS_NUM", "1")
 
 __all__ = ["load_scenario", "run", "RunResult", "Simulation", "ScenarioError"]
 _API = {
-    "load_scenario": "sim.scenario",
-    "ScenarioError": "sim.scenario",
-    "run": "sim.experiment",
-    "RunResult": "sim.experiment",
-    "Simulation": "sim.loop",
+    "load_scenario": "sim.scenario.parse",
+    "ScenarioError": "sim.scenario.parse",
+    "run": "sim.loop.experiment",
+    "RunResult": "sim.loop.experiment",
+    "Simulation": "sim.loop.simulation",
 }
 
 

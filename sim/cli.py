@@ -93,11 +93,11 @@ def plan_json(scenario, seed: int, plan) -> dict:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from sim.planning import plan_scenario
-    from sim.robot import robot_params
-    from sim.scenario import load_scenario
-    from sim.validate import check_world
-    from sim.world import build_model
+    from sim.loop.planning import plan_scenario
+    from sim.scenario.parse import load_scenario
+    from sim.scenario.validate import check_world
+    from sim.world.build import build_model
+    from sim.world.robot import robot_params
 
     scenario = load_scenario(args.scenario)
     model = build_model(scenario)
@@ -111,7 +111,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     import sim
-    from sim.summary import failure_line, result_line
+    from sim.loop.summary import failure_line, result_line
 
     values = overrides(args.set)
     if args.tuio is not None:
@@ -138,7 +138,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def overrides(options: list[str]) -> dict:
     """--set KEY=VALUE options (one value each) as dotted keys."""
-    from sim.overrides import parse_set
+    from sim.scenario.overrides import parse_set
 
     values = {}
     for option in options:
@@ -170,7 +170,7 @@ time_limit_value = ranged(float, 1.0, 86400.0, " s")
 
 
 def cmd_suite(args: argparse.Namespace) -> int:
-    from sim.suite import run_suite, seed_range
+    from sim.experiments.suite import run_suite, seed_range
 
     return run_suite(args.paths, seed_range(args.seeds), args.jobs, args.junit)
 
@@ -178,9 +178,9 @@ def cmd_suite(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from sim.overrides import parse_set
-    from sim.suite import seed_range
-    from sim.sweep import connect_ray, execute, plan_sweep
+    from sim.experiments.suite import seed_range
+    from sim.experiments.sweep import connect_ray, execute, plan_sweep
+    from sim.scenario.overrides import parse_set
 
     sets = [parse_set(option) for option in args.set]
     out = Path(args.out)
@@ -197,10 +197,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
     import mujoco
 
-    from sim.calibrate import calibrate_camera, calibration_json, write_calibration_file
-    from sim.camera import pinhole_model
-    from sim.scenario import load_scenario
-    from sim.world import build_model
+    from sim.camera.board import calibrate_camera, calibration_json, write_calibration_file
+    from sim.camera.render import pinhole_model
+    from sim.scenario.parse import load_scenario
+    from sim.world.build import build_model
 
     out = Path(args.out)
     if out.is_dir():
@@ -225,7 +225,7 @@ views_value = ranged(int, 6, 200)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from sim.bench import run_benchmarks
+    from sim.experiments.bench import run_benchmarks
 
     run_benchmarks(args.only, quick=args.quick)
     return EXIT_OK
@@ -324,14 +324,14 @@ def _guarded(handler: Callable[[argparse.Namespace], int], args: argparse.Namesp
     # module's initialisation can come back as another error (an extension's "initialization failed").
     try:
         from planner.problem import NoPathError
-        from sim.calibrate import CalibrationFailed
-        from sim.calibration import CalibrationError
-        from sim.camera import RenderError
-        from sim.external import ControllerSilent
-        from sim.outputs import OutputError, OutputUnusable
-        from sim.planning import InvalidPathError
-        from sim.scenario import ScenarioError
-        from sim.tuio import AddressError
+        from sim.camera.board import CalibrationFailed
+        from sim.camera.calibration import CalibrationError
+        from sim.camera.render import RenderError
+        from sim.links.external import ControllerSilent
+        from sim.links.tuio import AddressError
+        from sim.loop.planning import InvalidPathError
+        from sim.outputs.folder import OutputError, OutputUnusable
+        from sim.scenario.parse import ScenarioError
     except Exception as error:
         if _SIGNALLED:
             raise _SIGNALLED[0]() from None

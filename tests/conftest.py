@@ -11,8 +11,8 @@ import math  # noqa: E402
 import mujoco  # noqa: E402
 import pytest  # noqa: E402
 
-from sim.robot import ROBOT_XML  # noqa: E402
-from sim.scenario import Scenario, parse_scenario  # noqa: E402
+from sim.scenario.parse import Scenario, parse_scenario  # noqa: E402
+from sim.world.robot import ROBOT_XML  # noqa: E402
 
 BASE = {
     "name": "unit",
@@ -71,7 +71,7 @@ SHORT = dict(
 @pytest.fixture(scope="session")
 def short_run(tmp_path_factory):
     """A short scenario run end to end once per session: (output directory, summary)."""
-    from sim.experiment import run
+    from sim.loop.experiment import run
 
     out = tmp_path_factory.mktemp("short")
     scenario = parse_scenario(scenario_dict(**SHORT), "short.toml")

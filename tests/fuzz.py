@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.scenario import SCENARIOS_DIR
+from sim.scenario.parse import SCENARIOS_DIR
 
 EXTREMES = [0, -1, 1, 2**70, -(2**70), 1e-12, 1e12, 1e308, -1e308, math.nan, math.inf, -math.inf, 0.5, 3.0, 1e-7, 1e6]
 SWAPS = ["text", True, [], [1, 2], {"x": 1}, 7, -3.5]

@@ -9,10 +9,10 @@ import pytest
 from conftest import SHORT, scenario_dict
 from test_camera import Rig, poses
 
-from sim.aoi import ALIGN, Backdrop, WindowCamera, window_side
-from sim.capture import FrameJob
-from sim.loop import Simulation
-from sim.scenario import parse_scenario
+from sim.camera.windows import ALIGN, Backdrop, WindowCamera, window_side
+from sim.loop.capture import FrameJob
+from sim.loop.simulation import Simulation
+from sim.scenario.parse import parse_scenario
 
 
 def _windows(rig: Rig) -> WindowCamera:

@@ -12,10 +12,10 @@ from conftest import SHORT, scenario_dict
 import sim
 from planner.geometry import polyline_length
 from planner.planners import ExactPlanner
-from sim.planning import InvalidPathError, plan_scenario, problem_for
-from sim.robot import robot_params
-from sim.scenario import ScenarioError, parse_scenario
-from sim.world import build_model
+from sim.loop.planning import InvalidPathError, plan_scenario, problem_for
+from sim.scenario.parse import ScenarioError, parse_scenario
+from sim.world.build import build_model
+from sim.world.robot import robot_params
 
 DIFFBOT = [sys.executable, "-m", "sim.cli"]
 
@@ -105,9 +105,9 @@ def test_a_users_plugins_load_by_module_attr_from_beside_the_scenario(tmp_path):
     "kind,message",
     [
         ("nosuchmodule:Planner", "cannot import module"),
-        ("sim.plugins:Nothing", "has no attribute"),
+        ("sim.control.plugins:Nothing", "has no attribute"),
         ("not a name", "neither a shipped planner"),
-        ("sim.plugins:PluginError", "is not a planner"),
+        ("sim.control.plugins:PluginError", "is not a planner"),
     ],
 )
 def test_a_bad_plugin_name_is_bad_input_naming_the_key(kind, message):
@@ -176,7 +176,7 @@ def test_pso_plain_depends_on_its_swarm_and_pso_reaches_the_optimum():
 def _paper_tables() -> dict:
     import tomllib
 
-    from sim.scenario import SCENARIOS_DIR
+    from sim.scenario.parse import SCENARIOS_DIR
 
     raw = tomllib.loads((SCENARIOS_DIR / "paper.toml").read_text())
     return {k: raw[k] for k in ("name", "arena", "start", "goal", "obstacles")}

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from conftest import scenario_dict
 
-from sim.camera import OverheadCamera
-from sim.estimator import EstimatorConfig, PoseTracker
-from sim.robot import resolve_ids, robot_params
-from sim.scenario import parse_scenario
-from sim.state import true_pose
-from sim.tag_detect import DetectorConfig, TagDetector, tag_layout
-from sim.world import build_model
+from sim.camera.detector import DetectorConfig, TagDetector, tag_layout
+from sim.camera.render import OverheadCamera
+from sim.control.estimator import EstimatorConfig, PoseTracker
+from sim.scenario.parse import parse_scenario
+from sim.world.build import build_model
+from sim.world.robot import resolve_ids, robot_params
+from sim.world.state import true_pose
 
 
 class Rig:
@@ -138,7 +138,7 @@ def test_tracker_velocity_matches_constant_motion():
 
 def test_decoding_holds_its_figures_under_read_noise(rig):
     """With 6 grey levels of Gaussian read noise: position <= 1 mm RMS, heading <= 0.5 deg RMS, every frame decoded."""
-    from sim.camera import SensorNoise
+    from sim.camera.render import SensorNoise
 
     noise = SensorNoise(6.0, rig.pinhole.height, rig.pinhole.width, np.random.default_rng(3))
     errors, headings = [], []
@@ -153,7 +153,7 @@ def test_decoding_holds_its_figures_under_read_noise(rig):
 
 
 def test_sensor_noise_is_seeded_and_has_its_std():
-    from sim.camera import SensorNoise
+    from sim.camera.render import SensorNoise
 
     frame = np.full((480, 640), 128, dtype=np.uint8)
     a, b = (SensorNoise(4.0, 480, 640, np.random.default_rng(5)).apply(frame) for _ in range(2))

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 from conftest import SHORT, scenario_dict
 
-from sim.experiment import run
-from sim.loop import Simulation
-from sim.scenario import parse_scenario
+from sim.loop.experiment import run
+from sim.loop.simulation import Simulation
+from sim.scenario.parse import parse_scenario
 
 # A camera with latency (so frames are captured in a process) and the chain's other imperfections.
 CHAIN = {"latency_s": 0.06, "exposure_s": 0.02, "dropout": 0.1, "dropout_burst_frames": 2.0, "defocus_px": 0.6,
@@ -18,12 +18,12 @@ CHAIN = {"latency_s": 0.06, "exposure_s": 0.02, "dropout": 0.1, "dropout_burst_f
 
 
 def capture_processes() -> set[int]:
-    """The pids of every `python -m sim.capture` on the machine."""
+    """The pids of every `python -m sim.loop.capture` on the machine."""
     found = set()
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
-                if b"sim.capture" in (entry / "cmdline").read_bytes():
+                if b"sim.loop.capture" in (entry / "cmdline").read_bytes():
                     found.add(int(entry.name))
             except OSError:
                 pass
@@ -117,7 +117,7 @@ def test_the_capture_process_finds_modules_as_its_caller_does(tmp_path):
     script = tmp_path / "latent.py"
     script.write_text(
         "import sim\n"
-        "from sim.scenario import parse_scenario\n"
+        "from sim.scenario.parse import parse_scenario\n"
         f"scenario = parse_scenario({scenario_dict(**SHORT, camera=CHAIN)!r}, 'short.toml')\n"
         "print(sim.run(scenario, seed=0).summary['reached_goal'])\n"
     )

@@ -9,9 +9,9 @@ import pytest
 from conftest import SHORT, ring_toml, scenario_dict
 
 from sim.cli import plan_json
-from sim.experiment import run
-from sim.planning import plan_scenario
-from sim.scenario import load_scenario, parse_scenario
+from sim.loop.experiment import run
+from sim.loop.planning import plan_scenario
+from sim.scenario.parse import load_scenario, parse_scenario
 
 DIFFBOT = [sys.executable, "-m", "sim.cli"]
 VALID = """name = "t"

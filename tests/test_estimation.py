@@ -7,12 +7,12 @@ import pytest
 from conftest import SHORT, scenario_dict
 
 import sim
-from sim.camera import FrameDropout
-from sim.estimator import EstimatorConfig, FusedEstimator, ResetEstimator
-from sim.kinematics import integrate_odometry, wheel_speeds
-from sim.loop import Simulation
-from sim.odometry import Encoders, OdometryConfig
-from sim.scenario import ScenarioError, parse_scenario
+from sim.camera.render import FrameDropout
+from sim.control.estimator import EstimatorConfig, FusedEstimator, ResetEstimator
+from sim.control.odometry import Encoders, OdometryConfig
+from sim.loop.simulation import Simulation
+from sim.scenario.parse import ScenarioError, parse_scenario
+from sim.world.kinematics import integrate_odometry, wheel_speeds
 
 R, L = 0.035, 0.08
 IMPERFECT_ODOMETRY = {"encoder_cpr": 1920, "wheel_radius_error": 0.008, "half_track_error": -0.015}

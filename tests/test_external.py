@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from pythonosc.osc_message_builder import OscMessageBuilder
 
-from sim.external import ExternalController
+from sim.links.external import ExternalController
 
 ROOT = Path(__file__).resolve().parents[1]
 DIFFBOT = [sys.executable, "-m", "sim.cli"]

@@ -132,17 +132,17 @@ def test_ctrl_c_during_start_up_prints_no_traceback(short, tmp_path, delay):
 def test_a_signal_once_the_outputs_are_whole_waits_for_the_clean_up(short, tmp_path, monkeypatch):
     """A Ctrl-C that comes while a finished run lets go of its renderers and its camera process is held back until
     they are closed (a GL context freed halfway fails again at the interpreter's exit), then delivered."""
-    import sim.loop
+    import sim.loop.simulation
     from sim import load_scenario, run
 
-    closed, close = [], sim.loop.Simulation.close
+    closed, close = [], sim.loop.simulation.Simulation.close
 
     def interrupted_close(simulation):
         os.kill(os.getpid(), signal.SIGINT)
         close(simulation)
         closed.append(True)
 
-    monkeypatch.setattr(sim.loop.Simulation, "close", interrupted_close)
+    monkeypatch.setattr(sim.loop.simulation.Simulation, "close", interrupted_close)
     with pytest.raises(KeyboardInterrupt):
         run(load_scenario(str(short)), out=tmp_path / "out")
     assert closed, "the clean-up was cut short"

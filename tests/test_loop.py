@@ -10,11 +10,11 @@ import pytest
 import rrd
 from conftest import SHORT, scenario_dict
 
-from sim.controller import ControllerConfig, PathController, Phase
-from sim.experiment import run
-from sim.kinematics import integrate_odometry
-from sim.loop import Simulation
-from sim.scenario import parse_scenario
+from sim.control.samson import ControllerConfig, PathController, Phase
+from sim.loop.experiment import run
+from sim.loop.simulation import Simulation
+from sim.scenario.parse import parse_scenario
+from sim.world.kinematics import integrate_odometry
 
 
 def test_short_scenario_reaches_the_goal_pose(short_run):
@@ -32,9 +32,9 @@ def test_short_scenario_reaches_the_goal_pose(short_run):
 def test_the_runs_voltages_replayed_on_bare_physics_end_it_where_the_loop_did():
     """The loop touches the physics only through the motor voltages: replayed step by step on a fresh model, the
     run's voltages put the robot on the loop's final pose to the last bit (the bench's bare-physics baseline)."""
-    from sim.robot import resolve_ids
-    from sim.state import true_pose
-    from sim.world import build_model
+    from sim.world.build import build_model
+    from sim.world.robot import resolve_ids
+    from sim.world.state import true_pose
 
     scenario = parse_scenario(scenario_dict(**SHORT), "short.toml")
     outcome = run(scenario, seed=1).outcome
@@ -152,7 +152,7 @@ def test_start_on_the_goal_only_turns_to_the_goal_heading():
 
 
 def test_the_position_spread_is_the_root_of_the_position_blocks_larger_eigenvalue():
-    from sim.loop import position_spread
+    from sim.loop.simulation import position_spread
 
     rng = np.random.default_rng(0)
     for _ in range(200):

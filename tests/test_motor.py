@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from conftest import lifted_robot
 
-from sim.motor import eq11_derivatives, eq11_step_response, eq12_step_response, eq12_time_constant, motor_params
-from sim.robot import ROBOT_XML, robot_params
+from sim.world.motor import eq11_derivatives, eq11_step_response, eq12_step_response, eq12_time_constant, motor_params
+from sim.world.robot import ROBOT_XML, robot_params
 
 VOLTAGE = 12.0
 

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from conftest import scenario_dict
 
-from sim.capture import FrameJob
-from sim.loop import Simulation
-from sim.optics import vignetting_gain
-from sim.scenario import parse_scenario
-from sim.state import true_pose
+from sim.camera.optics import vignetting_gain
+from sim.loop.capture import FrameJob
+from sim.loop.simulation import Simulation
+from sim.scenario.parse import parse_scenario
+from sim.world.state import true_pose
 
 
 def blur_width_px(exposure: float, speed: float) -> float:

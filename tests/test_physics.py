@@ -6,18 +6,18 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.dynamics import eq10_rollout
-from sim.kinematics import body_velocity, lateral_slip, rolling_residuals
-from sim.robot import resolve_ids, robot_params
-from sim.state import true_pose, true_velocity, wheel_speeds, wheel_torques
-from sim.world import build_model
+from sim.world.build import build_model
+from sim.world.dynamics import eq10_rollout
+from sim.world.kinematics import body_velocity, lateral_slip, rolling_residuals
+from sim.world.robot import resolve_ids, robot_params
+from sim.world.state import true_pose, true_velocity, wheel_speeds, wheel_torques
 
 
 @pytest.fixture(scope="module")
 def world(request):
     from conftest import scenario_dict
 
-    from sim.scenario import parse_scenario
+    from sim.scenario.parse import parse_scenario
 
     scenario = parse_scenario(scenario_dict(start={"x": 1.0, "y": 1.5, "theta_deg": 20.0}), "unit.toml")
     model = build_model(scenario)

@@ -31,7 +31,7 @@ def test_the_api_overview_runs():
 
 def test_the_table_of_ranges_is_the_configs_own():
     """Every bounded number the README lists is what the configs enforce, and none is missing."""
-    from sim.scenario import range_rows
+    from sim.scenario.parse import range_rows
 
     text = README.read_text()
     for key, interval, why in range_rows():

@@ -9,9 +9,9 @@ import pytest
 import rrd
 from conftest import SHORT, scenario_dict
 
-import sim.loop
-from sim.experiment import run
-from sim.scenario import parse_scenario
+import sim.loop.simulation
+from sim.loop.experiment import run
+from sim.scenario.parse import parse_scenario
 
 CONTRACT_ENTITIES = {
     "/world/obstacles",
@@ -104,7 +104,7 @@ def test_rrd_verify_passes(short_run):
 def test_interrupted_run_leaves_a_complete_recording_and_no_summary(tmp_path, monkeypatch):
     """Ctrl-C in the middle of the loop: the stream is closed, the file verifies, no summary claims success."""
     calls = {"n": 0}
-    real = sim.loop.is_touching
+    real = sim.loop.simulation.is_touching
 
     def interrupt_later(*args):
         calls["n"] += 1
@@ -112,7 +112,7 @@ def test_interrupted_run_leaves_a_complete_recording_and_no_summary(tmp_path, mo
             raise KeyboardInterrupt
         return real(*args)
 
-    monkeypatch.setattr(sim.loop, "is_touching", interrupt_later)
+    monkeypatch.setattr(sim.loop.simulation, "is_touching", interrupt_later)
     scenario = parse_scenario(scenario_dict(**SHORT), "short.toml")
     with pytest.raises(KeyboardInterrupt):
         run(scenario, seed=1, out=tmp_path)

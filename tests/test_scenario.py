@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from conftest import scenario_dict
 
-from sim.robot import ROBOT_XML, SCENE_XML, TAG_TEXTURE, robot_params
-from sim.scenario import ScenarioError, check_clearance, load_scenario, parse_scenario
-from sim.tag import TagConfig, tag_image
-from sim.world import build_model, obstacle_geoms
+from sim.camera.tag import TagConfig, tag_image
+from sim.scenario.parse import ScenarioError, check_clearance, load_scenario, parse_scenario
+from sim.world.build import build_model, obstacle_geoms
+from sim.world.robot import ROBOT_XML, SCENE_XML, TAG_TEXTURE, robot_params
 
 OBSTACLES = [{"x": 1.3, "y": 1.1, "radius": 0.25}, {"x": 2.5, "y": 2.0, "radius": 0.1}]
 
@@ -89,8 +89,8 @@ def test_robot_starts_at_the_start_pose_and_floor_matches_arena():
     model = build_model(scenario)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    from sim.robot import resolve_ids
-    from sim.state import true_pose
+    from sim.world.robot import resolve_ids
+    from sim.world.state import true_pose
 
     assert true_pose(data, resolve_ids(model)) == pytest.approx([0.7, 0.6, math.radians(135.0)])
     floor = model.geom("floor")

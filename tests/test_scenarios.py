@@ -7,8 +7,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from sim.experiment import run
-from sim.scenario import SCENARIOS_DIR
+from sim.loop.experiment import run
+from sim.scenario.parse import SCENARIOS_DIR
 
 SHIPPED = sorted(path.stem for path in SCENARIOS_DIR.glob("*.toml"))
 REQUIRED = {"paper", "cluttered", "narrow_gap", "behind_wall", "reverse_heading", "near_boundary", "open"}
@@ -52,9 +52,9 @@ def test_paper_and_paper_ideal_are_one_world_seen_through_two_chains():
     import dataclasses
     import re
 
-    from sim.camera import CameraConfig
-    from sim.odometry import OdometryConfig
-    from sim.scenario import load_scenario
+    from sim.camera.render import CameraConfig
+    from sim.control.odometry import OdometryConfig
+    from sim.scenario.parse import load_scenario
 
     paper, ideal = load_scenario("paper"), load_scenario("paper_ideal")
     same = ("name", "source", "camera", "odometry")
@@ -92,8 +92,8 @@ def test_suite_bad_input_is_exit_2_before_any_run(tmp_path, args, message):
 @pytest.mark.parametrize("index", range(0, 18, 3))
 def test_random_scenario_reaches_its_goal_pose(index, tmp_path):
     """The planner benchmark's random scenarios (4-16 obstacles), end to end: the same figures. `pytest -m slow`."""
-    from sim.planning import default_robot
-    from sim.random_scenarios import benchmark_scenarios
+    from sim.experiments.random_scenarios import benchmark_scenarios
+    from sim.loop.planning import default_robot
 
     scenario = benchmark_scenarios(default_robot())[index]
     summary = run(scenario, seed=0, out=tmp_path).summary
@@ -123,7 +123,7 @@ def _meets_the_realistic_figures(summary: dict) -> None:
 
 def test_the_paper_scenario_copes_with_every_imperfection_at_once():
     """Goal within 1 cm / 2 deg, no collision, cross-track <= 1 cm RMS, fused estimate <= 5 mm RMS."""
-    from sim.scenario import load_scenario
+    from sim.scenario.parse import load_scenario
 
     _meets_the_realistic_figures(run(load_scenario("paper", EVERYTHING), seed=0).summary)
 
@@ -131,7 +131,7 @@ def test_the_paper_scenario_copes_with_every_imperfection_at_once():
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(set(SHIPPED) - {"paper"}))
 def test_every_shipped_scenario_copes_with_every_imperfection_at_once(name):
-    from sim.scenario import load_scenario
+    from sim.scenario.parse import load_scenario
 
     _meets_the_realistic_figures(run(load_scenario(name, EVERYTHING), seed=0).summary)
 
@@ -141,13 +141,13 @@ def test_every_random_start_is_found_without_a_prediction_through_every_imperfec
     whole camera chain (random scenarios 3 and 9 once defeated it: a tag by the fold's black corner)."""
     import dataclasses
 
-    from sim.camera import SensorNoise
-    from sim.loop import Simulation
-    from sim.optics import Optics
-    from sim.planning import default_robot
-    from sim.random_scenarios import benchmark_scenarios
-    from sim.scenario import load_scenario
-    from sim.tag_detect import TagDetector
+    from sim.camera.detector import TagDetector
+    from sim.camera.optics import Optics
+    from sim.camera.render import SensorNoise
+    from sim.experiments.random_scenarios import benchmark_scenarios
+    from sim.loop.planning import default_robot
+    from sim.loop.simulation import Simulation
+    from sim.scenario.parse import load_scenario
 
     chain = load_scenario("paper", EVERYTHING).camera
     for scenario in benchmark_scenarios(default_robot()):

@@ -12,12 +12,12 @@ from pythonosc.osc_server import BlockingOSCUDPServer
 from pythontuio import TuioClient, TuioListener
 
 import sim
-from sim.calibrate import calibrate_camera
-from sim.calibration import read_calibration, write_calibration
-from sim.robot import robot_params
-from sim.scenario import ScenarioError, parse_scenario
-from sim.tuio import TuioStream
-from sim.world import build_model
+from sim.camera.board import calibrate_camera
+from sim.camera.calibration import read_calibration, write_calibration
+from sim.links.tuio import TuioStream
+from sim.scenario.parse import ScenarioError, parse_scenario
+from sim.world.build import build_model
+from sim.world.robot import robot_params
 
 DIFFBOT = [sys.executable, "-m", "sim.cli"]
 
@@ -80,7 +80,7 @@ def streamed(tmp_path_factory):
 
 def _run_with_sink(scenario, sink):
     """sim.run, with one more frame sink on the simulation it makes."""
-    import sim.experiment as experiment
+    import sim.loop.experiment as experiment
 
     made = experiment.Simulation
 

@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 from conftest import lifted_robot, scenario_dict
 
-from sim.motor import motor_params
-from sim.robot import resolve_ids
-from sim.scenario import parse_scenario
-from sim.state import wheel_speeds
-from sim.wheel_control import WheelControlConfig, WheelSpeedPI
-from sim.world import build_model
+from sim.control.wheel_pi import WheelControlConfig, WheelSpeedPI
+from sim.scenario.parse import parse_scenario
+from sim.world.build import build_model
+from sim.world.motor import motor_params
+from sim.world.robot import resolve_ids
+from sim.world.state import wheel_speeds
 
 
 def run_pi(model: mujoco.MjModel, setpoints: list[tuple[float, float]]) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,144 @@
+"""A camera's calibration as a lab keeps it: OpenCV FileStorage YAML with the intrinsics, the lens's distortion and,
+when known, the camera's pose over the floor.
+
+Keys written (and read): `image_width`, `image_height`, `camera_matrix` (3 x 3), `distortion_coefficients`
+(1 x 5: k1, k2, p1, p2, k3, OpenCV's model), and, from a board on the floor, `rotation` (3 x 3, world to
+camera in OpenCV's axes: x right, y down, z forward) and `camera_position` (3 x 1, m, world frame), with
+`reprojection_rms_px` and `views` from the calibration itself. A matrix may also be a plain map with `rows`,
+`cols` and a `data` list, the layout of ROS's camera_info files, so a real camera's file can be used as it is.
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from sim.camera.render import PinholeModel
+
+MAX_FILE_BYTES = 1 << 20
+
+
+class CalibrationError(ValueError):
+    """A calibration file that cannot be read or does not describe a camera."""
+
+
+@dataclass(frozen=True)
+class CameraCalibration:
+    """Intrinsics K (3, 3), distortion (5,), image size; the camera's pose if the floor was calibrated."""
+
+    K: np.ndarray
+    distortion: np.ndarray
+    width: int
+    height: int
+    rotation: np.ndarray | None = None  # (3, 3) world to camera, OpenCV axes
+    position: np.ndarray | None = None  # (3,) camera centre in the world (m)
+    reprojection_rms_px: float | None = None
+    views: int | None = None
+
+    @property
+    def has_pose(self) -> bool:
+        return self.rotation is not None and self.position is not None
+
+    def camera_model(self) -> PinholeModel:
+        """The pinhole-and-lens model a decoder uses; needs the pose."""
+        if not self.has_pose:
+            raise CalibrationError("the calibration has no camera pose over the floor (rotation, camera_position)")
+        return PinholeModel(
+            K=self.K, rotation=self.rotation, position=self.position, width=self.width, height=self.height,
+            distortion=self.distortion,
+        )  # fmt: skip
+
+
+def write_calibration(path: Path, calibration: CameraCalibration) -> None:
+    """The calibration as OpenCV FileStorage YAML at path (the caller picks a temporary name and renames it)."""
+    with open(path, "wb"):  # an unwritable place fails here, with the system's reason, before OpenCV logs its own
+        pass
+    storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_FORMAT_YAML)
+    if not storage.isOpened():
+        raise OSError(f"cannot write {path}")
+    storage.write("image_width", calibration.width)
+    storage.write("image_height", calibration.height)
+    storage.write("camera_matrix", np.asarray(calibration.K, dtype=np.float64))
+    storage.write("distortion_coefficients", np.asarray(calibration.distortion, dtype=np.float64).reshape(1, 5))
+    if calibration.has_pose:
+        storage.write("rotation", np.asarray(calibration.rotation, dtype=np.float64))
+        storage.write("camera_position", np.asarray(calibration.position, dtype=np.float64).reshape(3, 1))
+    if calibration.reprojection_rms_px is not None:
+        storage.write("reprojection_rms_px", float(calibration.reprojection_rms_px))
+    if calibration.views is not None:
+        storage.write("views", int(calibration.views))
+    storage.release()
+
+
+def read_calibration(path: Path) -> CameraCalibration:
+    """A calibration file read back; CalibrationError, saying what is wrong, for anything that is not one."""
+    shown = str(path)
+    if not path.is_file():
+        raise CalibrationError(f"{shown} is not a file")
+    if path.stat().st_size > MAX_FILE_BYTES:
+        raise CalibrationError(f"{shown} is larger than {MAX_FILE_BYTES} bytes")
+    try:
+        storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_FORMAT_YAML)
+    except (cv2.error, SystemError):  # OpenCV's parser raises either on text that is not its YAML
+        storage = None
+    if storage is None or not storage.isOpened():
+        raise CalibrationError(f"{shown} is not an OpenCV YAML file (it must start with %YAML:1.0)")
+    try:
+        K = _matrix(storage, "camera_matrix", shown, required=True).reshape(3, 3)
+        coefficients = _matrix(storage, "distortion_coefficients", shown, required=True).ravel()
+        width, height = _integer(storage, "image_width", shown), _integer(storage, "image_height", shown)
+        rotation = _matrix(storage, "rotation", shown)
+        position = _matrix(storage, "camera_position", shown)
+        rms, views = (storage.getNode(key) for key in ("reprojection_rms_px", "views"))
+        rms = None if rms.empty() else float(rms.real())
+        views = None if views.empty() else int(views.real())
+    except (cv2.error, SystemError) as error:
+        raise CalibrationError(
+            f"{shown}: not readable as OpenCV YAML ({str(error).strip().splitlines()[-1]})"
+        ) from None
+    finally:
+        storage.release()
+    if coefficients.size not in (4, 5):
+        raise CalibrationError(f"{shown}: distortion_coefficients must have 4 or 5 values (k1 k2 p1 p2 [k3])")
+    coefficients = np.pad(coefficients, (0, 5 - coefficients.size))
+    if not (np.isfinite(K).all() and np.isfinite(coefficients).all()):
+        raise CalibrationError(f"{shown}: camera_matrix and distortion_coefficients must be finite")
+    if K[0, 0] <= 0 or K[1, 1] <= 0 or K[0, 1] != 0 or K[1, 0] != 0 or K[2].tolist() != [0, 0, 1]:
+        raise CalibrationError(f"{shown}: camera_matrix must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
+    if (rotation is None) != (position is None):
+        raise CalibrationError(f"{shown}: rotation and camera_position come together or not at all")
+    if rotation is not None:
+        rotation, position = rotation.reshape(3, 3), position.ravel()
+        if position.size != 3 or not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6):
+            raise CalibrationError(f"{shown}: rotation must be a 3 x 3 rotation and camera_position 3 values")
+    return CameraCalibration(
+        K=K, distortion=coefficients, width=width, height=height, rotation=rotation, position=position,
+        reprojection_rms_px=rms, views=views,
+    )  # fmt: skip
+
+
+def _matrix(storage: cv2.FileStorage, key: str, shown: str, required: bool = False) -> np.ndarray | None:
+    node = storage.getNode(key)
+    if node.empty() or node.isNone():
+        if required:
+            raise CalibrationError(f"{shown}: {key} is missing")
+        return None
+    if node.isMap() and not node.getNode("data").empty():  # ROS camera_info layout
+        data = node.getNode("data")
+        values = [data.at(i).real() for i in range(data.size())]
+        return np.array(values, dtype=np.float64)
+    matrix = node.mat()
+    if matrix is None:
+        raise CalibrationError(f"{shown}: {key} is not a matrix")
+    return np.asarray(matrix, dtype=np.float64)
+
+
+def _integer(storage: cv2.FileStorage, key: str, shown: str) -> int:
+    node = storage.getNode(key)
+    if node.empty() or not node.isReal() and not node.isInt():
+        raise CalibrationError(f"{shown}: {key} is missing or not a number")
+    value = node.real()
+    if value != int(value) or not 1 <= value <= 1 << 16:
+        raise CalibrationError(f"{shown}: {key} must be a whole number of pixels")
+    return int(value)

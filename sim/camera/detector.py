@@ -1,0 +1,459 @@
+"""Decoding the robot's tag in an overhead frame: cv2.aruco on a region of interest, then the planar pose.
+
+At 640 x 480 over a 4 x 3 m arena the tag's cells are about 2.7 px wide, too few for the decoder,
+so the region around the tag is upsampled before decoding. The robot pose comes from the four refined
+corners: each pixel's ray meets the plate's plane at its known height, and a rigid 2-D fit of the
+tag's corner layout to those points gives (x, y, theta) of the axle centre.
+"""
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from planner.bounds import bounded, check_bounds
+from sim.camera.render import PinholeModel
+from sim.camera.tag import TagConfig, dictionary
+
+
+@dataclass(frozen=True, kw_only=True)
+class DetectorConfig:
+    """upscale: ROI magnification before decoding; roi_scale: ROI side in plate widths around the prediction;
+    method: "plane" (rays meet the plate's plane, rigid 2-D fit) or "ippe" (OpenCV's IPPE-square PnP)."""
+
+    upscale: int = bounded(4, 1, 8, "ROI magnification; 8 already makes a 1000 px ROI")
+    roi_scale: float = bounded(2.5, 1.2, 10.0, "ROI side in plate widths")
+    method: Literal["plane", "ippe"] = "plane"
+    # Plate blobs in the full frame are found by brightness, relative to the frame's white (the level of its
+    # brightest pixels, a tenth of a plate's white): over plate_level of it first (0: skip that), then over
+    # the mean around them (a window of two plate widths) by plate_contrast of it, which follows vignetting
+    # and blur.
+    plate_level: float = bounded(0.92, 0.0, 1.0, "share of the frame's white; 0 for the local search alone")
+    plate_contrast: float = bounded(0.08, 0.005, 0.8, "share of the frame's white over the local mean")
+    # Edge refinement: samples per side (0 turns it off) and how far across the edge to look (px).
+    edge_samples: int = bounded(24, 0, 64, "per side; 0 turns the edge fit off")
+    edge_reach_px: float = bounded(2.0, 0.5, 5.0, "px across each edge")
+    # Tracking between decodes: with a full predicted pose, the edges are fitted around the predicted
+    # corners without decoding; every `verify_every` frames the marker is decoded again (1: always).
+    verify_every: int = bounded(10, 1, 1000, "frames between decodes while tracking")
+    # A tracked fit is kept only if the corners moved less than this from the prediction (px) and the
+    # square's layout fits the plane points this well (m); otherwise the frame is decoded.
+    track_max_shift_px: float = bounded(1.0, 0.05, 20.0, "px")
+    track_max_residual_m: float = bounded(0.0005, 1e-6, 0.05, "m")
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
+
+
+@dataclass(frozen=True)
+class Detection:
+    corners: np.ndarray  # (4, 2) pixel corners in the marker's own order
+    pose: np.ndarray  # (x, y, theta) of the axle centre in the world (m, rad)
+    residual_m: float  # RMS misfit of the corner layout on the plate's plane (m)
+    full_frame: bool  # found by the full-frame search rather than around the prediction
+    tracked: bool = False  # its edges were tracked from the prediction, without decoding the marker
+
+
+def tag_layout(tag: TagConfig) -> np.ndarray:
+    """The marker's corners (4, 2) in the robot's frame (m): x forward, y left; centred on the axle.
+
+    The marker's top edge (corners 0 -> 1) runs along the robot's heading, on its left side.
+    """
+    h = tag.size_m / 2
+    return np.array([[-h, h], [h, h], [h, -h], [-h, -h]])
+
+
+def rigid_fit(body: np.ndarray, world: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Least-squares (x, y, theta) with world = R(theta) body + (x, y), for points (n, 2); also the RMS residual.
+    In floats: for the tag's four corners, a frame's worth of numpy calls costs more than the sums."""
+    n = len(body)
+    bx, by = body.T.tolist()
+    wx, wy = world.T.tolist()
+    bcx, bcy, wcx, wcy = sum(bx) / n, sum(by) / n, sum(wx) / n, sum(wy) / n
+    bx, by = [v - bcx for v in bx], [v - bcy for v in by]
+    wx, wy = [v - wcx for v in wx], [v - wcy for v in wy]
+    cross = sum(p * q for p, q in zip(bx, wy)) - sum(p * q for p, q in zip(by, wx))
+    dot = sum(p * q for p, q in zip(bx, wx)) + sum(p * q for p, q in zip(by, wy))
+    theta = math.atan2(cross, dot)
+    c, s = math.cos(theta), math.sin(theta)
+    # The fit's points minus the world's, both about their centroids.
+    misfit = sum((c * x - s * y - u) ** 2 + (s * x + c * y - v) ** 2 for x, y, u, v in zip(bx, by, wx, wy))
+    return np.array([wcx - (c * bcx - s * bcy), wcy - (s * bcx + c * bcy), theta]), theta, math.sqrt(misfit / n)
+
+
+class TagDetector:
+    """Finds the robot's tag (one id) in grey frames and returns its pose, or None for a missed frame."""
+
+    def __init__(self, pinhole: PinholeModel, tag: TagConfig, plate_height: float, config: DetectorConfig) -> None:
+        self.pinhole = pinhole
+        self.tag = tag
+        self.plate_height = plate_height
+        self.config = config
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        params.cornerRefinementWinSize = max(3, config.upscale)
+        params.cornerRefinementMaxIterations = 50
+        params.cornerRefinementMinAccuracy = 0.01
+        # Adaptive thresholds over windows of one cell of the upscaled ROI to two (OpenCV's default also tries
+        # 3 px, which on cells ~11 px wide only binarises noise, at 40 % of detectMarkers' time).
+        cell_px = config.upscale * pinhole.pixels_per_m(plate_height) * tag.cell_m
+        smallest = max(3, 2 * math.ceil((cell_px - 1) / 2) + 1)  # odd sizes only
+        largest = max(smallest, 2 * math.ceil((2 * cell_px - 1) / 2) + 1)
+        params.adaptiveThreshWinSizeMin, params.adaptiveThreshWinSizeMax = smallest, largest
+        params.adaptiveThreshWinSizeStep = max(largest - smallest, 1)
+        self.detector = cv2.aruco.ArucoDetector(dictionary(), params)
+        self.layout = tag_layout(tag)
+        # The plate's side in pixels at the plate's height, from the camera model.
+        self.plate_px = pinhole.pixels_per_m(plate_height) * tag.plate_side_m
+        # The frame's white is the level its brightest pixels reach: a tenth of the plate's white area.
+        self.white_pixels = max(4, int(0.1 * self.plate_px**2 * (1 - (tag.size_m / tag.plate_side_m) ** 2)))
+        self.decoded_residual_m = 0.0  # the layout's misfit at the last decode
+        self.since_decode = 0  # frames since the marker was last decoded; 0 when it was lost
+        self._expected: tuple[tuple, np.ndarray] | None = None  # (predicted pose, its corners), the last asked for
+        # The edge fit's sampling, fixed by the config: along each side but its last SIDE_MARGIN at either end,
+        # where the corners round the edge off, and across it in quarter pixels.
+        self._along = np.linspace(SIDE_MARGIN, 1 - SIDE_MARGIN, config.edge_samples)
+        self._across = np.arange(-config.edge_reach_px, config.edge_reach_px + 1e-9, 0.25)
+
+    def detect(
+        self, gray: np.ndarray, predicted: np.ndarray | None, search: bool = True, track: bool = True,
+        decode: bool = True,
+    ) -> Detection | None:  # fmt: skip
+        """The tag's pose in this frame, or None. predicted: (x, y) or (x, y, theta) of the robot, if known.
+
+        With a full predicted pose and a recent decode, the edges are tracked; else the marker is decoded
+        around the predicted position, and failing that (when `search`) in the whole frame. track / decode
+        false leave that stage out (a caller that reads the tag's surroundings only to track it, then more of
+        the frame to decode it).
+        """
+        if track and self.tracks(predicted):
+            tracked = self._track(gray, np.asarray(predicted, dtype=float))
+            if tracked is not None:
+                self.since_decode += 1
+                return dataclasses.replace(tracked, tracked=True)
+        if not decode:
+            return None
+        found = self._decode(gray, predicted, search)
+        self.since_decode = 0 if found is None else 1
+        if found is not None:
+            self.decoded_residual_m = found.residual_m
+        return found
+
+    def _decode(self, gray: np.ndarray, predicted: np.ndarray | None, search: bool) -> Detection | None:
+        if predicted is not None:
+            centre = self.pinhole.project(np.array([[predicted[0], predicted[1], self.plate_height]]))[0]
+            found = self._decode_around(gray, centre)
+            if found is not None:
+                return self.fit(found, full_frame=False)
+        if not search:
+            return None
+        for centre in self._plate_candidates(gray):
+            found = self._decode_around(gray, centre)
+            if found is not None:
+                return self.fit(found, full_frame=True)
+        return None
+
+    def tracks(self, predicted: np.ndarray | None) -> bool:
+        """Whether a frame with this prediction is tracked first (a full pose, and a decode not long ago)."""
+        return predicted is not None and len(predicted) == 3 and 0 < self.since_decode < self.config.verify_every
+
+    def expected_corners(self, predicted: np.ndarray) -> np.ndarray:
+        """The pixels (4, 2) that the tag's corners project to with the robot at the predicted pose (x, y, theta);
+        the last pose's kept (a capture asks for its window, then the track for its corners)."""
+        key = tuple(predicted.tolist())
+        if self._expected is None or self._expected[0] != key:
+            c, s = math.cos(key[2]), math.sin(key[2])
+            xy = self.layout @ np.array([[c, s], [-s, c]]) + predicted[:2]
+            self._expected = key, self.pinhole.project(np.column_stack([xy, np.full(4, self.plate_height)]))
+        return self._expected[1]
+
+    def track_reach_px(self) -> float:
+        """How far (px) past the expected corners tracking reads the frame: the edge fit's crop."""
+        return self.config.edge_reach_px + EDGE_CROP_PX
+
+    def _track(self, gray: np.ndarray, predicted: np.ndarray) -> Detection | None:
+        """Fit the edges around the corners the predicted pose projects to; None unless the fit is clean."""
+        expected = self.expected_corners(predicted)
+        corners = self.refine_edges(gray, expected, strict=True)
+        if corners is None or max(map(abs, (corners - expected).ravel().tolist())) > self.config.track_max_shift_px:
+            return None
+        found = self.fit(corners, full_frame=False)
+        # A blurred tag's fitted square is as far from its layout when decoded: the gate scales with that misfit.
+        gate = max(self.config.track_max_residual_m, TRACK_RESIDUAL_FACTOR * self.decoded_residual_m)
+        return found if found.residual_m <= gate else None
+
+    def _decode_around(self, gray: np.ndarray, centre: np.ndarray) -> np.ndarray | None:
+        half = int(math.ceil(self.config.roi_scale * self.plate_px / 2))
+        x0, y0 = int(round(centre[0])) - half, int(round(centre[1])) - half
+        h, w = gray.shape
+        xa, ya, xb, yb = max(x0, 0), max(y0, 0), min(x0 + 2 * half, w), min(y0 + 2 * half, h)
+        if xb - xa < 8 or yb - ya < 8:
+            return None
+        s = self.config.upscale
+        roi = cv2.resize(gray[ya:yb, xa:xb], None, fx=s, fy=s, interpolation=cv2.INTER_CUBIC)
+        corners, ids, _ = self.detector.detectMarkers(roi)
+        if ids is None:
+            return None
+        for marker, marker_id in zip(corners, ids.reshape(-1)):
+            if marker_id == self.tag.id:
+                # Pixel centres map as (u + 0.5) / s - 0.5 under cv2.resize's half-pixel alignment.
+                found = (marker.reshape(4, 2) + 0.5) / s - 0.5 + np.array([xa, ya])
+                return self.refine_edges(gray, found) if self.config.edge_samples else found
+        return None
+
+    def _plate_candidates(self, gray: np.ndarray) -> list[np.ndarray]:
+        """Centres of bright blobs about the plate's size: those over plate_level of the frame's white first (an
+        evenly lit white plate), then those brighter than their surroundings (a dim, vignetted or blurred one);
+        largest first."""
+        masks = []
+        white = _frame_white(gray, self.white_pixels)
+        if self.config.plate_level:
+            bright = cv2.threshold(gray, self.config.plate_level * white, 255, cv2.THRESH_BINARY)[1]
+            # A blurred ring of white breaks into pieces at this level: closed up, they are one plate again.
+            masks.append(cv2.dilate(bright, np.ones((3, 3), np.uint8), iterations=2))
+        # Smoothed first, so that read noise does not break the plate into specks.
+        block = 2 * int(self.plate_px) + 1
+        smooth = cv2.GaussianBlur(gray, (0, 0), 1.0)
+        masks.append(
+            cv2.adaptiveThreshold(
+                smooth, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block, -self.config.plate_contrast * white
+            )
+        )
+        centres: list[np.ndarray] = []
+        for mask in masks:
+            count, _, stats, centroids = cv2.connectedComponentsWithStats(mask)
+            # The plate's white is a ring round the marker: judged by its extent, which a lens's corner shrinks.
+            side = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]) / self.plate_px
+            area = stats[:, cv2.CC_STAT_AREA] / self.plate_px**2
+            keep = [i for i in range(1, count) if 0.5 <= side[i] <= 1.8 and 0.08 <= area[i] <= 3.0]
+            keep.sort(key=lambda i: -stats[i, cv2.CC_STAT_AREA])
+            centres += [centroids[i] for i in keep]
+        return centres
+
+    def refine_edges(self, gray: np.ndarray, corners: np.ndarray, strict: bool = False) -> np.ndarray | None:
+        """Corners re-estimated as intersections of lines fitted to each side's sub-pixel edge (4, 2).
+
+        Along each side of the marker's black square, the grey profile across the edge (black inside,
+        white quiet zone outside) is sampled bilinearly; its edge point is the centroid of its gradient, or,
+        once the blur is wide enough for the neighbouring cells to lean on it, its steepest point. A line
+        through each side's points, in the ideal pinhole image, intersected with its neighbours, gives the
+        corners. strict (tracking without a decode): every profile must run from the marker's black to the
+        quiet zone's white (relative to the tag's own levels), on 3/4 of each side's samples, or None.
+        """
+        # The four corners' geometry in floats (numpy's per-call cost outweighs the arithmetic of four points).
+        xs, ys = corners.T.tolist()
+        cx, cy = sum(xs) / len(xs), sum(ys) / len(ys)
+        # Work on a float crop just around the tag: remap needs float input for sub-grey-level profiles.
+        reach = self.config.edge_reach_px + EDGE_CROP_PX
+        left, top, right, bottom = min(xs) - reach, min(ys) - reach, max(xs) + reach, max(ys) + reach
+        x0, y0 = max(math.floor(left), 0), max(math.floor(top), 0)
+        patch = gray[y0 : math.ceil(bottom) + 1, x0 : math.ceil(right) + 1].astype(np.float32)
+        t, offsets = self._along, self._across
+        sides, normals = [], []
+        for i, j in enumerate(NEXT_CORNER):
+            sx, sy = xs[j] - xs[i], ys[j] - ys[i]
+            length = math.sqrt(sx * sx + sy * sy)
+            nx, ny = sy / length, -(sx / length)  # the side's unit direction turned a quarter clockwise
+            if nx * (xs[i] + 0.5 * sx - cx) + ny * (ys[i] + 0.5 * sy - cy) < 0:  # outward, away from the centre
+                nx, ny = -nx, -ny
+            sides.append((sx, sy))
+            normals.append((nx, ny))
+        side, normal = np.array(sides), np.array(normals)
+        base = corners[:, None, :] + t[None, :, None] * side[:, None, :]  # (4, samples, 2)
+        # Sample points across each edge, split in x and y for remap: (4 samples, offsets) each.
+        n = base.shape[0] * base.shape[1]
+        map_x = (base[:, :, 0, None] - x0 + offsets * normal[:, 0, None, None]).reshape(n, -1).astype(np.float32)
+        map_y = (base[:, :, 1, None] - y0 + offsets * normal[:, 1, None, None]).reshape(n, -1).astype(np.float32)
+        profile = cv2.remap(patch, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        levels = _levels(patch)
+        gradient = profile[:, 1:] - profile[:, :-1]
+        extremes = profile.min(axis=1), profile.max(axis=1)  # each profile's (lowest, highest)
+        blurred = _blur_sigma_px(extremes, gradient, offsets) > BLURRED_SIGMA_PX
+        locate = _steepest if blurred else _gradient_centroid
+        crossing = locate(profile, extremes, gradient, offsets, levels, strict).reshape(4, -1)
+        found = np.isfinite(crossing)
+        if strict and (found.sum(axis=1) < 0.75 * len(t)).any():
+            return None
+        # The sides are straight in the ideal pinhole image: lines are fitted there, the corners put back.
+        edges = base + crossing[..., None] * normal[:, None, :]
+        edges = self.pinhole.ideal(edges.reshape(-1, 2)).reshape(edges.shape)
+        return self.pinhole.distorted(_corners_of_lines(*_fit_lines(edges, found)))
+
+    def fit(self, corners: np.ndarray, full_frame: bool = True) -> Detection:
+        """The robot's pose from the marker's four corners (4, 2), pixels in the marker's own order."""
+        if self.config.method == "ippe":
+            world = self._ippe_world(corners)
+        else:
+            world = self.pinhole.intersect_plane(corners, self.plate_height)[:, :2]
+        pose, _, residual = rigid_fit(self.layout, world)
+        return Detection(corners=corners, pose=pose, residual_m=residual, full_frame=full_frame)
+
+    def _ippe_world(self, corners: np.ndarray) -> np.ndarray:
+        """Corner positions on the plate from OpenCV's IPPE-square solution, in the world (4, 2)."""
+        h = self.tag.size_m / 2
+        object_points = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=np.float64)
+        ok, rvec, tvec = cv2.solvePnP(
+            object_points,
+            corners.astype(np.float64),
+            self.pinhole.K,
+            self.pinhole.distortion,
+            flags=cv2.SOLVEPNP_IPPE_SQUARE,
+        )
+        if not ok:
+            return self.pinhole.intersect_plane(corners, self.plate_height)[:, :2]
+        rot, _ = cv2.Rodrigues(rvec)
+        in_camera = object_points @ rot.T + tvec.reshape(1, 3)
+        in_world = (in_camera @ self.pinhole.rotation) + self.pinhole.position
+        return in_world[:, :2]
+
+
+# The edge fit's crop reaches this far (px) past its profiles, for their bilinear samples.
+EDGE_CROP_PX = 2
+# Each corner's successor and predecessor round the marker.
+NEXT_CORNER, PREVIOUS_CORNER = [1, 2, 3, 0], [3, 0, 1, 2]
+# The share of each side left out at either end of the edge fit (measured best of 0.03 / 0.06 / 0.12 on
+# the camera bench: 0.12 costs read noise 8 %, 0.03 lets the corners in).
+SIDE_MARGIN = 0.06
+# A tracked fit may miss the layout by this many times the last decode's misfit (or track_max_residual_m).
+TRACK_RESIDUAL_FACTOR = 3.0
+# What an edge's profile must show, as shares of the tag's own contrast (from the crop's darkest and brightest
+# few per cent: the marker's black and the plate's white), so a dim, vignetted or under-exposed frame reads as
+# a bright one: a profile spans MIN_CONTRAST of it; a strict one (tracking) starts below DARK, ends above BRIGHT.
+MIN_CONTRAST, DARK, BRIGHT = 0.16, 0.35, 0.67
+# Edges blurred past this sigma (px) are found at their steepest point (below it, by their gradient's centroid).
+BLURRED_SIGMA_PX = 0.75
+# The gradient's centroid is taken within this distance (px) of the half-way crossing.
+CENTROID_REACH_PX = 1.5
+
+
+def _frame_white(gray: np.ndarray, pixels: int) -> float:
+    """The frame's white: the grey level that its brightest `pixels` pixels reach."""
+    histogram = np.bincount(gray.ravel(), minlength=256)
+    above = np.cumsum(histogram[::-1])
+    return float(255 - np.argmax(above >= pixels))
+
+
+def _levels(patch: np.ndarray) -> tuple[float, float]:
+    """(black, white) of the tag's crop: its 5th and 95th percentiles (np.percentile's linear interpolation,
+    from a partial sort)."""
+    values = patch.ravel()
+    n = values.size
+    ranks = [0.05 * (n - 1), 0.95 * (n - 1)]
+    below = [int(math.floor(rank)) for rank in ranks]
+    kth = sorted({k for low in below for k in (low, min(low + 1, n - 1))})
+    ordered = np.partition(values, kth)
+    black, white = (_lerp(float(ordered[low]), float(ordered[min(low + 1, n - 1)]), rank - low)
+                    for low, rank in zip(below, ranks))  # fmt: skip
+    return black, white
+
+
+def _lerp(a: float, b: float, t: float) -> float:
+    """a + (b - a) t as numpy's percentile computes it (from the nearer end, so t = 1 gives b exactly)."""
+    return b - (b - a) * (1 - t) if t >= 0.5 else a + (b - a) * t
+
+
+def _half_way(
+    profile: np.ndarray, extremes: tuple[np.ndarray, np.ndarray], offsets: np.ndarray, levels: tuple[float, float],
+    strict: bool = False,
+) -> np.ndarray:  # fmt: skip
+    """Offset (n,) where each profile (n, m), dark to bright, first crosses half-way between its extremes (their
+    (lowest, highest), (n,) each); NaN if none."""
+    black, white = levels
+    contrast = max(white - black, 1e-6)
+    lo, hi = extremes[0][:, None], extremes[1][:, None]
+    level = 0.5 * (lo + hi)
+    above = profile >= level
+    k = np.argmax(above, axis=1)
+    valid = (k > 0) & ((hi - lo)[:, 0] > MIN_CONTRAST * contrast)
+    if strict:
+        valid &= (
+            (lo[:, 0] < black + DARK * contrast)
+            & (hi[:, 0] > black + BRIGHT * contrast)
+            & (profile[:, 0] < level[:, 0])
+            & (profile[:, -1] > level[:, 0])
+        )
+    k = np.maximum(k, 1)  # argmax is never past the last column
+    rows = np.arange(len(profile))
+    p0, p1 = profile[rows, k - 1], profile[rows, k]
+    frac = (level[:, 0] - p0) / np.where(p1 != p0, p1 - p0, 1.0)
+    crossing = offsets[k - 1] + frac * (offsets[1] - offsets[0])
+    return np.where(valid, crossing, np.nan)
+
+
+def _gradient_centroid(
+    profile: np.ndarray, extremes: tuple[np.ndarray, np.ndarray], gradient: np.ndarray, offsets: np.ndarray,
+    levels: tuple[float, float], strict: bool = False,
+) -> np.ndarray:  # fmt: skip
+    """Offset (n,) of each edge as the centroid of its rising gradient within CENTROID_REACH_PX of the half-way
+    crossing, re-centred twice: the profile's own extremes, which set the half-way level, are pulled by the cells
+    and the plate's rim on either side; the gradient's centroid much less."""
+    centre = _half_way(profile, extremes, offsets, levels, strict)
+    gradient = np.maximum(gradient, 0.0)
+    middles = 0.5 * (offsets[1:] + offsets[:-1])
+    for _ in range(3):
+        weight = np.where(np.abs(middles - centre[:, None]) <= CENTROID_REACH_PX, gradient, 0.0)
+        total = weight.sum(axis=1)
+        centre = (weight @ middles) / np.where(total > 0, total, np.nan)  # NaN where nothing rises
+    return centre
+
+
+def _steepest(
+    profile: np.ndarray, extremes: tuple[np.ndarray, np.ndarray], gradient: np.ndarray, offsets: np.ndarray,
+    levels: tuple[float, float], strict: bool = False,
+) -> np.ndarray:  # fmt: skip
+    """Offset (n,) of each profile's steepest rise, to sub-sample by a parabola through the gradient's peak: on a
+    defocused edge the neighbouring cells' falling edges overlap its gradient's tails, not its peak."""
+    half = _half_way(profile, extremes, offsets, levels, strict)
+    k = np.minimum(np.maximum(np.argmax(gradient, axis=1), 1), gradient.shape[1] - 2)
+    rows = np.arange(len(profile))
+    g0, g1, g2 = gradient[rows, k - 1], gradient[rows, k], gradient[rows, k + 1]
+    denominator = g0 - 2 * g1 + g2
+    shift = np.where(denominator < 0, 0.5 * (g0 - g2) / np.where(denominator < 0, denominator, -1.0), 0.0)
+    peak = offsets[0] + (k + 0.5 + np.minimum(np.maximum(shift, -0.5), 0.5)) * (offsets[1] - offsets[0])
+    return np.where(np.isfinite(half), peak, np.nan)
+
+
+def _blur_sigma_px(extremes: tuple[np.ndarray, np.ndarray], gradient: np.ndarray, offsets: np.ndarray) -> float:
+    """The edges' blur (px, median over the profiles, from their (lowest, highest) values): a Gaussian-blurred
+    step of height h rises at most h / (sigma sqrt(2 pi)) per pixel."""
+    height = extremes[1] - extremes[0]
+    steepest = gradient.max(axis=1) / (offsets[1] - offsets[0])  # per pixel
+    ok = steepest > 0
+    return _median(height[ok] / (steepest[ok] * math.sqrt(2 * math.pi))) if ok.any() else 0.0
+
+
+def _median(values: np.ndarray) -> float:
+    """np.median of a 1-D array, from a partial sort."""
+    n = len(values)
+    middle = n // 2
+    if n % 2:
+        return float(np.partition(values, middle)[middle])
+    low, high = np.partition(values, [middle - 1, middle])[middle - 1 : middle + 1].tolist()
+    return 0.5 * (low + high)
+
+
+def _fit_lines(points: np.ndarray, found: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Total-least-squares lines through each side's points (4, n, 2), those where `found` (4, n): (a point on
+    each (4, 2), its unit direction (4, 2)), each the major axis of its side's scatter."""
+    weight = found.astype(float)
+    points = np.where(found[..., None], points, 0.0)
+    centre = np.einsum("ijk,ij->ik", points, weight) / weight.sum(axis=1)[:, None]
+    d = (points - centre[:, None, :]) * weight[..., None]
+    dx, dy = d[..., 0], d[..., 1]
+    sxx, syy, sxy = (dx * dx).sum(axis=1), (dy * dy).sum(axis=1), (dx * dy).sum(axis=1)
+    angles = [0.5 * math.atan2(2 * c, a - b) for a, b, c in zip(sxx.tolist(), syy.tolist(), sxy.tolist())]
+    return centre, np.array([[math.cos(angle), math.sin(angle)] for angle in angles])
+
+
+def _corners_of_lines(points: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """Corner i (4, 2) where side i - 1's line meets side i's, for lines through points (4, 2) along directions
+    (in floats: four intersections cost less so than as numpy calls)."""
+    lines = list(zip(points.tolist(), directions.tolist()))
+    corners = []
+    for ((px, py), (ux, uy)), ((qx, qy), (vx, vy)) in zip([lines[i] for i in PREVIOUS_CORNER], lines):
+        along = ((qx - px) * vy - (qy - py) * vx) / (ux * vy - uy * vx)
+        corners.append([px + along * ux, py + along * uy])
+    return np.array(corners)

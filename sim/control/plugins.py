@@ -1,0 +1,105 @@
+"""Planners and controllers by name: the shipped ones, or a user's `module:attr` (contract protocols below).
+
+A `module:attr` names an object in a module on sys.path, or in `module.py` next to the scenario file;
+a class is instantiated with no arguments. Loading is checked when the scenario is read, so a bad name
+is bad input that names its key.
+"""
+
+import importlib
+import importlib.util
+import re
+import sys
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from planner import PlannerConfig
+from planner.planners import SHIPPED as SHIPPED_PLANNERS
+from planner.problem import Problem
+from sim.control.pure_pursuit import PurePursuitController
+from sim.control.samson import ControllerConfig, PathController
+
+SHIPPED_CONTROLLERS = {"samson": PathController, "pure_pursuit": PurePursuitController}
+REFERENCE = re.compile(r"^(?P<module>[A-Za-z_][\w.]*):(?P<attr>[A-Za-z_]\w*(\.[A-Za-z_]\w*)*)$")
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """A planner: the path (n, 2) from problem.start to problem.goal, keeping problem.inflation from every obstacle."""
+
+    def plan(self, problem: Problem, rng: np.random.Generator) -> np.ndarray: ...
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A controller: reset with the path (n, 2) and goal pose (3,), then (v m/s, omega rad/s) per estimate (3,)."""
+
+    done: bool
+
+    def reset(self, path: np.ndarray, goal: np.ndarray) -> None: ...
+
+    def step(self, estimate: np.ndarray, t: float) -> tuple[float, float]: ...
+
+
+class PluginError(ValueError):
+    """A `kind` that names nothing usable; the message says what is wrong with it."""
+
+
+def make_planner(config: PlannerConfig, base_dir: Path | None = None) -> Planner:
+    """The planner that `[planner] kind` names."""
+    if config.kind in SHIPPED_PLANNERS:
+        return SHIPPED_PLANNERS[config.kind](config)
+    return _user_object(config.kind, base_dir, ("plan",), "planner", SHIPPED_PLANNERS)
+
+
+def make_controller(config: ControllerConfig, base_dir: Path | None = None) -> Controller:
+    """The controller that `[controller] kind` names."""
+    if config.kind in SHIPPED_CONTROLLERS:
+        return SHIPPED_CONTROLLERS[config.kind](config)
+    return _user_object(config.kind, base_dir, ("reset", "step"), "controller", SHIPPED_CONTROLLERS)
+
+
+def _user_object(reference: str, base_dir: Path | None, methods: tuple[str, ...], what: str, shipped) -> Any:
+    match = REFERENCE.match(reference)
+    if match is None:
+        raise PluginError(f"{reference!r} is neither a shipped {what} ({', '.join(shipped)}) nor 'module:attr'")
+    module = _import(match["module"], base_dir)
+    target: Any = module
+    for name in match["attr"].split("."):
+        if not hasattr(target, name):
+            raise PluginError(f"{reference!r}: module {match['module']!r} has no attribute {match['attr']!r}")
+        target = getattr(target, name)
+    if isinstance(target, type):
+        try:
+            target = target()
+        except Exception as error:  # a user's constructor may raise anything
+            raise PluginError(f"{reference!r}: {what} class could not be made with no arguments ({error})") from None
+    missing = [m for m in methods if not callable(getattr(target, m, None))]
+    if missing:
+        raise PluginError(f"{reference!r} is not a {what}: it has no {', '.join(missing)}() method")
+    return target
+
+
+def _import(name: str, base_dir: Path | None):
+    """The module `name`: a file `name.py` beside the scenario first, else from sys.path."""
+    if base_dir is not None:
+        path = base_dir / (name.replace(".", "/") + ".py")
+        if path.is_file():
+            key = f"diffbot_user.{path.resolve()}"
+            if key in sys.modules:
+                return sys.modules[key]
+            spec = importlib.util.spec_from_file_location(key, path)
+            module = importlib.util.module_from_spec(spec)
+            try:
+                spec.loader.exec_module(module)
+            except Exception as error:  # a user's module may raise anything while it loads
+                raise PluginError(f"{path}: importing it failed ({type(error).__name__}: {error})") from None
+            sys.modules[key] = module
+            return module
+    try:
+        return importlib.import_module(name)
+    except ImportError as error:
+        raise PluginError(f"cannot import module {name!r} ({error})") from None
+    except Exception as error:  # a user's module may raise anything while it loads
+        raise PluginError(f"importing module {name!r} failed ({type(error).__name__}: {error})") from None

@@ -1,0 +1,337 @@
+"""`diffbot bench`: the planner against the exact optimum, the camera's accuracy and cost, the loop's real-time factor.
+
+Every figure comes from a run of this module on the machine at hand; scenarios and seeds are fixed.
+"""
+
+import dataclasses
+import math
+import statistics
+import tempfile
+import time
+
+import mujoco
+import numpy as np
+
+from planner.exact import exact_shortest_path
+from planner.problem import NoPathError
+from planner.pso_planner import path_cost, polylines
+from planner.refine import is_valid
+from sim.experiments.bench_camera import bench_camera
+from sim.experiments.random_scenarios import benchmark_scenarios
+from sim.loop.experiment import run
+from sim.loop.planning import default_robot, plan_scenario, problem_for
+from sim.scenario.parse import load_scenario
+from sim.world.build import build_model
+from sim.world.robot import resolve_ids
+
+PLANNER_SEEDS = (0, 1, 2)
+# (width, height, read-noise std in grey levels) for the camera benchmark.
+CAMERA_CASES = ((640, 480, 0.0), (640, 480, 3.0), (640, 480, 8.0), (1280, 960, 0.0), (1280, 960, 3.0))
+# The benches vary the camera and the odometry themselves, so they start from `paper_ideal` (paper's world with
+# the ideal camera), not from `paper`, whose own chain is a profile of the loop bench.
+LOOP_SCENARIOS = ("paper_ideal", "cluttered", "narrow_gap", "behind_wall")
+LOOP_RANDOM_EVERY = 3  # every third of the planner's random scenarios runs in the loop too
+
+
+def table(title: str, header: list[str], rows: list[list]) -> str:
+    """A plain-text table with right-aligned columns."""
+    cells = [header] + [[_fmt(v) for v in row] for row in rows]
+    widths = [max(len(row[i]) for row in cells) for i in range(len(header))]
+    lines = [title, "  ".join(h.rjust(w) for h, w in zip(header, widths)), "  ".join("-" * w for w in widths)]
+    lines += ["  ".join(c.rjust(w) for c, w in zip(row, widths)) for row in cells[1:]]
+    return "\n".join(lines)
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}" if abs(value) < 1e4 else f"{value:.0f}"
+    return str(value)
+
+
+# The planners side by side: (label, [planner] table). pso_plain once at its defaults and once with a
+# swarm of the size and coefficients the paper's ranges suggest (alpha in (0, 1), beta in [1, 2]).
+PLANNER_ROWS = (
+    ("pso: clusters + archive + taut refinement", {}),
+    ("pso_plain: eq. 13-14 alone, 40 x 60", {"kind": "pso_plain"}),
+    (
+        "pso_plain: 50 x 200, alpha 0.7, beta 2 / 2",
+        {
+            "kind": "pso_plain",
+            "pso": {"particles": 50, "iterations": 200, "inertia": 0.7, "cognitive": 2.0, "social": 2.0},
+        },
+    ),
+    ("exact: tangent graph + Dijkstra", {"kind": "exact"}),
+)
+
+
+def bench_planner(quick: bool) -> str:
+    """The shipped planners and pyswarms' GlobalBestPSO on the same scenarios and seeds, against the exact optimum."""
+    robot = default_robot()
+    scenarios = benchmark_scenarios(robot, count=6 if quick else 18)
+    results: dict[str, list] = {label: [] for label, _ in PLANNER_ROWS}
+    theirs = []
+    for scenario in scenarios:
+        problem = problem_for(scenario, robot)
+        optimum = exact_shortest_path(problem).length
+        for label, settings in PLANNER_ROWS:
+            config = _planner_config(scenario.planner, settings)
+            variant = dataclasses.replace(scenario, planner=config)
+            for seed in PLANNER_SEEDS:
+                results[label].append(_planned(variant, seed, robot, problem, optimum))
+        for seed in PLANNER_SEEDS:
+            theirs.append(_pyswarms_plan(problem, scenario.planner, seed, optimum))
+    rows = [_planner_row(label, found) for label, found in results.items()]
+    if theirs[0] is not None:
+        rows.append(_planner_row("pyswarms GlobalBestPSO, same cost and budget as pso", theirs))
+    header = [
+        "planner",
+        "plans",
+        "ratio median",
+        "ratio worst",
+        "no path",
+        "violations",
+        "time median ms",
+        "time max ms",
+    ]
+    note = (
+        "" if theirs[0] is not None else "\n(pyswarms not installed: pip install -e '.[bench]' for the comparison row)"
+    )
+    title = f"Planners: {len(scenarios)} random 4 x 3 m scenarios (4-16 obstacles) x {len(PLANNER_SEEDS)} seeds, ratio = length / exact optimum"
+    return table(title, header, rows) + note
+
+
+def _planner_config(base, settings: dict):
+    """The scenario's planner config with a [planner] table's values over it."""
+    pso = dataclasses.replace(base.pso, **settings.get("pso", {}))
+    return dataclasses.replace(base, kind=settings.get("kind", base.kind), pso=pso)
+
+
+def _planned(scenario, seed: int, robot, problem, optimum: float) -> tuple[float, bool, float]:
+    """(length / optimum or inf for no path, whether the path breaks the clearance, seconds) of one plan."""
+    started = time.perf_counter()
+    try:
+        plan = plan_scenario(scenario, seed, robot)
+    except NoPathError:
+        return math.inf, False, time.perf_counter() - started
+    return plan.length / optimum, not is_valid(problem, plan.path), plan.plan_time_s
+
+
+def _planner_row(name: str, results: list) -> list:
+    found = [r for r in results if np.isfinite(r[0])]
+    ratios = [r[0] for r in found]
+    times = [1e3 * r[2] for r in results]
+    return [
+        name,
+        len(results),
+        f"{statistics.median(ratios):.5f}" if ratios else "-",
+        f"{max(ratios):.5f}" if ratios else "-",
+        len(results) - len(found),
+        sum(r[1] for r in found),
+        statistics.median(times),
+        max(times),
+    ]
+
+
+def _pyswarms_plan(problem, config, seed: int, optimum: float):
+    """(ratio, violated, seconds) of GlobalBestPSO minimising diffbot's cost with the same particles and iterations."""
+    try:
+        import pyswarms
+    except ImportError:
+        return None
+    np.random.seed(seed)  # pyswarms draws from numpy's global generator
+    lower = np.tile(problem.bounds[:2], config.waypoints)
+    upper = np.tile(problem.bounds[2:], config.waypoints)
+    optimizer = pyswarms.single.GlobalBestPSO(
+        n_particles=config.pso.particles,
+        dimensions=2 * config.waypoints,
+        options={"c1": config.pso.cognitive, "c2": config.pso.social, "w": config.pso.inertia},
+        bounds=(lower, upper),
+    )
+    started = time.perf_counter()
+    _, best = optimizer.optimize(lambda x: path_cost(problem, x), iters=config.pso.iterations, verbose=False)
+    elapsed = time.perf_counter() - started
+    path = polylines(problem, best[None])[0]
+    valid = is_valid(problem, path)
+    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    return (length / optimum if valid else math.inf, False, elapsed)
+
+
+# Bare physics is timed this many times and the fastest kept: a short measurement the machine's other work only slows.
+BARE_REPEATS = 3
+
+
+def bare_physics_rtf(scenario, voltages: np.ndarray, replay: bool = True) -> float:
+    """Real-time factor of mj_step alone on the scenario's model from its start, one step per row of voltages
+    (steps, 2): the run's own (left, right) motor voltages replayed, so the physics does the run's work (the robot
+    driving, its contacts rolling), or with `replay` false the motors left at 0 V (the robot at rest)."""
+    model = build_model(scenario)
+    motors = resolve_ids(model).motors
+    rows = voltages.tolist() if replay else [(0.0, 0.0)] * len(voltages)
+    best = math.inf
+    for _ in range(BARE_REPEATS):
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        started = time.perf_counter()
+        for left, right in rows:
+            data.ctrl[motors[0]], data.ctrl[motors[1]] = left, right
+            mujoco.mj_step(model, data)
+        best = min(best, time.perf_counter() - started)
+    return len(rows) * model.opt.timestep / best
+
+
+# The loop's camera, three ways: the default (area-of-interest windows), the full-frame path it replaced, and
+# issue 12's every imperfection at once (with the windows).
+EVERYTHING_CAMERA = {"latency_s": 0.1, "exposure_s": 0.02, "dropout": 0.2, "dropout_burst_frames": 3.0,
+                     "distortion": (-0.2, 0.0, 0.0, 0.0, 0.0), "calibration": "board", "defocus_px": 0.8,
+                     "vignetting": 0.35, "stream_jpeg_quality": 75, "noise_std": 4.0}  # fmt: skip
+LOOP_PROFILES = (
+    ("ideal camera, windows", {}, {}),
+    ("ideal camera, full frames", {"aoi": False, "record_fps": 30.0}, {}),
+    ("every imperfection, windows", EVERYTHING_CAMERA, None),
+)
+
+
+def bench_loop(quick: bool) -> str:
+    """Closed-loop runs of shipped and random scenarios under each camera profile: outcome, errors, the loop's
+    real-time factor beside bare physics' (mj_step alone on the same model, the run's own motor voltages replayed
+    step by step, measured right after; and, for reference, the same step count with the robot at rest),
+    their ratio, and the wall-time split; then the ratio's median per profile."""
+    scenarios = [load_scenario(name) for name in (LOOP_SCENARIOS[:2] if quick else LOOP_SCENARIOS)]
+    if not quick:
+        scenarios += benchmark_scenarios(default_robot())[::LOOP_RANDOM_EVERY]
+    rows, medians = [], []
+    paper = load_scenario("paper")
+    paper_chain = ("the paper's chain (`paper`)", dataclasses.asdict(paper.camera), dataclasses.asdict(paper.odometry))
+    with tempfile.TemporaryDirectory() as out:
+        for label, camera, odometry in (*LOOP_PROFILES, paper_chain):
+            ratios = []
+            for scenario in scenarios:
+                variant = dataclasses.replace(
+                    scenario,
+                    camera=dataclasses.replace(scenario.camera, **camera),
+                    odometry=dataclasses.replace(scenario.odometry, **(IMPERFECT_ODOMETRY if odometry is None else {})),
+                )
+                result = run(variant, seed=0, out=out)
+                s = result.summary
+                bare = bare_physics_rtf(variant, result.outcome.voltages)
+                at_rest = bare_physics_rtf(variant, result.outcome.voltages, replay=False)
+                ratios.append(s["real_time_factor"] / bare)
+                rows.append(_loop_row(label, variant.name, s, bare, at_rest))
+            medians.append([label, len(ratios), statistics.median(ratios), min(ratios), max(ratios)])
+    header = ["camera", "scenario", "goal", "sim s", "x real time", "bare physics x real time", "loop / bare",
+              "bare, at rest", "loop / bare at rest",
+              "final mm", "final deg", "cross-track RMS mm", "windows %", "render ms/frame", "detect ms/frame",
+              "physics s", "control s", "log s"]  # fmt: skip
+    title = "Closed loop: shipped and random scenarios, 640 x 480 at 30 Hz in the loop, physics 2 ms, seed 0"
+    summary = table("Loop / bare physics, per camera", ["camera", "runs", "median", "min", "max"], medians)
+    return table(title, header, rows) + "\n\n" + summary
+
+
+def _loop_row(label: str, name: str, s: dict, bare: float, at_rest: float) -> list:
+    t, frames = s["timing"], s["pose_estimate"]["frames"]
+    return [
+        label, name, "yes" if s["reached_goal"] else "NO", s["sim_time_s"], s["real_time_factor"], bare,
+        s["real_time_factor"] / bare, at_rest, s["real_time_factor"] / at_rest, 1e3 * s["final_error"]["position_m"], s["final_error"]["heading_deg"],
+        1e3 * s["tracking"]["cross_track_rms_m"], 100.0 * s["pose_estimate"]["windows"] / frames,
+        1e3 * t["render_s"] / frames, 1e3 * t["detect_s"] / frames, t["physics_s"], t["control_s"], t["log_s"],
+    ]  # fmt: skip
+
+
+# Encoders as issue 12 puts them: 1920 counts a turn, a radius believed 0.8 % large, a half-track 1.5 % small.
+IMPERFECT_ODOMETRY = {"encoder_cpr": 1920, "wheel_radius_error": 0.008, "half_track_error": -0.015}
+ESTIMATOR_ROWS = [({"latency_s": latency}, kind) for latency in (0.0, 0.05, 0.1, 0.2) for kind in ("fused", "reset")]
+ESTIMATOR_ROWS += [({"dropout": dropout, "dropout_burst_frames": 3.0}, kind) for dropout in (0.3, 0.6)
+                   for kind in ("fused", "reset")]  # fmt: skip
+# Someone walks under the camera: every frame lost for 2 s from 4 s in, mid-path on every scenario here.
+ESTIMATOR_ROWS += [({"occlusion_start_s": 4.0, "occlusion_s": 2.0}, kind) for kind in ("fused", "reset")]
+
+
+def bench_estimators(quick: bool) -> str:
+    """Latency and dropout against the two estimators, with imperfect encoders: the value of the fusion, measured."""
+    scenarios = [load_scenario(name) for name in (LOOP_SCENARIOS[:1] if quick else LOOP_SCENARIOS)]
+    odometry = dataclasses.replace(scenarios[0].odometry, **IMPERFECT_ODOMETRY)
+    rows = []
+    for camera_settings, kind in ESTIMATOR_ROWS:
+        outcomes = []
+        for scenario in scenarios:
+            variant = dataclasses.replace(
+                scenario,
+                camera=dataclasses.replace(scenario.camera, **camera_settings),
+                estimator=dataclasses.replace(scenario.estimator, kind=kind),
+                odometry=odometry,
+            )
+            outcomes.append(run(variant, seed=0).summary)
+        rows.append(
+            [
+                ", ".join(f"{k} {v:g}" for k, v in camera_settings.items()),
+                kind,
+                f"{sum(s['reached_goal'] for s in outcomes)} / {len(outcomes)}",
+                1e3 * statistics.median(s["final_error"]["position_m"] for s in outcomes),
+                1e3 * max(s["final_error"]["position_m"] for s in outcomes),
+                max(s["final_error"]["heading_deg"] for s in outcomes),
+                1e3 * statistics.median(s["tracking"]["cross_track_rms_m"] for s in outcomes),
+                1e3 * statistics.median(s["pose_estimate"]["fused_position_rms_m"] for s in outcomes),
+            ]
+        )
+    header = ["camera", "estimator", "goal", "final mm (median)", "final mm (worst)", "final deg (worst)",
+              "cross-track RMS mm", "estimate RMS mm"]  # fmt: skip
+    names = ", ".join(s.name for s in scenarios)
+    title = f"Estimators: {names}; encoders of 1920 counts, radius +0.8 %, half-track -1.5 %; seed 0"
+    return table(title, header, rows)
+
+
+CONTROLLERS = ("samson", "pure_pursuit")
+
+
+def bench_controllers(quick: bool) -> str:
+    """The shipped controllers on the same plans in the loop: tracking, final error and time to goal."""
+    scenarios = [load_scenario(name) for name in (LOOP_SCENARIOS[:2] if quick else LOOP_SCENARIOS)]
+    if not quick:
+        scenarios += benchmark_scenarios(default_robot())[::LOOP_RANDOM_EVERY]
+    rows = []
+    for kind in CONTROLLERS:
+        outcomes = []
+        for scenario in scenarios:
+            variant = dataclasses.replace(scenario, controller=dataclasses.replace(scenario.controller, kind=kind))
+            outcomes.append(run(variant, seed=0).summary)
+        reached = [s for s in outcomes if s["reached_goal"]]
+        rows.append(
+            [
+                kind,
+                f"{len(reached)} / {len(outcomes)}",
+                1e3 * statistics.median(s["tracking"]["cross_track_rms_m"] for s in outcomes),
+                1e3 * max(s["tracking"]["cross_track_max_m"] for s in outcomes),
+                1e3 * statistics.median(s["final_error"]["position_m"] for s in outcomes),
+                max(s["final_error"]["heading_deg"] for s in outcomes),
+                statistics.median(s["sim_time_s"] / s["plan"]["length_m"] for s in outcomes),
+            ]
+        )
+    header = [
+        "controller",
+        "goal",
+        "cross-track RMS mm (median)",
+        "cross-track max mm (worst)",
+        "final mm (median)",
+        "final deg (worst)",
+        "s to goal per m of path (median)",
+    ]
+    title = (
+        f"Controllers: the same PSO plans of {len(scenarios)} shipped and random scenarios, camera in the loop, seed 0"
+    )
+    return table(title, header, rows)
+
+
+PARTS = {
+    "planner": bench_planner,
+    "camera": bench_camera,
+    "loop": bench_loop,
+    "controllers": bench_controllers,
+    "estimators": bench_estimators,
+}
+
+
+def run_benchmarks(only: list[str] | None, quick: bool = False) -> None:
+    for name in only or list(PARTS):
+        started = time.perf_counter()
+        print(PARTS[name](quick))
+        print(f"({name}: {time.perf_counter() - started:.0f} s)\n", flush=True)

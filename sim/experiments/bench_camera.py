@@ -1,0 +1,173 @@
+"""`diffbot bench --only camera`: the decoder under each imperfection of a real camera, beside AprilTag 3.
+
+Random robot poses over the `open` arena; each condition alone on the ideal 640 x 480 camera. Every frame goes
+through the scenario's own chain (renders over the exposure, lens, noise, stream) and is decoded three ways:
+around a prediction 1 cm off (the loop after a miss), with no prediction (the full-frame search), and tracked
+from a pose 2 mm / 0.5 deg off after a decode (the loop's usual path); and a fourth, from the window the
+area-of-interest readout renders around that prediction, with the same noise. AprilTag 3 (pupil-apriltags, a bench
+extra) reads the same frames, whole, upsampled 2x with decimation 1; its corners go through the same pose fit
+and the same camera model as ours, so the rows compare the corners alone.
+"""
+
+import dataclasses
+import math
+import statistics
+import time
+
+import mujoco
+import numpy as np
+
+from sim.camera.board import decoder_camera
+from sim.camera.detector import TagDetector
+from sim.camera.optics import Optics
+from sim.camera.render import CameraConfig, OverheadCamera, SensorNoise
+from sim.camera.windows import WindowCamera, window_side
+from sim.scenario.parse import load_scenario
+from sim.world.build import build_model
+from sim.world.robot import resolve_ids, robot_params
+
+# (label, [camera] settings, speed (m/s) and yaw rate (rad/s) of the robot during the exposure).
+BLUR_MOTION = (0.35, 1.0)
+CONDITIONS = (
+    ("ideal", {}, None),
+    ("motion blur 30 ms, 0.35 m/s + 1 rad/s", {"exposure_s": 0.03}, BLUR_MOTION),
+    ("defocus 1 px", {"defocus_px": 1.0}, None),
+    ("vignetting 40 %", {"vignetting": 0.4}, None),
+    ("read noise 20", {"noise_std": 20.0}, None),
+    ("JPEG stream, quality 75", {"stream_jpeg_quality": 75}, None),
+    ("distortion k1 -0.2, board calibration", {"distortion": (-0.2, 0.0, 0.0, 0.0, 0.0), "calibration": "board"}, None),
+    ("distortion k1 -0.2, truth", {"distortion": (-0.2, 0.0, 0.0, 0.0, 0.0)}, None),
+    ("distortion k1 -0.2, decoder not told", {"distortion": (-0.2, 0.0, 0.0, 0.0, 0.0)}, "untold"),
+)
+RENDERS_PER_EXPOSURE = 6
+PREDICTION_OFF_M, TRACK_OFF_M, TRACK_OFF_RAD = 0.01, 0.002, math.radians(0.5)
+# pupil-apriltags lists the corners the other way round from OpenCV's ArUco (found on a rendered frame: its
+# corners 1, 0, 3, 2 are ArUco's 0, 1, 2, 3), and puts pixel centres at +0.5 where OpenCV puts them at 0.
+APRILTAG3_ORDER = (1, 0, 3, 2)
+
+
+def bench_camera(quick: bool) -> str:
+    from sim.experiments.bench import table
+
+    count = 40 if quick else 150
+    theirs = _apriltag3()
+    rows = [_condition(label, settings, motion, count, theirs) for label, settings, motion in CONDITIONS]
+    header = ["condition", "poses", "decoded % (predicted)", "decoded % (none)", "tracked %", "decoded % (window)",
+              "RMS mm (predicted)", "RMS mm (none)", "RMS mm (tracked)", "RMS mm (window)", "max mm", "heading RMS deg",
+              "AprilTag 3 decoded %", "AprilTag 3 RMS mm", "decode ms", "AprilTag 3 ms"]  # fmt: skip
+    note = "" if theirs else "\n(pupil-apriltags not installed: pip install -e '.[bench]' for the AprilTag 3 columns)"
+    title = "Camera: random poses over the 4 x 3 m arena, 640 x 480, 3 m up; each imperfection alone, against MuJoCo's truth"
+    return table(title, header, rows) + note
+
+
+def _apriltag3():
+    try:
+        import pupil_apriltags
+    except ImportError:
+        return None
+    return pupil_apriltags.Detector(families="tag36h11", nthreads=1, quad_decimate=1.0, refine_edges=True)
+
+
+def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
+    scenario = load_scenario("open")
+    scenario = dataclasses.replace(scenario, camera=CameraConfig(**settings))
+    model = build_model(scenario)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    ids, params = resolve_ids(model), robot_params(model)
+    camera = OverheadCamera(model, data, scenario.camera)
+    believed = decoder_camera(scenario, camera.truth).model
+    if motion == "untold":
+        believed = dataclasses.replace(believed, distortion=np.zeros(5))
+        motion = None
+    detector = TagDetector(believed, scenario.robot.tag, params.plate_height, scenario.detector)
+    optics = Optics(scenario.camera)
+    noise = SensorNoise(
+        scenario.camera.noise_std, scenario.camera.height, scenario.camera.width, np.random.default_rng(8)
+    )
+    rng = np.random.default_rng(7)
+    found = {"predicted": [], "none": [], "tracked": [], "window": [], "apriltag3": []}
+    times = {"ours": [], "apriltag3": []}
+    scratch = mujoco.MjData(model)
+    mujoco.mj_forward(model, scratch)
+    # The area-of-interest path on the same frames: a window rendered around the prediction, with the same
+    # noise draws (a twin generator), decoded without a full-frame search.
+    windows = WindowCamera(camera, window_side(detector.plate_px, scenario.detector.roi_scale,
+                                               scenario.detector.edge_reach_px))  # fmt: skip
+    window_noise = SensorNoise(scenario.camera.noise_std, scenario.camera.height, scenario.camera.width,
+                               np.random.default_rng(8))  # fmt: skip
+    window_frame = np.zeros((scenario.camera.height, scenario.camera.width), dtype=np.uint8)
+    for _ in range(count):
+        start = rng.uniform([0.3, 0.3, -math.pi], [3.7, 2.7, math.pi])
+        poses, truth = _exposure_poses(start, scenario.camera.exposure_s, motion)
+        gray = optics.deliver(camera.render_exposure(scratch, ids.qpos_root, poses), noise)
+        guess_xy = truth[:2] + rng.normal(0, PREDICTION_OFF_M, 2)
+        t0 = time.perf_counter()
+        detector.since_decode = 0
+        predicted = detector.detect(gray, guess_xy)
+        times["ours"].append(time.perf_counter() - t0)
+        found["predicted"].append(_error(predicted, truth))
+        window = windows.around(believed.project(np.array([[*guess_xy, params.plate_height]]))[0])
+        rgb = camera.render_exposure(scratch, ids.qpos_root, poses, windows.view(window))
+        window_frame[:] = 0
+        window.crop(window_frame)[:] = optics.deliver(rgb, window_noise, (window.x0, window.y0))
+        detector.since_decode = 0
+        found["window"].append(_error(detector.detect(window_frame, guess_xy, search=False), truth))
+        detector.since_decode = 0
+        found["none"].append(_error(detector.detect(gray, None), truth))
+        detector.since_decode = 1
+        guess = truth + np.array([*rng.normal(0, TRACK_OFF_M, 2), rng.normal(0, TRACK_OFF_RAD)])
+        tracked = detector.detect(gray, guess)
+        found["tracked"].append(_error(tracked if tracked is not None and tracked.tracked else None, truth))
+        if theirs is not None:
+            t0 = time.perf_counter()
+            corners = _apriltag3_corners(theirs, gray, scenario.robot.tag_id)
+            times["apriltag3"].append(time.perf_counter() - t0)
+            found["apriltag3"].append(_error(None if corners is None else detector.fit(corners), truth))
+    camera.close()
+    share = {k: 100.0 * sum(e is not None for e in v) / count for k, v in found.items()}
+    rms = {k: _rms([e[0] for e in v if e is not None]) for k, v in found.items()}
+    every = [e for k in ("predicted", "none", "tracked", "window") for e in found[k] if e is not None]
+    return [
+        label, count, share["predicted"], share["none"], share["tracked"], share["window"],
+        rms["predicted"], rms["none"], rms["tracked"], rms["window"],
+        1e3 * max((e[0] for e in every), default=math.nan) if every else "-",
+        math.degrees(math.sqrt(np.mean([e[1] ** 2 for e in every]))) if every else "-",
+        share["apriltag3"] if theirs else "-", rms["apriltag3"] if theirs else "-",
+        1e3 * statistics.median(times["ours"]),
+        1e3 * statistics.median(times["apriltag3"]) if theirs else "-",
+    ]  # fmt: skip
+
+
+def _exposure_poses(start: np.ndarray, exposure: float, motion) -> tuple[np.ndarray, np.ndarray]:
+    """Poses (k, 3) of the robot over the exposure, driving at `motion` (v, omega) from `start`, and the pose at
+    the exposure's middle (what a blurred frame is scored against)."""
+    if exposure == 0 or motion is None:
+        return start[None], start
+    v, omega = motion
+    instants = exposure * np.append((np.arange(RENDERS_PER_EXPOSURE) + 0.5) / RENDERS_PER_EXPOSURE, 0.5)
+    theta = start[2] + omega * instants
+    x = start[0] + v / omega * (np.sin(theta) - math.sin(start[2]))
+    y = start[1] - v / omega * (np.cos(theta) - math.cos(start[2]))
+    poses = np.column_stack([x, y, theta])
+    return poses[:-1], poses[-1]
+
+
+def _error(detection, truth: np.ndarray):
+    if detection is None:
+        return None
+    return math.hypot(*(detection.pose[:2] - truth[:2])), math.remainder(detection.pose[2] - truth[2], 2 * math.pi)
+
+
+def _rms(errors: list[float]):
+    return 1e3 * math.sqrt(np.mean(np.square(errors))) if errors else "-"
+
+
+def _apriltag3_corners(detector, gray: np.ndarray, tag_id: int) -> np.ndarray | None:
+    import cv2
+
+    big = cv2.resize(gray, None, fx=2, fy=2, interpolation=cv2.INTER_CUBIC)
+    for tag in detector.detect(big):
+        if tag.tag_id == tag_id:
+            return np.asarray(tag.corners)[list(APRILTAG3_ORDER)] / 2 - 0.5
+    return None

@@ -1,0 +1,145 @@
+"""`diffbot suite`: every scenario file under the given paths, each seed, checked against its [expect] table.
+
+A scenario without an [expect] table is held to reaching its goal without a collision. Exit 0 when every run
+meets its expectations, 1 when any does not (or could not run), 2 for bad input before any run starts.
+"""
+
+import os
+import tempfile
+import time
+import xml.etree.ElementTree as ET
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+from sim.experiments.runner import RunRecord, RunSpec, run_one
+from sim.scenario.parse import Expectations, Scenario, ScenarioError, load_scenario
+
+DEFAULT_EXPECT = Expectations(reached_goal=True, collision=False)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    scenario: Scenario
+    record: RunRecord
+    failures: list[str]
+
+    @property
+    def passed(self) -> bool:
+        return not self.failures
+
+
+def seed_range(text: str) -> list[int]:
+    """`A-B` (inclusive) or `A`: the seeds; ScenarioError for an empty or malformed range."""
+    first, sep, last = text.partition("-")
+    try:
+        lo, hi = int(first), int(last) if sep else int(first)
+    except ValueError:
+        raise ScenarioError(f"--seeds {text!r}: must be A-B or A, whole numbers >= 0") from None
+    if lo < 0 or hi < lo:
+        raise ScenarioError(f"--seeds {text!r}: the range is empty")
+    if hi - lo >= 10_000:
+        raise ScenarioError(f"--seeds {text!r}: at most 10000 seeds")
+    return list(range(lo, hi + 1))
+
+
+def scenario_files(paths: list[str]) -> list[Path]:
+    """The .toml files named, and those in the folders named (recursively), in order; none at all is bad input."""
+    files: list[Path] = []
+    for text in paths:
+        path = Path(text)
+        if path.is_dir():
+            found = sorted(path.rglob("*.toml"))
+            if not found:
+                raise ScenarioError(f"{path}: a folder with no scenario (.toml) files")
+            files += found
+        elif path.is_file():
+            files.append(path)
+        else:
+            raise ScenarioError(f"{path}: no such scenario file or folder")
+    return files
+
+
+def judge(scenario: Scenario, record: RunRecord) -> Verdict:
+    """The expectations a run did not meet; a run that did not finish fails with its reason."""
+    expect = scenario.expect if scenario.expect != Expectations() else DEFAULT_EXPECT
+    if record.summary is None:
+        return Verdict(scenario, record, [f"did not run to the end: {record.reason}"])
+    return Verdict(scenario, record, expect.failures(record.summary))
+
+
+def run_suite(paths: list[str], seeds: list[int], jobs: int, junit: str | None, time_limit_s: float = 600.0) -> int:
+    """Run and judge every scenario x seed; print the table; write JUnit XML if asked; the exit code."""
+    if junit:
+        check_writable(Path(junit))
+    files = scenario_files(paths)
+    scenarios = [load_scenario(str(path)) for path in files]  # every file is checked before any run starts
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="diffbot-suite-") as work:
+        specs = [
+            (
+                scenario,
+                RunSpec(
+                    id=f"{i}-{seed}",
+                    scenario=str(path),
+                    seed=seed,
+                    overrides={},
+                    out=f"{work}/{i}-{seed}",
+                    time_limit_s=time_limit_s,
+                ),
+            )  # fmt: skip
+            for i, (path, scenario) in enumerate(zip(files, scenarios))
+            for seed in seeds
+        ]
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            records = list(pool.map(lambda pair: run_one(pair[1]), specs))
+    verdicts = [judge(scenario, record) for (scenario, _), record in zip(specs, records)]
+    print(verdict_table(verdicts))
+    passed = sum(v.passed for v in verdicts)
+    print(f"{passed} passed, {len(verdicts) - passed} failed in {time.perf_counter() - started:.1f} s")
+    if junit:
+        write_junit(verdicts, Path(junit), time.perf_counter() - started)
+    return 0 if passed == len(verdicts) else 1
+
+
+def verdict_table(verdicts: list[Verdict]) -> str:
+    width = max([len(v.scenario.name) for v in verdicts] + [8])
+    lines = [f"{'scenario':<{width}}  seed  result  expectations not met"]
+    for v in verdicts:
+        failures = "; ".join(v.failures) if v.failures else "-"
+        lines.append(
+            f"{v.scenario.name:<{width}}  {v.record.spec.seed:>4}  {'pass' if v.passed else 'FAIL':<6}  {failures}"
+        )
+    return "\n".join(lines)
+
+
+def check_writable(path: Path) -> None:
+    """--junit must name a file that can be written, checked before the runs rather than after them."""
+    folder = path.parent
+    if path.is_dir() or not folder.is_dir() or not os.access(folder, os.W_OK):
+        raise ScenarioError(f"--junit {path}: cannot write a file there")
+
+
+def write_junit(verdicts: list[Verdict], path: Path, seconds: float) -> None:
+    """JUnit XML as CI systems read it: one testcase per scenario x seed, a failure per unmet expectation."""
+    failed = sum(not v.passed for v in verdicts)
+    suites = ET.Element("testsuites", tests=str(len(verdicts)), failures=str(failed), time=f"{seconds:.3f}")
+    suite = ET.SubElement(
+        suites, "testsuite", name="diffbot suite", tests=str(len(verdicts)), failures=str(failed), time=f"{seconds:.3f}"
+    )
+    for v in verdicts:
+        case = ET.SubElement(
+            suite,
+            "testcase",
+            classname=f"diffbot.{v.scenario.name}",
+            name=f"{v.scenario.name} seed {v.record.spec.seed}",
+            file=v.scenario.source,
+            time=f"{v.record.wall_s:.3f}",
+        )
+        for failure in v.failures:
+            ET.SubElement(case, "failure", message=failure, type="expectation").text = failure
+    ET.indent(suites)
+    try:
+        path.write_text(ET.tostring(suites, encoding="unicode", xml_declaration=True) + "\n")
+    except OSError as error:
+        raise ScenarioError(f"--junit {path}: cannot write ({error.strerror or error})") from None

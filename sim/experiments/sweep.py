@@ -1,0 +1,312 @@
+"""`diffbot sweep`: every combination of scenarios x seeds x --set values, each run in a process of its own.
+
+`DIR/results.csv` gets a row as each run finishes (flushed, so an interrupted sweep loses nothing), and the same
+command skips the runs it already holds. Per-run outputs go to `DIR/runs/<id>/` (summary.json only, unless
+--record full). At the end, `DIR/aggregate.csv` (and `aggregate.png` where one swept key is numeric) has,
+per combination of --set values, the success rate and the median and 95th percentile of the figures.
+Engines: `local` (N processes here) or `ray` (Ray tasks, one CPU each, on a cluster at --address).
+"""
+
+import csv
+import fcntl
+import itertools
+import math
+import os
+import re
+import socket
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim.experiments.runner import Children, Interrupted, RunRecord, RunSpec, run_env, run_one
+from sim.outputs.folder import OutputBusy, OutputUnusable
+from sim.scenario.parse import ScenarioError, load_scenario, resolve_path
+
+RESULTS, AGGREGATE, PLOT = "results.csv", "aggregate.csv", "aggregate.png"
+FIGURES = ("reached_goal", "collision", "final_position_m", "final_heading_deg", "cross_track_rms_m",
+           "fused_position_rms_m", "detected", "frames", "sim_time_s", "wall_time_s", "real_time_factor")  # fmt: skip
+AGGREGATED = ("final_position_m", "cross_track_rms_m", "real_time_factor")
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """The runs a sweep command names: (key, values) per --set, and one RunSpec per combination."""
+
+    keys: list[str]
+    specs: list[RunSpec]
+    scenario_names: dict[str, str]
+
+
+def plan_sweep(
+    scenarios: list[str], seeds: list[int], sets: list[tuple[str, list[Any]]], out: Path, record: str, limit: float
+) -> Sweep:
+    """Every combination, each checked as a scenario before anything runs (ScenarioError: bad input)."""
+    keys = [key for key, _ in sets]
+    if len(set(keys)) != len(keys):
+        raise ScenarioError(f"--set: a key given twice ({', '.join(k for k in keys if keys.count(k) > 1)})")
+    combos = list(itertools.product(*[values for _, values in sets]))
+    specs, names = [], {}
+    for scenario in scenarios:
+        path = str(resolve_path(scenario))
+        for combo in combos:
+            overrides = dict(zip(keys, combo))
+            names[path] = load_scenario(path, overrides).name  # every key and value is checked here
+        for seed, combo in itertools.product(seeds, combos):
+            overrides = dict(zip(keys, combo))
+            run_id = run_name(names[path], seed, overrides)
+            specs.append(RunSpec(id=run_id, scenario=path, seed=seed, overrides=overrides,
+                                 out=str(out / "runs" / run_id), record=record, time_limit_s=limit))  # fmt: skip
+    ids = [spec.id for spec in specs]
+    if len(set(ids)) != len(ids):
+        raise ScenarioError("two scenarios of the sweep share a name: their runs could not be told apart")
+    return Sweep(keys=keys, specs=specs, scenario_names=names)
+
+
+def run_name(scenario: str, seed: int, overrides: dict[str, Any]) -> str:
+    """A run's id, readable and safe as a folder name: paper_s3_camera.fps=60."""
+    parts = [scenario, f"s{seed}"] + [f"{key}={value}" for key, value in overrides.items()]
+    return re.sub(r"[^A-Za-z0-9_.=+-]", "_", "_".join(parts))[:200]
+
+
+def row(record: RunRecord, sweep: Sweep) -> dict[str, Any]:
+    """The results.csv row of a finished run."""
+    spec, summary = record.spec, record.summary or {}
+    values = {
+        "id": spec.id, "scenario": sweep.scenario_names[spec.scenario], "seed": spec.seed, "status": record.status,
+        **{key: spec.overrides[key] for key in sweep.keys},
+    }  # fmt: skip
+    pose, final = summary.get("pose_estimate", {}), summary.get("final_error", {})
+    figures = {
+        "reached_goal": summary.get("reached_goal"),
+        "collision": summary.get("collision"),
+        "final_position_m": final.get("position_m"),
+        "final_heading_deg": final.get("heading_deg"),
+        "cross_track_rms_m": summary.get("tracking", {}).get("cross_track_rms_m"),
+        "fused_position_rms_m": pose.get("fused_position_rms_m"),
+        "detected": pose.get("detected"),
+        "frames": pose.get("frames"),
+        "sim_time_s": summary.get("sim_time_s"),
+        "wall_time_s": round(record.wall_s, 3),
+        "real_time_factor": summary.get("real_time_factor"),
+    }
+    return {
+        **values,
+        **figures,
+        "out": os.path.relpath(spec.out, Path(spec.out).parent.parent),
+        "reason": record.reason,
+    }
+
+
+def columns(sweep: Sweep) -> list[str]:
+    return ["id", "scenario", "seed", "status", *sweep.keys, *FIGURES, "out", "reason"]
+
+
+def done_ids(path: Path, header: list[str]) -> set[str]:
+    """Ids already in results.csv; a file with other columns is another sweep's (bad input)."""
+    if not path.exists():
+        return set()
+    with open(path, newline="") as handle:
+        reader = csv.DictReader(handle)
+        if reader.fieldnames != header:
+            raise ScenarioError(f"{path}: written by a sweep with other --set keys; use another --out")
+        return {r["id"] for r in reader}
+
+
+def execute(sweep: Sweep, out: Path, jobs: int, engine: str, address: str | None, progress: bool) -> int:
+    """Run what results.csv does not hold yet, a row each as they finish; then aggregate. The exit code."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise OutputUnusable(f"--out {out}: cannot create the sweep's folder ({error.strerror or error})") from None
+    with _locked(out):
+        header = columns(sweep)
+        results = out / RESULTS
+        done = done_ids(results, header)
+        todo = [spec for spec in sweep.specs if spec.id not in done]
+        new_file = not results.exists()
+        with open(results, "a", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=header)
+            if new_file:
+                writer.writeheader()
+            report = Progress(len(sweep.specs), len(done), progress)
+
+            def finished(record: RunRecord) -> None:
+                writer.writerow(row(record, sweep))
+                handle.flush()
+                os.fsync(handle.fileno())
+                report.tick(record)
+
+            runner = run_local if engine == "local" else run_ray
+            runner(todo, jobs, address, finished)
+            report.close()
+        rows = read_rows(results)
+    print(aggregate(rows, sweep.keys, out))
+    return 1 if any(r["status"] == "error" for r in rows) else 0
+
+
+def run_local(todo: list[RunSpec], jobs: int, address: str | None, finished) -> None:
+    """N child processes at once; Ctrl-C or SIGTERM stop them all, and their runs stay to do."""
+    children = Children()
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        pending = {pool.submit(run_one, spec, children) for spec in todo}
+        try:
+            while pending:
+                complete, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                for future in complete:
+                    try:
+                        finished(future.result())
+                    except Interrupted:
+                        pass
+        finally:
+            if pending:
+                children.stop()
+                for future in pending:
+                    future.cancel()
+
+
+def run_ray(todo: list[RunSpec], jobs: int, address: str | None, finished) -> None:
+    """Each run a Ray task of one CPU on the cluster (ray.init(address)); the driver writes the rows."""
+    import ray
+
+    remote = ray.remote(num_cpus=1, max_retries=0)(run_one)
+    pending = [remote.remote(spec) for spec in todo]
+    try:
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1, timeout=0.5)
+            for ref in ready:
+                finished(ray.get(ref))
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+
+
+def connect_ray(address: str | None) -> None:
+    """Ray itself, and a connection to the cluster, before any run starts: else bad input naming the extra or address."""
+    try:
+        import ray
+    except ImportError:
+        raise ScenarioError("--engine ray needs Ray, an optional extra: pip install 'diffbot[ray]'") from None
+    _probe(address)
+    try:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
+                 runtime_env={"env_vars": run_env()})  # fmt: skip
+    except Exception as error:  # Ray raises several types for an unreachable cluster
+        raise ScenarioError(
+            f"--address {address}: cannot connect to a Ray cluster ({type(error).__name__}: {error})"
+        ) from None
+
+
+def _probe(address: str | None, timeout_s: float = 5.0) -> None:
+    """A host:port address must answer a TCP connection: Ray itself retries an unreachable one for minutes."""
+    if address is None or address in ("auto", "local"):
+        return
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        raise ScenarioError(f"--address {address}: must be HOST:PORT, ray://HOST:PORT, auto or local")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as error:
+        raise ScenarioError(f"--address {address}: no Ray cluster answers there ({error.strerror or error})") from None
+
+
+class _locked:
+    """The sweep folder's lock: two sweeps into one folder would write each other's rows."""
+
+    def __init__(self, out: Path) -> None:
+        self.path = out / ".diffbot-sweep.lock"
+
+    def __enter__(self) -> None:
+        try:
+            self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as error:
+            raise OutputUnusable(f"--out {self.path.parent}: cannot write there ({error.strerror or error})") from None
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(self.fd)
+            raise OutputBusy(f"--out {self.path.parent}: another diffbot sweep is writing it") from None
+
+    def __exit__(self, *exc) -> None:
+        fcntl.flock(self.fd, fcntl.LOCK_UN)
+        os.close(self.fd)
+
+
+class Progress:
+    """runs done / left and an ETA on one stderr line (a terminal only), from the runs this command has finished."""
+
+    def __init__(self, total: int, done: int, show: bool) -> None:
+        self.total, self.done, self.fresh, self.show = total, done, 0, show
+        self.started = time.perf_counter()
+        self._draw()
+
+    def tick(self, record: RunRecord) -> None:
+        self.done += 1
+        self.fresh += 1
+        self._draw()
+
+    def _draw(self) -> None:
+        if not self.show:
+            return
+        elapsed = time.perf_counter() - self.started
+        left = self.total - self.done
+        eta = f"{elapsed / self.fresh * left:5.0f} s" if self.fresh else "    ?"
+        sys.stderr.write(f"\r  sweep: {self.done}/{self.total} runs done, {left} left, ETA {eta}   ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.show:
+            sys.stderr.write("\n")
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def _number(text: str) -> float | None:
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        return None
+    return value if math.isfinite(value) else None
+
+
+def aggregate(rows: list[dict[str, str]], keys: list[str], out: Path) -> str:
+    """Per combination of --set values: runs, success rate, median and p95 of each figure; aggregate.csv (and .png)."""
+    groups: dict[tuple, list[dict[str, str]]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r[key] for key in keys), []).append(r)
+    header = [*keys, "runs", "success_rate"] + [f"{f}_{q}" for f in AGGREGATED for q in ("median", "p95")]
+    table = []
+    for combo, members in groups.items():
+        line: list[Any] = [*combo, len(members), sum(m["status"] == "ok" for m in members) / len(members)]
+        for figure in AGGREGATED:
+            values = [v for v in (_number(m[figure]) for m in members) if v is not None]
+            line += [float(np.median(values)), float(np.percentile(values, 95))] if values else [None, None]
+        table.append(line)
+    with open(out / AGGREGATE, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(header)
+        writer.writerows(
+            [["" if v is None else (round(v, 6) if isinstance(v, float) else v) for v in r] for r in table]
+        )
+    numeric = [i for i, key in enumerate(keys) if all(_number(r[i]) is not None for r in table)]
+    if len(keys) == 1 and numeric:
+        from sim.experiments.sweep_plot import plot_aggregate
+
+        plot_aggregate(keys[0], table, out / PLOT)
+    return _text_table(header, table)
+
+
+def _text_table(header: list[str], table: list[list]) -> str:
+    def cell(v) -> str:
+        return "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))
+
+    cells = [header] + [[cell(v) for v in r] for r in table]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    return "\n".join("  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in cells)

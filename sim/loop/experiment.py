@@ -1,0 +1,223 @@
+"""`sim.run`: one experiment from a scenario and a seed, in memory or into an output folder (contract's Python API)."""
+
+import gc
+import json
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from planner.pso_planner import Plan
+from sim.control.plugins import Controller, Planner
+from sim.links.external import ExternalController
+from sim.links.tuio import TuioStream, parse_address
+from sim.loop.simulation import Outcome, Simulation
+from sim.loop.summary import summarise
+from sim.outputs.figure import draw_plan_figure
+from sim.outputs.folder import FIGURE, RECORDING, SUMMARY, OutputDir
+from sim.outputs.recording import (
+    RunLog,
+    close_recording,
+    log_camera,
+    log_plan,
+    log_pso,
+    log_world,
+    open_recording,
+    robot_shape,
+)
+from sim.scenario.parse import Scenario
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One run: `summary` is summary.json's dict; the plan and the outcome's arrays are the run's measurements."""
+
+    summary: dict
+    plan: Plan
+    outcome: Outcome
+
+    @property
+    def ok(self) -> bool:
+        return self.outcome.reached_goal
+
+    @property
+    def driven(self) -> np.ndarray:
+        """(n, 2) true axle-centre positions at each control step (m)."""
+        return self.outcome.driven
+
+    @property
+    def estimates(self) -> np.ndarray:
+        """(n, 3) the estimate the controller was given at each control step (NaN before the first decode)."""
+        return self.outcome.estimates
+
+
+def run(
+    scenario: Scenario,
+    seed: int = 0,
+    out: str | Path | None = None,
+    planner: Planner | None = None,
+    controller: Controller | None = None,
+    progress: bool = False,
+    record: Literal["full", "summary"] = "full",
+    realtime: bool = False,
+    control: str | None = None,
+    control_timeout_s: float = 5.0,
+) -> RunResult:
+    """Plan and run the closed loop. out=None writes and prints nothing; else out/run.rrd, summary.json, plan.png,
+    or summary.json alone with record="summary" (sweeps of hundreds of runs).
+
+    Raises ScenarioError (bad input) before anything is written, NoPathError or InvalidPathError (no path the
+    robot may follow), OutputBusy or OutputError (the folder); Ctrl-C or SIGTERM leave a closed recording.
+    realtime: the simulation is paced by the wall clock (sim time never runs ahead of it).
+    With [tuio] address set, every frame that reaches the decoder is streamed as TUIO 1.1 (sim/tuio.py).
+    control: HOST:PORT where an external controller's wheel commands are awaited (sim/external.py), in
+    lockstep, or as they come with realtime; it replaces the scenario's controller."""
+    simulation = Simulation(scenario, planner=planner, controller=controller)
+    simulation.realtime = realtime
+    held: tuple[dict, list] | None = None
+    try:
+        _wire(simulation, scenario, realtime, control, control_timeout_s)
+        if out is None:
+            plan = simulation.reset(seed)
+            outcome = _drive(simulation, progress)
+            return RunResult(summarise(scenario, seed, plan, outcome, rrd=None), plan, outcome)
+        # Everything that can be refused as bad input was checked above, before the folder is touched.
+        with OutputDir(out) as folder:
+            plan = simulation.reset(seed)
+            if record == "summary":
+                outcome = _drive(simulation, progress)
+                summary = summarise(scenario, seed, plan, outcome, rrd=None)
+            else:
+                outcome, summary = _recorded(scenario, seed, simulation, plan, folder, progress)
+            folder.write(SUMMARY, (json.dumps(summary, indent=2, allow_nan=False) + "\n").encode())
+            folder.commit()
+            # The outputs are whole: releasing the folder, the renderers and the capture process is not to be cut
+            # short (a GL context half freed fails again at exit), so a Ctrl-C or SIGTERM waits until it is done.
+            held = _hold_signals()
+            return RunResult(summary, plan, outcome)
+    finally:
+        try:
+            for sink in simulation.frame_sinks:  # the TUIO stream and the external controller, if any
+                sink.close()
+            simulation.close()
+        finally:
+            if held is not None:
+                _release_signals(held)
+
+
+# What a committed run's clean-up holds back.
+HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def _hold_signals() -> tuple[dict, list] | None:
+    """Hold HELD_SIGNALS back: each is noted, not handled, until _release_signals. Python runs its handlers in the
+    main thread only (blocking the signals there would not do: the kernel hands a process's signal to any of its
+    threads, the recording's among them); None off it."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    arrived: list[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, frame: arrived.append(signum)) for sig in HELD_SIGNALS}
+    return previous, arrived
+
+
+def _release_signals(held: tuple[dict, list]) -> None:
+    """Put the handlers back, then deliver the first signal held back to them, as if it came now."""
+    previous, arrived = held
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+    if arrived:
+        signal.raise_signal(arrived[0])
+
+
+def _wire(simulation: Simulation, scenario: Scenario, realtime: bool, control: str | None, timeout_s: float) -> None:
+    """The run's links to other processes: an external controller in place of the scenario's, and the TUIO stream.
+    Each is a frame sink, so the caller closes them with the others."""
+    if control is not None:
+        robot = simulation.robot
+        external = ExternalController(control, robot.wheel_radius, robot.half_track, realtime, timeout_s)
+        simulation.controller = external
+        simulation.frame_sinks.append(external)
+    if scenario.tuio.address:
+        address = parse_address(scenario.tuio.address, "--tuio")
+        stream = TuioStream(address, scenario.camera.width, scenario.camera.height, scenario.tuio.source)
+        simulation.frame_sinks.append(stream)
+
+
+def _recorded(
+    scenario: Scenario, seed: int, simulation: Simulation, plan: Plan, folder: OutputDir, progress: bool
+) -> tuple[Outcome, dict]:
+    """The run with its recording and figure written to the folder (pending its commit)."""
+    rec, memory = open_recording(scenario.name, seed)
+    log = RunLog(
+        rec,
+        jpeg_quality=scenario.camera.jpeg_quality,
+        raw_images=scenario.camera.raw_images,
+        tag_id=scenario.robot.tag.id,
+    )
+    simulation.log = log
+    finished = False
+    try:
+        _log_static(rec, scenario, simulation, plan)
+        outcome = _drive(simulation, progress)
+        finished = True
+    finally:
+        # Whatever ended the run (done, an error, Ctrl-C, SIGTERM): send what is buffered, write the footer.
+        log.close()
+        recording = close_recording(rec, memory)
+        if not finished:
+            folder.keep_interrupted(recording)
+    folder.write(RECORDING, recording)
+    if outcome.last_frame is not None:
+        start, goal = np.array([scenario.start.x, scenario.start.y]), np.array([scenario.goal.x, scenario.goal.y])
+        folder.write(
+            FIGURE, draw_plan_figure(outcome.last_frame, simulation.pinhole, plan.path, outcome.driven, start, goal)
+        )
+    return outcome, summarise(scenario, seed, plan, outcome)
+
+
+def _drive(simulation: Simulation, progress: bool) -> Outcome:
+    """Step until done, with a one-line progress report on stderr if asked.
+
+    Python's cyclic garbage collector is paused meanwhile: the loop's objects are freed by reference counting (a
+    `paper_ideal` loop leaves no cycle for it to find), and its passes over the run's growing records cost the loop
+    3 % (A/B in one process: 1.015 s against 0.980 s).
+    """
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        started = last = time.perf_counter()
+        while not simulation.done:
+            simulation.step()
+            if progress and time.perf_counter() - last > 0.5:
+                last = time.perf_counter()
+                t = simulation.data.time
+                sys.stderr.write(f"\r  sim {t:6.2f} s  {t / (last - started):5.1f}x real time")
+                sys.stderr.flush()
+        if progress:
+            sys.stderr.write("\r" + " " * 60 + "\r")
+        return simulation.result()
+    finally:
+        if collecting:
+            gc.enable()
+
+
+def _log_static(rec, scenario: Scenario, simulation: Simulation, plan: Plan) -> None:
+    """What does not change over the run: the arena, the obstacles, the plan, the PSO history, the camera."""
+    obstacles = np.array([[o.x, o.y, o.radius] for o in scenario.obstacles]).reshape(-1, 3)
+    log_world(rec, scenario.arena_size, obstacles, scenario.sim.obstacle_height)
+    log_plan(
+        rec, plan.path, np.array([scenario.start.x, scenario.start.y]), np.array([scenario.goal.x, scenario.goal.y])
+    )
+    if plan.swarm is not None and len(plan.cost_history):
+        log_pso(rec, plan.cost_history, plan.swarm)
+    p = simulation.pinhole
+    log_camera(rec, p.K, p.width, p.height, p.rotation, p.position)
+    plate = scenario.robot.tag.plate_side_m
+    robot_shape(rec, "/world/robot/true", (40, 170, 60), plate)
+    robot_shape(rec, "/world/robot/estimated", (230, 120, 20), plate)
+    robot_shape(rec, "/world/robot/fused", (200, 40, 200), plate)

@@ -1,0 +1,134 @@
+"""From a scenario to the planner's problem, and from any planner's path to a plan the loop may track.
+
+The testbed checks every path before it is tracked, whoever planned it: finite points from the start
+to the goal, inside the bounds, every segment keeping the clearance. A path that fails is refused with
+InvalidPathError (exit 1), never driven into an obstacle.
+"""
+
+import time
+
+import mujoco
+import numpy as np
+
+from planner import PlannerConfig
+from planner.geometry import polyline_length, segment_penetration
+from planner.path import densify
+from planner.problem import Problem, make_problem
+from planner.pso_planner import Plan
+from sim.control.plugins import make_planner
+from sim.scenario.parse import Scenario, check_clearance
+from sim.world.build import build_model
+from sim.world.robot import ROBOT_XML, RobotParams, robot_params
+
+# How far a path's ends may lie from start and goal, and how much it may cut bounds and clearances (m).
+END_TOLERANCE_M = 1e-3
+CLEARANCE_TOLERANCE_M = 1e-6
+
+
+class InvalidPathError(RuntimeError):
+    """A planner's path that the robot must not follow; the message says where it fails."""
+
+
+def scenario_robot(scenario: Scenario) -> RobotParams:
+    """The robot's parameters as this scenario builds it (its tag plate sets the footprint)."""
+    return robot_params(build_model(scenario))
+
+
+def inflation(robot: RobotParams, config: PlannerConfig) -> float:
+    """The planner's clearance: the robot's circumscribed radius plus the safety margin (m)."""
+    return robot.circumscribed_radius + config.safety_margin_m
+
+
+def problem_for(scenario: Scenario, robot: RobotParams) -> Problem:
+    """The planning problem of a scenario; raises ScenarioError if start or goal break the clearance."""
+    clearance = inflation(robot, scenario.planner)
+    check_clearance(scenario, clearance, robot.circumscribed_radius)
+    obstacles = np.array([[o.x, o.y, o.radius] for o in scenario.obstacles]).reshape(-1, 3)
+    start, goal = scenario.start, scenario.goal
+    return make_problem(
+        (start.x, start.y, start.theta),
+        (goal.x, goal.y, goal.theta),
+        obstacles,
+        scenario.arena_size,
+        clearance,
+        robot.circumscribed_radius,
+    )
+
+
+def make_plan(planner, problem: Problem, rng: np.random.Generator, spacing: float, name: str) -> Plan:
+    """Ask a planner for its path and check it; a shipped planner's `solve` also gives its history.
+
+    Raises NoPathError (the planner found none) or InvalidPathError (what it found must not be tracked)."""
+    solve = getattr(planner, "solve", None)
+    started = time.perf_counter()
+    if callable(solve):
+        plan = solve(problem, rng)
+        check_path(problem, plan.path, name)
+        return plan
+    raw = planner.plan(problem, rng)
+    elapsed = time.perf_counter() - started
+    path = densify(check_path(problem, raw, name), spacing)
+    return Plan(
+        path=path,
+        length=polyline_length(path),
+        inflation=problem.inflation,
+        plan_time_s=elapsed,
+        iterations=0,
+        evaluations=0,
+        cost_history=np.zeros(0),
+        swarm=None,
+    )
+
+
+def check_path(problem: Problem, path, name: str) -> np.ndarray:
+    """The path as a float (n, 2) array if the robot may follow it; else InvalidPathError naming the first fault."""
+    fail = f"planner {name!r}: its path"
+    try:
+        points = np.array(path, dtype=float)
+    except (TypeError, ValueError) as error:
+        raise InvalidPathError(f"{fail} is not an array of numbers ({error})") from None
+    if points.ndim != 2 or points.shape[1] != 2 or len(points) < 2:
+        raise InvalidPathError(f"{fail} must be an (n, 2) array with n >= 2, not shape {points.shape}")
+    if not np.isfinite(points).all():
+        raise InvalidPathError(
+            f"{fail} has a point that is not finite (row {int(np.argmin(np.isfinite(points).all(1)))})"
+        )
+    for end, target, row in (("start", problem.start_xy, 0), ("goal", problem.goal_xy, -1)):
+        gap = float(np.hypot(*(points[row] - target)))
+        if gap > END_TOLERANCE_M:
+            raise InvalidPathError(
+                f"{fail} {'starts' if row == 0 else 'ends'} {gap:.3f} m from the {end} {tuple(target)}"
+            )
+    outside = np.flatnonzero(~problem.inside(points, CLEARANCE_TOLERANCE_M))
+    if len(outside):
+        x, y = points[outside[0]]
+        raise InvalidPathError(f"{fail} leaves the arena's free region at point {outside[0]} ({x:.3f}, {y:.3f})")
+    if len(problem.obstacles):
+        depth = segment_penetration(points[:-1], points[1:], problem.inflated)
+        if depth.max() > CLEARANCE_TOLERANCE_M:
+            k, obstacle = np.unravel_index(int(np.argmax(depth)), depth.shape)
+            raise InvalidPathError(
+                f"{fail} cuts {depth[k, obstacle]:.3f} m into the {problem.inflation:.3f} m clearance of "
+                f"obstacles[{obstacle}] on segment {k} ({points[k][0]:.3f}, {points[k][1]:.3f}) -> "
+                f"({points[k + 1][0]:.3f}, {points[k + 1][1]:.3f})"
+            )
+    return points
+
+
+def default_robot() -> RobotParams:
+    """The robot of models/robot.xml as it stands, without building a scenario."""
+    return robot_params(mujoco.MjModel.from_xml_path(str(ROBOT_XML)))
+
+
+def planner_name(planner, config: PlannerConfig) -> str:
+    """How messages name a planner: its kind, or its class for an object passed in."""
+    return config.kind if planner is None else type(planner).__name__
+
+
+def plan_scenario(scenario: Scenario, seed: int, robot: RobotParams | None = None, planner=None) -> Plan:
+    """Plan a scenario from one seed with its `[planner] kind` (or the planner given); checked as make_plan does."""
+    robot = robot or scenario_robot(scenario)
+    name = planner_name(planner, scenario.planner)
+    planner = planner or make_planner(scenario.planner, scenario.base_dir)
+    rng = np.random.default_rng(seed)
+    return make_plan(planner, problem_for(scenario, robot), rng, scenario.planner.spacing_m, name)

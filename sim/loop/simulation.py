@@ -1,0 +1,528 @@
+"""The closed loop as a stepping object: physics and the wheel PI at the model step, the controller at its rate,
+camera frames at the camera rate, the decoded tag pose and wheel odometry in the estimate the controller sees.
+
+`Simulation(scenario)` builds the world once; `reset(seed)` plans and starts a run; `step()` advances one
+control period; `done` says the run has ended; `result()` gives what it measured. Ground truth is read only
+for scoring and logging: the planner sees the problem, the controller sees the estimate.
+"""
+
+import bisect
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from planner.geometry import wrap_angle
+from planner.pso_planner import Plan
+from sim.camera.board import decoder_camera
+from sim.camera.detector import TagDetector
+from sim.camera.optics import Optics
+from sim.camera.render import FrameDropout, OverheadCamera
+from sim.control.estimator import ESTIMATORS, PoseTracker
+from sim.control.odometry import Encoders
+from sim.control.plugins import Controller, Planner, make_controller, make_planner
+from sim.control.samson import path_errors, path_geometry
+from sim.control.wheel_pi import WheelSpeedPI
+from sim.links.external import ExternalController
+from sim.loop.capture import FrameJob, FrameResult, InlineCapture, Ticket, open_capture
+from sim.loop.planning import make_plan, planner_name, problem_for
+from sim.outputs.recording import NullLog, RunLog
+from sim.scenario.parse import Scenario
+from sim.scenario.validate import check_world
+from sim.world.build import TOUCH_SENSOR, build_model
+from sim.world.kinematics import wheel_speeds
+from sim.world.motor import motor_params
+from sim.world.robot import RobotIds, resolve_ids, robot_params
+from sim.world.state import true_pose, true_velocity
+
+# Stopped means slower than this at the axle centre (m/s) and in yaw (rad/s).
+STOPPED_SPEED, STOPPED_YAW = 0.002, 0.01
+# Cross-track is scored while the robot translates faster than this (m/s): turning in place is not tracking.
+TRACKING_SPEED = 0.005
+# Motion blur: renders over an exposure are spaced so that the tag moves at most this far (px) between two.
+BLUR_STEP_PX, MAX_EXPOSURE_RENDERS = 0.5, 8
+# Wheel-speed setpoints keep this margin below the no-load speed at the supply voltage.
+WHEEL_SPEED_MARGIN = 0.8
+
+
+@dataclass
+class Timing:
+    """Wall time (s) spent in each stage of the loop."""
+
+    render_s: float = 0.0
+    detect_s: float = 0.0
+    physics_s: float = 0.0
+    control_s: float = 0.0
+    log_s: float = 0.0
+
+
+@dataclass
+class Outcome:
+    """What a closed-loop run measured, against MuJoCo's ground truth.
+
+    status: "goal reached", "collision", "timeout" (the controller never finished in time), "off goal"
+    (it finished outside the goal's tolerance) or "never decoded" (the tag was never seen, so nothing moved).
+    """
+
+    status: str
+    reached_goal: bool
+    collision: bool
+    sim_time_s: float
+    wall_time_s: float
+    steps: int
+    final_pose: np.ndarray
+    frames: int
+    detected: int
+    windows: int  # frames the decoder read as a window (area-of-interest readout)
+    times: np.ndarray  # (n,) sim time of each control step (s)
+    true_poses: np.ndarray  # (n, 3) MuJoCo's pose at each control step
+    estimates: np.ndarray  # (n, 3) the estimate the controller was given (NaN before the first decode)
+    cross_track: np.ndarray  # (k,) true cross-track error (m) at the control steps while translating
+    estimate_errors: np.ndarray  # (m, 2) position (m) and heading (rad) error of each decoded frame
+    # (steps, 2) the (left, right) motor voltages of each physics step: the run's physics, to replay bare
+    voltages: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    timing: Timing = field(default_factory=Timing)
+    last_frame: np.ndarray | None = None  # the last full frame recorded (RGB); None for a run with no recording
+    calibration: dict = field(default_factory=lambda: {"source": "truth", "reprojection_rms_px": None})
+    control: dict | None = None  # an external controller's link: what it carried (sim/external.py)
+
+    @property
+    def driven(self) -> np.ndarray:
+        """(n, 2) true axle-centre positions at each control step."""
+        return self.true_poses[:, :2]
+
+
+def is_touching(sensors: np.ndarray, address: int | None) -> bool:
+    """Whether the robot touches an obstacle: its contact sensor's count at `address` in sensordata (None: a world
+    without obstacles)."""
+    return address is not None and sensors.item(address) > 0
+
+
+def position_spread(covariance: np.ndarray | None) -> float | None:
+    """The 1-sigma position uncertainty (m) of a pose covariance (3, 3): the root of its position block's larger
+    eigenvalue (written out for the 2 x 2 block); None without one."""
+    if covariance is None:
+        return None
+    (a, b), (_, c) = covariance[:2, :2].tolist()
+    return math.sqrt(0.5 * (a + c) + math.hypot(0.5 * (a - c), b))
+
+
+def control_steps(rate_hz: float, timestep: float) -> int:
+    """Physics steps per control period; the scenario's validation has made it a whole number."""
+    return max(1, round(1.0 / (rate_hz * timestep)))
+
+
+class Simulation:
+    """One scenario's world, run after run: reset(seed), then step() until done, then result()."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        planner: Planner | None = None,
+        controller: Controller | None = None,
+        log: RunLog | None = None,
+    ) -> None:
+        self.scenario = scenario
+        self.model = build_model(scenario)
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_forward(self.model, self.data)
+        self.ids: RobotIds = resolve_ids(self.model)
+        self.robot = robot_params(self.model)
+        check_world(scenario, self.model, self.robot)
+        self.planner_name = planner_name(planner, scenario.planner)
+        self.planner = planner or make_planner(scenario.planner, scenario.base_dir)
+        self.controller = controller or make_controller(scenario.controller, scenario.base_dir)
+        self.log = log or NullLog()
+        # Observers of each frame as it reaches the estimator: frame(exposure time, {tag id: corners (4, 2)}).
+        self.frame_sinks: list = []
+        self.realtime = False  # paced by the wall clock (sim.run's realtime)
+        # The camera as the API and the scoring see it (it renders only when asked); the loop's frames are rendered
+        # and decoded by a capture of their own, inline or in a process beside the physics (sim/capture.py).
+        self.camera = OverheadCamera(self.model, self.data, scenario.camera)
+        self.pinhole = self.camera.truth  # for scoring, the recording and the figure; never for decoding
+        self.plate_m_to_px = self.pinhole.pixels_per_m(self.robot.plate_height)
+        # How far the plate's corners are from the axle centre: a turn moves them by this times the angle.
+        self.tag_reach_m = scenario.robot.tag.plate_side_m / math.sqrt(2)
+        self.capture = open_capture(scenario)  # a process of its own starts now, while the board is calibrated
+        try:
+            self.decoder_camera = decoder_camera(scenario, self.pinhole)
+            self.capture.setup(self.model, scenario, self.decoder_camera, self.robot, self.ids.qpos_root)
+        except BaseException:
+            self.capture.close()
+            raise
+        self.optics_ideal = Optics(scenario.camera).ideal and scenario.camera.noise_std == 0
+        self.motors = [motor_params(self.model, a) for a in self.ids.motors]
+        self.max_wheel_speed = WHEEL_SPEED_MARGIN * min(m.no_load_speed(m.supply_voltage) for m in self.motors)
+        self.touch_sensor = int(self.model.sensor(TOUCH_SENSOR).adr[0]) if scenario.obstacles else None
+        self.control_every = control_steps(scenario.controller.rate_hz, self.model.opt.timestep)
+        # Frames handed to the capture and not yet settled, in order; and those that reached the decoder, found or
+        # not, on their way to the estimator: [arrival time, frame, (time, encoder angles) once due].
+        self.frames: deque[_Frame] = deque()
+        self.in_flight: deque[list] = deque()
+        self.plan: Plan | None = None
+
+    def reset(self, seed: int = 0) -> Plan:
+        """Plan from this seed and put the robot back on its start; raises NoPathError or InvalidPathError."""
+        s, model, d = self.scenario, self.model, self.data
+        mujoco.mj_resetData(model, d)
+        mujoco.mj_forward(model, d)
+        problem = problem_for(s, self.robot)
+        self.plan = make_plan(
+            self.planner, problem, np.random.default_rng(seed), s.planner.spacing_m, self.planner_name
+        )
+        self._settle_all()  # a run stopped early leaves no frame behind in the capture
+        self.capture.reset(seed)
+        self.dropout = FrameDropout(s.camera.dropout, s.camera.dropout_burst_frames, np.random.default_rng([seed, 2]))
+        self.tracker = PoseTracker(s.estimator, max_gap_s=5.0 / s.camera.fps)
+        self.encoders = Encoders(s.odometry, self.robot.wheel_radius, self.robot.half_track)
+        estimator = ESTIMATORS[s.estimator.kind]
+        self.estimator = estimator(s.estimator, self.encoders.wheel_radius, self.encoders.half_track)
+        self.estimator.reset(0.0, self._encoders())
+        self.in_flight.clear()  # poses of a run stopped early that never arrived
+        self.wheel_loops = [WheelSpeedPI(s.wheel_control, m) for m in self.motors]  # (left, right)
+        self.scoring_path = path_geometry(self.plan.path)
+        self.controller.reset(self.plan.path.copy(), np.array([s.goal.x, s.goal.y, s.goal.theta]))
+        self.timeout = s.sim.timeout_base_s + s.sim.timeout_per_m_s * self.plan.length
+        # What every physics step reads and writes, looked up once.
+        self._sensors, self._ctrl, self._dt = d.sensordata, d.ctrl, model.opt.timestep
+        self.state = _RunState()
+        return self.plan
+
+    @property
+    def done(self) -> bool:
+        return self.state.status is not None
+
+    def step(self) -> None:
+        """One control period: the controller on the current estimate, then physics (and frames) until the next."""
+        st, d = self.state, self.data
+        if st.status is not None:
+            return
+        started = time.perf_counter()
+        for k in range(self.control_every):
+            if d.time + 1e-9 >= st.next_frame:
+                self._deliver()  # the frame's window is placed by the estimate with every pose already due
+                self._frame()
+            if self.in_flight and self.in_flight[-1][2] is None and self.in_flight[0][0] <= d.time + 1e-9:
+                self._mark_due()
+            if k == 0:
+                self._deliver()
+                self._control()
+                if self.controller.done and self._stopped():
+                    st.status = self._judge()
+                    break
+            if self._physics_step():
+                st.status = "collision"
+                break
+        self._deliver()
+        if st.status is None and d.time > self.timeout:
+            self._settle_all()
+            st.status = "timeout" if st.detected else "never decoded"
+        if self.realtime:  # sim time never runs ahead of the wall clock's since the run began
+            ahead = d.time - (st.wall_s + time.perf_counter() - started)
+            if ahead > 0:
+                time.sleep(ahead)
+        st.wall_s += time.perf_counter() - started
+
+    def result(self) -> Outcome:
+        """What the run measured; the first call also sends what the log still buffers."""
+        st = self.state
+        if not st.closed:
+            t0 = time.perf_counter()
+            self._settle_all()  # frames still on their way are counted and recorded, as they were decoded
+            self.log.close()  # the frames still encoding, and the last buffered seconds
+            st.timing.log_s += time.perf_counter() - t0
+            st.wall_s += time.perf_counter() - t0
+            st.closed = True
+        return Outcome(
+            status=st.status or "interrupted",
+            reached_goal=st.status == "goal reached",
+            collision=st.status == "collision",
+            sim_time_s=float(self.data.time),
+            wall_time_s=st.wall_s,
+            steps=st.step,
+            final_pose=true_pose(self.data, self.ids),
+            frames=st.frames,
+            detected=st.detected,
+            windows=st.windows,
+            times=np.array(st.times),
+            true_poses=np.array(st.true_poses).reshape(-1, 3),
+            estimates=np.array(st.estimates).reshape(-1, 3),
+            cross_track=np.array(st.cross_track),
+            estimate_errors=np.array(st.estimate_errors).reshape(-1, 2),
+            voltages=np.array(st.voltages).reshape(-1, 2),
+            timing=st.timing,
+            last_frame=st.last_frame,
+            control=self.controller.link_report() if isinstance(self.controller, ExternalController) else None,
+            calibration={
+                "source": self.decoder_camera.source,
+                "reprojection_rms_px": self.decoder_camera.reprojection_rms_px,
+            },
+        )
+
+    def close(self) -> None:
+        """Free the renderers' GL contexts and stop the capture's process, if it has one."""
+        try:
+            self.capture.close()
+        finally:
+            self.camera.close()
+
+    @property
+    def recording(self) -> bool:
+        """Whether a recording takes the run (the log is not the NullLog)."""
+        return type(self.log) is not NullLog
+
+    @property
+    def detector(self) -> TagDetector:
+        """The loop's tag decoder, when it captures inline (between steps only)."""
+        if not isinstance(self.capture, InlineCapture):
+            raise AttributeError("the decoder runs in the capture's process")
+        return self.capture.capture.detector
+
+    def wheel_setpoints(self, v: float, omega: float) -> tuple[float, float]:
+        """(left, right) wheel speeds for (v, omega), scaled down together to stay under the wheel limit."""
+        left, right = wheel_speeds(v, omega, self.robot.wheel_radius, self.robot.half_track)
+        scale = max(abs(left), abs(right)) / self.max_wheel_speed
+        if scale > 1.0:
+            left, right = left / scale, right / scale
+        return left, right
+
+    def _judge(self) -> str:
+        """The testbed's verdict on a controller that says it is done: stopped within the goal's tolerance?"""
+        s, final = self.scenario, true_pose(self.data, self.ids)
+        position = math.hypot(final[0] - s.goal.x, final[1] - s.goal.y)
+        heading = abs(math.degrees(wrap_angle(final[2] - s.goal.theta)))
+        return "goal reached" if position <= s.goal_tolerance_m and heading <= s.goal_tolerance_deg else "off goal"
+
+    def _encoders(self) -> tuple[float, float]:
+        """(left, right) wheel angles (rad) as the encoders count them."""
+        left, right = self.ids.encoders
+        return self.encoders.read((float(self.data.sensordata[left]), float(self.data.sensordata[right])))
+
+    def _mark_due(self) -> None:
+        """Stamp the frames whose latency has passed with now and the encoders: the estimator takes them so."""
+        now = self.data.time
+        angles = None
+        for entry in self.in_flight:
+            if entry[0] > now + 1e-9:
+                break
+            if entry[2] is None:
+                angles = angles or self._encoders()
+                entry[2] = (now, angles)
+
+    def _deliver(self) -> None:
+        """Hand the estimator every decoded pose that is due, stamped with its exposure time, at the time and
+        encoder angles of its arrival; the frame sinks see every frame that reached the decoder, found or not."""
+        while self.in_flight and self.in_flight[0][2] is not None:
+            _, frame, (arrival, angles) = self.in_flight.popleft()
+            result = self._settle(frame)
+            if result.found is not None:
+                self.estimator.camera(frame.exposed, result.found.pose.copy(), arrival, angles)
+                self.log.arrival(frame.step, arrival, frame.exposed)
+            tags = {} if result.found is None else {self.scenario.robot.tag.id: result.found.corners}
+            for sink in self.frame_sinks:
+                sink.frame(frame.exposed, tags)
+
+    def _frame(self) -> None:
+        """Hand a frame to the capture: what the shutter sees (the state now, the robot over the exposure), the
+        estimate's prediction, and whether the frame is lost or recorded whole; keep what it is scored against."""
+        st, d, c = self.state, self.data, self.scenario.camera
+        st.next_frame += 1.0 / c.fps
+        st.frames += 1
+        exposure = c.exposure_s
+        now, exposed = d.time, d.time - exposure / 2
+        lost = self.dropout.next_lost() or c.occlusion_start_s <= exposed < c.occlusion_start_s + c.occlusion_s
+        record = now + 1e-9 >= st.next_record
+        if record:
+            st.next_record += 1.0 / min(c.record_fps, c.fps)
+        predicted = self.estimator.pose
+        at_exposure = self._true_poses_at(np.array([exposed]))[0] if exposure > 0 else None
+        job = FrameJob(
+            qpos=d.qpos.copy(),
+            exposure_poses=self._exposure_poses(exposure) if exposure > 0 else np.zeros((0, 3)),
+            still_pose=at_exposure if record else None,
+            predicted=None if predicted is None else predicted.copy(),
+            lost=lost,
+            record=record,
+            recording=self.recording,
+        )
+        now_pose = true_pose(d, self.ids)
+        frame = _Frame(
+            self.capture.submit(job), st.step, now, exposed, now_pose if at_exposure is None else at_exposure,
+            true_velocity(d, self.ids), now_pose, record,
+        )  # fmt: skip
+        self.frames.append(frame)
+        if not lost:
+            self.in_flight.append([now + c.latency_s, frame, None])
+            if c.latency_s == 0.0:
+                self._mark_due()
+
+    def _settle(self, frame: "_Frame") -> FrameResult:
+        """The frame's capture, waited for, and every frame's before it: scored against the truth and logged."""
+        while self.frames and frame.result is None:
+            self._score(self.frames.popleft())
+        return frame.result
+
+    def _settle_all(self) -> None:
+        """Every frame handed to the capture, waited for, scored and logged."""
+        while self.frames:
+            self._score(self.frames.popleft())
+
+    def _score(self, frame: "_Frame") -> None:
+        """A captured frame into the run: its timing, its pose against the truth, the recording."""
+        st, log = self.state, self.log
+        result = frame.result = frame.ticket.result()
+        st.timing.render_s += result.render_s
+        st.timing.detect_s += result.detect_s
+        t0 = time.perf_counter()
+        step, now, found = frame.step, frame.now, result.found
+        if found is not None:
+            st.detected += 1
+            moving = self.tracker.update(now, found.pose)
+            velocity, truth = frame.velocity, frame.truth
+            true_speed = velocity[0] * math.cos(truth[2]) + velocity[1] * math.sin(truth[2])
+            error = (math.hypot(*(found.pose[:2] - truth[:2])), wrap_angle(found.pose[2] - truth[2]))
+            st.estimate_errors.append(error)
+            log.velocity(step, now, (moving.speed, moving.yaw_rate), (true_speed, velocity[2]))
+            log.pose("/world/robot/estimated", "/world/trail/estimated", step, now, found.pose)
+            log.errors_estimate(step, now, error[0], math.degrees(error[1]))
+        if result.read is not None:
+            st.windows += 1
+            window = result.window
+            log.window(step, now, result.read, self.pinhole.K, (window.x0, window.y0))
+        # The recording shows what the decoder saw: the degraded grey frame whenever the camera is not ideal.
+        seen = None
+        if frame.record and result.full is not None:
+            seen = result.full[0] if self.optics_ideal else result.full[1]
+            st.last_frame = result.full[0]
+        log.frame(step, now, seen, None if found is None else found.corners)
+        log.pose("/world/robot/true", "/world/trail/true", step, now, frame.true_pose)
+        st.timing.log_s += time.perf_counter() - t0
+
+    def _exposure_poses(self, exposure: float) -> np.ndarray:
+        """The robot's true poses (k, 3) at the instants rendered over an exposure ending now: as many as keep the
+        tag's motion between two of them under BLUR_STEP_PX (1 for a robot at rest, at most MAX_EXPOSURE_RENDERS)."""
+        now = self.data.time
+        ends = self._true_poses_at(np.array([now - exposure, now]))
+        travel_m = (
+            math.hypot(*(ends[1, :2] - ends[0, :2])) + abs(wrap_angle(ends[1, 2] - ends[0, 2])) * self.tag_reach_m
+        )
+        travel_px = travel_m * self.plate_m_to_px
+        count = int(min(max(math.ceil(travel_px / BLUR_STEP_PX), 1), MAX_EXPOSURE_RENDERS))
+        return self._true_poses_at(now - exposure + exposure * (np.arange(count) + 0.5) / count)
+
+    def _true_poses_at(self, instants: np.ndarray) -> np.ndarray:
+        """MuJoCo's poses (k, 3) at recent times (k,), interpolated between the control steps recorded (and now)
+        along the shorter turn; held at the ends."""
+        st = self.state
+        times = st.times[-20:] + [self.data.time]
+        poses = st.true_poses[-20:] + [true_pose(self.data, self.ids)]
+        out = np.empty((len(instants), 3))
+        for row, t in enumerate(instants.tolist()):
+            i = bisect.bisect_right(times, t)
+            if i == 0 or i == len(times):
+                out[row] = poses[0 if i == 0 else -1]
+                continue
+            (t0, t1), (x0, y0, theta0), (x1, y1, theta1) = times[i - 1 : i + 1], poses[i - 1], poses[i]
+            f = (t - t0) / (t1 - t0) if t1 > t0 else 0.0
+            out[row] = x0 + f * (x1 - x0), y0 + f * (y1 - y0), wrap_angle(theta0 + f * wrap_angle(theta1 - theta0))
+        return out
+
+    def _control(self) -> None:
+        """Dead-reckon the estimate, step the controller on it, score the true cross-track against the plan."""
+        st, d = self.state, self.data
+        t0 = time.perf_counter()
+        estimate = self.estimator.odometry(d.time, self._encoders())
+        if estimate is not None:
+            st.setpoints = self.wheel_setpoints(*self.controller.step(estimate.copy(), d.time))
+            self.log.fused(st.step, d.time, estimate, position_spread(self.estimator.covariance))
+        truth = true_pose(d, self.ids)
+        st.times.append(d.time)
+        st.true_poses.append(truth)
+        st.estimates.append(estimate if estimate is not None else np.full(3, np.nan))
+        velocity = true_velocity(d, self.ids)
+        if math.hypot(velocity[0], velocity[1]) > TRACKING_SPEED and self.scoring_path.length > 0:
+            st.path_hint, _, e_y, e_theta, _ = path_errors(self.scoring_path, truth, st.path_hint)
+            st.cross_track.append(e_y)
+            self.log.errors_tracking(st.step, d.time, e_y, math.degrees(e_theta))
+        st.timing.control_s += time.perf_counter() - t0
+
+    def _stopped(self) -> bool:
+        velocity = true_velocity(self.data, self.ids)
+        return math.hypot(velocity[0], velocity[1]) < STOPPED_SPEED and abs(velocity[2]) < STOPPED_YAW
+
+    def _physics_step(self) -> bool:
+        """Wheel PI to voltages, one physics step, the motors logged; whether a robot geom touched an obstacle."""
+        st, d = self.state, self.data
+        (motor_left, motor_right), (speed_left, speed_right) = self.ids.motors, self.ids.wheel_speeds
+        sensors, ctrl, now = self._sensors, self._ctrl, d.time
+        t0 = time.perf_counter()
+        left, right = sensors.item(speed_left), sensors.item(speed_right)
+        volts_left = self.wheel_loops[0].step(st.setpoints[0], left, self._dt)
+        volts_right = self.wheel_loops[1].step(st.setpoints[1], right, self._dt)
+        ctrl[motor_left], ctrl[motor_right] = volts_left, volts_right
+        st.voltages.append((volts_left, volts_right))
+        t1 = time.perf_counter()
+        mujoco.mj_step(self.model, d)
+        t2 = time.perf_counter()
+        touching = is_touching(sensors, self.touch_sensor)
+        if self.recording:
+            currents = (self._current(0, left), self._current(1, right))
+            self.log.motors(st.step, now, (volts_left, volts_right), currents, (left, right), st.setpoints)
+        st.step += 1
+        st.timing.control_s += t1 - t0
+        st.timing.physics_s += t2 - t1
+        st.timing.log_s += time.perf_counter() - t2
+        return touching
+
+    def _current(self, wheel: int, speed: float) -> float:
+        """Armature current (A): MuJoCo's state with inductance (eq. 11), else eq. 12's (V - K_t phi_dot) / R_a."""
+        act = self.ids.motor_act[wheel]
+        if act is not None:
+            return float(self.data.act[act])
+        motor = self.motors[wheel]
+        voltage = float(self.data.ctrl[self.ids.motors[wheel]])
+        return (voltage - motor.torque_constant * speed) / motor.resistance
+
+
+@dataclass
+class _Frame:
+    """A frame handed to the capture: its result to come, and what it is scored and logged with."""
+
+    ticket: Ticket
+    step: int
+    now: float  # sim time of the frame (the shutter closing)
+    exposed: float  # its time stamp: mid-exposure
+    truth: np.ndarray  # MuJoCo's pose at the exposure
+    velocity: np.ndarray  # MuJoCo's (xdot, ydot, thetadot) at the frame
+    true_pose: np.ndarray  # MuJoCo's pose at the frame
+    record: bool
+    result: FrameResult | None = None
+
+
+@dataclass
+class _RunState:
+    """What changes over one run of the loop."""
+
+    status: str | None = None
+    setpoints: tuple[float, float] = (0.0, 0.0)
+    next_frame: float = 0.0
+    next_record: float = 0.0
+    windows: int = 0  # frames the decoder read as a window
+    step: int = 0
+    frames: int = 0
+    detected: int = 0
+    path_hint: int = 0
+    wall_s: float = 0.0
+    closed: bool = False
+    times: list = field(default_factory=list)
+    true_poses: list = field(default_factory=list)
+    estimates: list = field(default_factory=list)
+    cross_track: list = field(default_factory=list)
+    estimate_errors: list = field(default_factory=list)
+    voltages: list = field(default_factory=list)
+    timing: Timing = field(default_factory=Timing)
+    last_frame: np.ndarray | None = None

@@ -1,0 +1,127 @@
+"""summary.json (contract) from a run's plan and outcome, strict JSON: a figure that could not be measured is null."""
+
+import math
+
+import numpy as np
+
+from planner.geometry import wrap_angle
+from planner.pso_planner import Plan
+from sim.loop.simulation import Outcome
+from sim.scenario.parse import Scenario
+
+RECORDING = "run.rrd"
+
+
+def rms(values: np.ndarray) -> float | None:
+    """Root mean square, or None for no values."""
+    return float(np.sqrt(np.mean(np.square(values)))) if len(values) else None
+
+
+def rounded(value: float | None, digits: int) -> float | None:
+    """value rounded, None (JSON null) for a missing or non-finite one."""
+    return None if value is None or not math.isfinite(value) else round(float(value), digits)
+
+
+def summarise(scenario: Scenario, seed: int, plan: Plan, outcome: Outcome, rrd: str | None = RECORDING) -> dict:
+    """The contract's summary.json for one run."""
+    goal, final, errors, ct = scenario.goal, outcome.final_pose, outcome.estimate_errors, outcome.cross_track
+    fused = fused_errors(outcome)
+    heading_rms = rms(errors[:, 1])
+    fused_heading_rms = rms(fused[:, 1])
+    return {
+        "scenario": scenario.name,
+        "seed": seed,
+        "status": outcome.status,
+        "reached_goal": outcome.reached_goal,
+        "collision": outcome.collision,
+        "sim_time_s": round(outcome.sim_time_s, 4),
+        "wall_time_s": round(outcome.wall_time_s, 3),
+        "real_time_factor": rounded(outcome.sim_time_s / outcome.wall_time_s if outcome.wall_time_s > 0 else None, 2),
+        "plan": {
+            "planner": scenario.planner.kind,
+            "length_m": round(plan.length, 6),
+            "inflation_m": round(plan.inflation, 6),
+            "plan_time_s": round(plan.plan_time_s, 4),
+            "iterations": plan.iterations,
+        },
+        "controller": scenario.controller.kind if outcome.control is None else "external",
+        "final_error": {
+            "position_m": round(math.hypot(final[0] - goal.x, final[1] - goal.y), 6),
+            "heading_deg": round(abs(math.degrees(wrap_angle(final[2] - goal.theta))), 4),
+            "tolerance_m": scenario.goal_tolerance_m,
+            "tolerance_deg": scenario.goal_tolerance_deg,
+        },
+        "tracking": {
+            "cross_track_rms_m": rounded(rms(ct), 6),
+            "cross_track_max_m": rounded(float(np.abs(ct).max()) if len(ct) else None, 6),
+        },
+        "camera": camera_settings(scenario),
+        "calibration": {
+            "source": outcome.calibration["source"],
+            "reprojection_rms_px": rounded(outcome.calibration["reprojection_rms_px"], 4),
+        },
+        **({} if outcome.control is None else {"control": outcome.control}),
+        "estimator": scenario.estimator.kind,
+        "pose_estimate": {
+            "frames": outcome.frames,
+            "detected": outcome.detected,
+            "windows": outcome.windows,
+            "position_rms_m": rounded(rms(errors[:, 0]), 7),
+            "heading_rms_deg": rounded(None if heading_rms is None else math.degrees(heading_rms), 5),
+            "fused_position_rms_m": rounded(rms(fused[:, 0]), 7),
+            "fused_heading_rms_deg": rounded(None if fused_heading_rms is None else math.degrees(fused_heading_rms), 5),
+        },
+        "timing": {key: round(value, 3) for key, value in vars(outcome.timing).items()},
+        "rrd": rrd,
+    }
+
+
+def camera_settings(scenario: Scenario) -> dict:
+    """The overhead camera the run used, its realism settings included, and the odometry's."""
+    c, o = scenario.camera, scenario.odometry
+    return {
+        "width": c.width, "height": c.height, "fps": c.fps, "noise_std": c.noise_std, "latency_s": c.latency_s,
+        "dropout": c.dropout, "dropout_burst_frames": c.dropout_burst_frames, "occlusion_start_s": c.occlusion_start_s,
+        "occlusion_s": c.occlusion_s, "exposure_s": c.exposure_s,
+        "defocus_px": c.defocus_px, "vignetting": c.vignetting, "stream_jpeg_quality": c.stream_jpeg_quality,
+        "distortion": list(c.distortion), "calibration": c.calibration,
+        "odometry": {"encoder_cpr": o.encoder_cpr, "wheel_radius_error": o.wheel_radius_error,
+                     "half_track_error": o.half_track_error},
+    }  # fmt: skip
+
+
+def fused_errors(outcome: Outcome) -> np.ndarray:
+    """(n, 2) position (m) and heading (rad) error of the controller's estimate at each control step it had one."""
+    known = np.isfinite(outcome.estimates).all(axis=1)
+    estimates, truth = outcome.estimates[known], outcome.true_poses[known]
+    position = np.hypot(*(estimates[:, :2] - truth[:, :2]).T)
+    return np.column_stack([position, wrap_angle(estimates[:, 2] - truth[:, 2])]).reshape(-1, 2)
+
+
+def result_line(summary: dict) -> str:
+    """One line saying how the run ended, with its figures."""
+    final, tracking = summary["final_error"], summary["tracking"]
+    cross_track = tracking["cross_track_rms_m"]
+    return (
+        f"{summary['scenario']}: {summary['status']} after {summary['sim_time_s']:.2f} s sim "
+        f"({summary['real_time_factor'] or 0:.1f}x real time); final error {1e3 * final['position_m']:.1f} mm, "
+        f"{final['heading_deg']:.2f} deg; cross-track "
+        + ("-" if cross_track is None else f"{1e3 * cross_track:.1f} mm RMS")
+    )
+
+
+def failure_line(summary: dict) -> str:
+    """Why a run that did not reach its goal failed, in words (the CLI's last stderr line on exit 1)."""
+    final, status = summary["final_error"], summary["status"]
+    where = f"{1e3 * final['position_m']:.1f} mm and {final['heading_deg']:.2f} deg from the goal"
+    if status == "collision":
+        return f"the robot touched an obstacle at {summary['sim_time_s']:.2f} s sim, {where}"
+    if status == "never decoded":
+        frames = summary["pose_estimate"]["frames"]
+        return f"the camera never decoded the robot's tag in {frames} frames, so the robot never moved"
+    if status == "off goal":
+        return (
+            f"the controller stopped {where}, outside the tolerance "
+            f"{1e3 * final['tolerance_m']:.1f} mm / {final['tolerance_deg']:g} deg"
+        )
+    return f"timed out after {summary['sim_time_s']:.2f} s sim, {where} (the controller never finished)"

@@ -1,0 +1,58 @@
+"""`--set KEY=V1,V2,...`: a scenario's own dotted keys with TOML literal values, applied before validation."""
+
+import copy
+import tomllib
+from typing import Any
+
+from sim.scenario.parse import ScenarioError
+
+
+def split_values(text: str) -> list[str]:
+    """Split at the commas that are not inside brackets, braces or quotes: `1,[2, 3],"a,b"` -> three values."""
+    parts, depth, quote, start = [], 0, "", 0
+    for i, char in enumerate(text):
+        if quote:
+            if char == quote and text[i - 1] != "\\":
+                quote = ""
+        elif char in "\"'":
+            quote = char
+        elif char in "[{":
+            depth += 1
+        elif char in "]}":
+            depth -= 1
+        elif char == "," and depth == 0:
+            parts.append(text[start:i])
+            start = i + 1
+    parts.append(text[start:])
+    return [part.strip() for part in parts]
+
+
+def literal(text: str, where: str) -> Any:
+    """A TOML literal (`0.1`, `true`, `"fused"`, `[1, 2]`) as its Python value."""
+    try:
+        return tomllib.loads(f"value = {text}")["value"]
+    except (tomllib.TOMLDecodeError, RecursionError):
+        raise ScenarioError(f"--set {where}: {text!r} is not a TOML value (strings need quotes: '\"fused\"')") from None
+
+
+def parse_set(option: str) -> tuple[str, list[Any]]:
+    """`KEY=V1,V2` -> (KEY, [values]); ScenarioError if it is not of that form."""
+    key, sep, values = option.partition("=")
+    key = key.strip()
+    if not sep or not key or not values.strip() or any(not part for part in key.split(".")):
+        raise ScenarioError(f"--set {option!r}: must be KEY=VALUE[,VALUE...] with a dotted scenario key")
+    return key, [literal(text, key) for text in split_values(values)]
+
+
+def apply(raw: dict, overrides: dict[str, Any]) -> dict:
+    """A copy of a decoded scenario document with each dotted key set; tables on the way are made as needed."""
+    document = copy.deepcopy(raw)
+    for key, value in overrides.items():
+        *tables, last = key.split(".")
+        node = document
+        for i, name in enumerate(tables):
+            node = node.setdefault(name, {})
+            if not isinstance(node, dict):
+                raise ScenarioError(f"--set {key}: {'.'.join(tables[: i + 1])} is not a table")
+        node[last] = value
+    return document

@@ -1,0 +1,503 @@
+"""Scenario files (TOML, contract): parsed into frozen dataclasses, every bad input named by field and file."""
+
+import dataclasses
+import math
+import os
+import re
+import stat
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from planner import PlannerConfig
+from planner.bounds import BoundsError, describe, ranges
+from sim.camera.calibration import CalibrationError, read_calibration
+from sim.camera.detector import DetectorConfig
+from sim.camera.render import CALIBRATION_SOURCES, CameraConfig
+from sim.control.estimator import EstimatorConfig
+from sim.control.odometry import OdometryConfig
+from sim.control.plugins import PluginError, make_controller, make_planner
+from sim.control.samson import ControllerConfig
+from sim.control.wheel_pi import WheelControlConfig
+from sim.links.tuio import TuioConfig
+from sim.world.build import MotorConfig, RobotConfig, SimConfig
+from sim.world.robot import MODELS_DIR
+
+SCENARIOS_DIR = MODELS_DIR / "scenarios"
+DEFAULT_SCENARIO = "paper"
+# A scenario file is a page of text; this is a thousand times that, and far below what could hurt.
+MAX_SCENARIO_BYTES = 1 << 20
+MAX_OBSTACLES = 200  # the exact planner's tangent graph grows with the square of this
+ARENA_RANGE_M = (0.5, 50.0)  # a robot 0.2 m across needs half a metre; 50 m is a sports hall
+THETA_RANGE_DEG = (-360.0, 360.0)
+TOLERANCE_RANGE_M, TOLERANCE_RANGE_DEG = (1e-4, 1.0), (0.01, 180.0)
+RADIUS_RANGE_M = (1e-3, 10.0)
+SHIPPED_NAME = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
+# The testbed's own judgement of "goal reached" (contract): the true final pose within these of the goal.
+GOAL_TOLERANCE_M, GOAL_TOLERANCE_DEG = 0.01, 2.0
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used; the message names the file and the field."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Pose:
+    """A planar pose in the world frame: metres, and radians counter-clockwise from +x."""
+
+    x: float
+    y: float
+    theta: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Obstacle:
+    """A fixed upright cylinder (m)."""
+
+    x: float
+    y: float
+    radius: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Expectations:
+    """What `diffbot suite` holds a run of this scenario to ([expect]); None: not checked."""
+
+    reached_goal: bool | None = None
+    collision: bool | None = None
+    final_position_m_max: float | None = None
+    final_heading_deg_max: float | None = None
+    cross_track_rms_m_max: float | None = None
+    fused_position_rms_m_max: float | None = None
+    detected_fraction_min: float | None = None
+
+    def failures(self, summary: dict) -> list[str]:
+        """Each expectation the run's summary does not meet, with the measured value."""
+        pose = summary["pose_estimate"]
+        measured = {
+            "reached_goal": summary["reached_goal"],
+            "collision": summary["collision"],
+            "final_position_m": summary["final_error"]["position_m"],
+            "final_heading_deg": summary["final_error"]["heading_deg"],
+            "cross_track_rms_m": summary["tracking"]["cross_track_rms_m"],
+            "fused_position_rms_m": pose["fused_position_rms_m"],
+            "detected_fraction": pose["detected"] / pose["frames"] if pose["frames"] else None,
+        }
+        out = []
+        for name in ("reached_goal", "collision"):
+            wanted = getattr(self, name)
+            if wanted is not None and measured[name] != wanted:
+                out.append(f"{name} is {str(measured[name]).lower()}, expected {str(wanted).lower()}")
+        for f in dataclasses.fields(self):
+            if f.name.endswith(("_max", "_min")) and getattr(self, f.name) is not None:
+                quantity, limit, is_max = f.name[:-4], getattr(self, f.name), f.name.endswith("_max")
+                value = measured[quantity]
+                if value is None or (value > limit if is_max else value < limit):
+                    shown = "not measured" if value is None else f"{value:.6g}"
+                    out.append(f"{quantity} {shown} {'>' if is_max else '<'} {f.name[-3:]} {limit:g}")
+        return out
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario:
+    name: str
+    source: str  # the file it came from, for messages
+    arena_size: tuple[float, float]
+    start: Pose
+    goal: Pose
+    obstacles: tuple[Obstacle, ...]
+    goal_tolerance_m: float = GOAL_TOLERANCE_M
+    goal_tolerance_deg: float = GOAL_TOLERANCE_DEG
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    motors: MotorConfig = field(default_factory=MotorConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    wheel_control: WheelControlConfig = field(default_factory=WheelControlConfig)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    tuio: TuioConfig = field(default_factory=TuioConfig)
+    expect: Expectations = field(default_factory=Expectations)
+
+    @property
+    def base_dir(self) -> Path:
+        """The folder of the scenario's file, where a `module:attr` plug-in may live."""
+        return Path(self.source).resolve().parent
+
+
+OPTION_TABLES: dict[str, type] = {
+    "robot": RobotConfig,
+    "motors": MotorConfig,
+    "camera": CameraConfig,
+    "planner": PlannerConfig,
+    "controller": ControllerConfig,
+    "sim": SimConfig,
+    "detector": DetectorConfig,
+    "estimator": EstimatorConfig,
+    "wheel_control": WheelControlConfig,
+    "odometry": OdometryConfig,
+    "tuio": TuioConfig,
+}
+REQUIRED = ("name", "arena", "start", "goal")
+
+
+def resolve_path(name_or_path: str) -> Path:
+    """A path to a .toml file, or the name of one in models/scenarios/."""
+    path = Path(name_or_path)
+    try:
+        exists = path.exists()
+    except (OSError, ValueError):  # a name too long for the file system, a NUL byte
+        exists = False
+    if path.suffix == ".toml" or exists or not SHIPPED_NAME.match(name_or_path):
+        return path
+    return SCENARIOS_DIR / f"{name_or_path}.toml"
+
+
+def load_scenario(name_or_path: str = DEFAULT_SCENARIO, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Read and validate a scenario, with dotted keys set over the file's (`--set`); raises ScenarioError naming
+    the file and field."""
+    path, raw = read_scenario(name_or_path)
+    if overrides:
+        from sim.scenario.overrides import apply
+
+        raw = apply(raw, overrides)
+    return parse_scenario(raw, str(path))
+
+
+def read_scenario(name_or_path: str) -> tuple[Path, dict[str, Any]]:
+    """The scenario's file and its decoded TOML document, not yet validated."""
+    path = resolve_path(str(name_or_path))
+    shown = _shown(path)
+    try:
+        return path, tomllib.loads(read_scenario_text(path, shown))
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError(f"{shown}: not valid TOML ({error})") from None
+    except RecursionError:
+        raise ScenarioError(f"{shown}: not valid TOML (nested too deeply)") from None
+
+
+def read_scenario_text(path: Path, shown: str) -> str:
+    """The file's text: a regular file of at most MAX_SCENARIO_BYTES, UTF-8. Never opens a device or a FIFO,
+    so /dev/zero cannot fill the memory and a FIFO with no writer cannot block."""
+    try:
+        info = os.stat(path)
+    except (OSError, ValueError) as error:
+        reason = error.strerror if isinstance(error, OSError) and error.strerror else str(error)
+        raise ScenarioError(f"{shown}: cannot read scenario file ({reason})") from None
+    if not stat.S_ISREG(info.st_mode):
+        kind = "a directory" if stat.S_ISDIR(info.st_mode) else "not a regular file"
+        raise ScenarioError(f"{shown}: cannot read scenario file ({kind})")
+    try:
+        with open(path, "rb") as handle:
+            data = handle.read(MAX_SCENARIO_BYTES + 1)
+    except OSError as error:
+        raise ScenarioError(f"{shown}: cannot read scenario file ({error.strerror or error})") from None
+    if len(data) > MAX_SCENARIO_BYTES:
+        raise ScenarioError(f"{shown}: larger than {MAX_SCENARIO_BYTES // 1024} KiB: not a scenario file")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise ScenarioError(f"{shown}: not UTF-8 text (byte {error.start})") from None
+
+
+def _shown(path: Path) -> str:
+    """The path as messages show it: whole, unless it is absurdly long."""
+    text = str(path)
+    return text if len(text) <= 160 else f"{text[:100]}...({len(text)} characters)"
+
+
+def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
+    """Validate a decoded TOML document against the contract's scenario format."""
+    fail = _failer(source)
+    known = set(REQUIRED) | {"obstacles", "expect"} | set(OPTION_TABLES)
+    for key in raw:
+        if key not in known:
+            fail(key, f"unknown key (expected one of: {', '.join(sorted(known))})")
+    for key in REQUIRED:
+        if key not in raw:
+            fail(key, "is required")
+    name = raw["name"]
+    if not isinstance(name, str) or not name.strip() or len(name) > 200 or not name.isprintable():
+        fail("name", "must be a non-empty printable string of at most 200 characters")
+    arena = _table(raw, "arena", fail)
+    _no_unknown(arena, {"size"}, "arena", fail)
+    if "size" not in arena:
+        fail("arena.size", "is required")
+    size = arena["size"]
+    if not isinstance(size, list) or len(size) != 2:
+        fail("arena.size", "must be a list of two lengths [x, y] in metres")
+    size_x, size_y = (
+        _ranged(v, f"arena.size[{i}]", fail, *ARENA_RANGE_M, "m; the robot needs half a metre, 50 m is a hall")
+        for i, v in enumerate(size)
+    )
+    start = _pose(_table(raw, "start", fail), "start", fail)
+    goal_table = dict(_table(raw, "goal", fail))
+    tolerance_m = _ranged(
+        goal_table.pop("tolerance_m", GOAL_TOLERANCE_M), "goal.tolerance_m", fail, *TOLERANCE_RANGE_M, "m"
+    )
+    tolerance_deg = _ranged(
+        goal_table.pop("tolerance_deg", GOAL_TOLERANCE_DEG), "goal.tolerance_deg", fail, *TOLERANCE_RANGE_DEG, "deg"
+    )
+    goal = _pose(goal_table, "goal", fail, extra=("tolerance_m", "tolerance_deg"))
+    obstacles_raw = raw.get("obstacles", [])
+    if not isinstance(obstacles_raw, list):
+        fail("obstacles", "must be an array of tables ([[obstacles]])")
+    if len(obstacles_raw) > MAX_OBSTACLES:
+        fail(
+            "obstacles",
+            f"at most {MAX_OBSTACLES} (the exact planner's graph grows with their square), not {len(obstacles_raw)}",
+        )
+    obstacles = tuple(_obstacle(item, f"obstacles[{i}]", fail) for i, item in enumerate(obstacles_raw))
+    for i, obstacle in enumerate(obstacles):
+        # Nearest point of the arena to the centre: an obstacle that does not reach it is a mistake, not scenery.
+        gap = math.hypot(obstacle.x - min(max(obstacle.x, 0.0), size_x), obstacle.y - min(max(obstacle.y, 0.0), size_y))
+        if gap >= obstacle.radius:
+            fail(
+                f"obstacles[{i}]",
+                f"({obstacle.x}, {obstacle.y}) radius {obstacle.radius} lies wholly outside the arena",
+            )
+    options = {
+        key: _config(cls(), _table(raw, key, fail) if key in raw else {}, key, fail)
+        for key, cls in OPTION_TABLES.items()
+    }
+    for key, pose in (("start", start), ("goal", goal)):
+        if not (0.0 <= pose.x <= size_x and 0.0 <= pose.y <= size_y):
+            fail(key, f"({pose.x}, {pose.y}) is outside the arena [0, {size_x}] x [0, {size_y}]")
+    _check_rates(options["controller"], options["sim"], fail)
+    options["camera"] = _resolve_calibration(options["camera"], Path(source).resolve().parent, fail)
+    expect = _expectations(_table(raw, "expect", fail) if "expect" in raw else {}, fail)
+    scenario = Scenario(
+        expect=expect,
+        name=name,
+        source=source,
+        arena_size=(size_x, size_y),
+        start=start,
+        goal=goal,
+        obstacles=obstacles,
+        goal_tolerance_m=tolerance_m,
+        goal_tolerance_deg=tolerance_deg,
+        **options,
+    )
+    _check_plugins(scenario, fail)
+    return scenario
+
+
+def _resolve_calibration(camera: CameraConfig, base_dir: Path, fail) -> CameraConfig:
+    """A calibration file named by the scenario, found next to the scenario's file or else in the current folder,
+    read now (so a bad one is bad input before anything runs) and kept by its absolute path."""
+    if camera.calibration in CALIBRATION_SOURCES:
+        return camera
+    named = Path(camera.calibration).expanduser()
+    candidates = [named] if named.is_absolute() else [base_dir / named, Path.cwd() / named]
+    path = next((c for c in candidates if c.exists()), candidates[0])
+    try:
+        calibration = read_calibration(path)
+    except CalibrationError as error:
+        fail("camera.calibration", f'{error} ("truth", "board" or an OpenCV YAML file)')
+    if (calibration.width, calibration.height) != (camera.width, camera.height):
+        fail(
+            "camera.calibration",
+            f"{path} is for {calibration.width} x {calibration.height} images, the camera makes "
+            f"{camera.width} x {camera.height}",
+        )
+    return dataclasses.replace(camera, calibration=str(path.resolve()))
+
+
+def _check_rates(controller: ControllerConfig, sim: SimConfig, fail) -> None:
+    """The control period must be a whole number of physics steps: rounding it would change the rate silently."""
+    steps = 1.0 / (controller.rate_hz * sim.timestep)
+    if abs(steps - round(steps)) > 1e-6 * steps or round(steps) < 1:
+        fail(
+            "controller.rate_hz",
+            f"{controller.rate_hz:g} Hz is not a whole number of sim.timestep {sim.timestep:g} s steps "
+            f"({steps:.4g} steps a period)",
+        )
+
+
+def _check_plugins(scenario: Scenario, fail) -> None:
+    """A `kind` must name a shipped planner or controller, or a `module:attr` that loads."""
+    for key, make, config in (
+        ("planner.kind", make_planner, scenario.planner),
+        ("controller.kind", make_controller, scenario.controller),
+    ):
+        try:
+            make(config, scenario.base_dir)
+        except PluginError as error:
+            fail(key, str(error))
+
+
+def check_clearance(scenario: Scenario, inflation: float, wall_margin: float) -> None:
+    """Start and goal must leave the robot `wall_margin` from the walls and `inflation` from every obstacle edge."""
+    fail = _failer(scenario.source)
+    size_x, size_y = scenario.arena_size
+    for key, pose in (("start", scenario.start), ("goal", scenario.goal)):
+        if min(pose.x, pose.y, size_x - pose.x, size_y - pose.y) < wall_margin:
+            fail(key, f"({pose.x}, {pose.y}) is within the robot's radius {wall_margin:.3f} m of the arena wall")
+        for i, obstacle in enumerate(scenario.obstacles):
+            gap = math.hypot(pose.x - obstacle.x, pose.y - obstacle.y) - obstacle.radius
+            if gap < inflation:
+                fail(key, f"is {gap:.3f} m from the edge of obstacles[{i}], within the clearance {inflation:.3f} m")
+
+
+def _failer(source: str) -> typing.Callable[[str, str], typing.NoReturn]:
+    def fail(where: str, problem: str) -> typing.NoReturn:
+        raise ScenarioError(f"{source}: {where}: {problem}")
+
+    return fail
+
+
+def _table(raw: dict[str, Any], key: str, fail) -> dict[str, Any]:
+    value = raw.get(key)
+    if not isinstance(value, dict):
+        fail(key, "must be a table")
+    return value
+
+
+def _no_unknown(table: dict[str, Any], allowed: set[str], where: str, fail) -> None:
+    for key in table:
+        if key not in allowed:
+            fail(f"{where}.{key}", f"unknown key (expected one of: {', '.join(sorted(allowed))})")
+
+
+def _number(value: Any, where: str, fail, *, positive: bool = False, nonnegative: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        fail(where, f"must be a number, not {type(value).__name__} {value!r}")
+    if not math.isfinite(value):
+        fail(where, f"must be finite, not {value}")
+    if positive and value <= 0:
+        fail(where, f"must be positive, not {value}")
+    if nonnegative and value < 0:
+        fail(where, f"must not be negative, not {value}")
+    return float(value)
+
+
+def _expectations(table: dict[str, Any], fail) -> Expectations:
+    """[expect]: booleans for the outcome, non-negative limits for the figures."""
+    names = {f.name for f in dataclasses.fields(Expectations)}
+    _no_unknown(table, names, "expect", fail)
+    values: dict[str, Any] = {}
+    for key, value in table.items():
+        if key in ("reached_goal", "collision"):
+            if not isinstance(value, bool):
+                fail(f"expect.{key}", f"must be true or false, not {value!r}")
+            values[key] = value
+        else:
+            values[key] = _ranged(
+                value, f"expect.{key}", fail, 0.0, 1e6 if key != "detected_fraction_min" else 1.0, "a limit"
+            )
+    return Expectations(**values)
+
+
+def _ranged(value: Any, where: str, fail, lo: float, hi: float, why: str) -> float:
+    """A number in [lo, hi], with the reason in the message when it is not."""
+    number = _number(value, where, fail)
+    if not lo <= number <= hi:
+        fail(where, f"must lie in [{lo:g}, {hi:g}] ({why}), not {number:g}")
+    return number
+
+
+def _pose(table: dict[str, Any], where: str, fail, extra: tuple[str, ...] = ()) -> Pose:
+    if any(key not in {"x", "y", "theta_deg"} for key in table):
+        _no_unknown(table, {"x", "y", "theta_deg", *extra}, where, fail)
+    for key in ("x", "y", "theta_deg"):
+        if key not in table:
+            fail(f"{where}.{key}", "is required")
+    values = {key: _number(table[key], f"{where}.{key}", fail) for key in ("x", "y")}
+    values["theta_deg"] = _ranged(table["theta_deg"], f"{where}.theta_deg", fail, *THETA_RANGE_DEG, "deg")
+    return Pose(x=values["x"], y=values["y"], theta=math.radians(values["theta_deg"]))
+
+
+def _obstacle(item: Any, where: str, fail) -> Obstacle:
+    if not isinstance(item, dict):
+        fail(where, "must be a table with x, y, radius")
+    _no_unknown(item, {"x", "y", "radius"}, where, fail)
+    for key in ("x", "y", "radius"):
+        if key not in item:
+            fail(f"{where}.{key}", "is required")
+    return Obstacle(
+        x=_number(item["x"], f"{where}.x", fail),
+        y=_number(item["y"], f"{where}.y", fail),
+        radius=_ranged(item["radius"], f"{where}.radius", fail, *RADIUS_RANGE_M, "m"),
+    )
+
+
+def _config(base: Any, table: dict[str, Any], where: str, fail) -> Any:
+    """The config dataclass `base` with the table's values replacing its own: known keys only, each of its type.
+
+    A nested config (a field that is itself a dataclass) is a sub-table, applied over base's own value.
+    Numbers must be finite; each config's own ranges (planner/bounds.py) are checked when it is made.
+    """
+    cls = type(base)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    _no_unknown(table, set(fields), where, fail)
+    hints = typing.get_type_hints(cls)
+    values = {}
+    for key, value in table.items():
+        if dataclasses.is_dataclass(hints[key]):
+            if not isinstance(value, dict):
+                fail(f"{where}.{key}", "must be a table")
+            values[key] = _config(getattr(base, key), value, f"{where}.{key}", fail)
+        else:
+            values[key] = _typed(value, hints[key], fields[key].metadata, f"{where}.{key}", fail)
+    try:
+        return dataclasses.replace(base, **values)
+    except BoundsError as error:
+        fail(f"{where}.{error.field}", error.problem)
+    except ValueError as error:
+        fail(where, str(error))
+
+
+def _typed(value: Any, hint: Any, metadata: typing.Mapping[str, Any], where: str, fail) -> Any:
+    origin = typing.get_origin(hint)
+    if origin is Literal:
+        choices = typing.get_args(hint)
+        if value not in choices:
+            fail(where, f"must be one of {', '.join(map(repr, choices))}, not {value!r}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            fail(where, f"must be true or false, not {value!r}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            fail(where, f"must be a string, not {value!r}")
+        return value
+    if origin in (tuple, types.GenericAlias) or origin is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(value, list) or len(value) != len(args):
+            fail(where, f"must be a list of {len(args)} values")
+        return tuple(_typed(v, a, metadata, f"{where}[{i}]", fail) for i, (v, a) in enumerate(zip(value, args)))
+    number = _number(value, where, fail)
+    if hint is int:
+        if isinstance(value, float) and not value.is_integer():
+            fail(where, f"must be a whole number, not {value}")
+        return int(number)
+    return number
+
+
+def range_rows() -> list[tuple[str, str, str]]:
+    """(key, interval, reason) of every bounded number a scenario file may set, as the README lists them."""
+    rows = [
+        ("arena.size", describe(*ARENA_RANGE_M, False, False), "m; the robot needs half a metre, 50 m is a hall"),
+        ("start/goal.theta_deg", describe(*THETA_RANGE_DEG, False, False), "deg"),
+        ("goal.tolerance_m", describe(*TOLERANCE_RANGE_M, False, False), "m: the testbed's verdict on the goal"),
+        ("goal.tolerance_deg", describe(*TOLERANCE_RANGE_DEG, False, False), "deg"),
+        (
+            "obstacles[].radius",
+            describe(*RADIUS_RANGE_M, False, False),
+            f"m; at most {MAX_OBSTACLES}, each reaching into the arena",
+        ),
+    ]
+    for table, cls in OPTION_TABLES.items():
+        for name, interval, why in ranges(cls):
+            rows.append((f"{table}.{name}", interval, why))
+        for f in dataclasses.fields(cls):
+            nested = typing.get_type_hints(cls)[f.name]
+            if dataclasses.is_dataclass(nested):
+                rows += [(f"{table}.{f.name}.{name}", interval, why) for name, interval, why in ranges(nested)]
+    return rows
