@@ -2,8 +2,8 @@
 
 import argparse
 
-from sim.robot import MODELS_DIR
-from sim.tag import TagConfig, write_tag_png
+from sim.camera.tag import TagConfig, write_tag_png
+from sim.world.robot import MODELS_DIR
 
 
 def main() -> None:

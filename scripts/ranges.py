@@ -1,6 +1,6 @@
 """Print the README's table of every bounded scenario number, from the configs themselves."""
 
-from sim.scenario import range_rows
+from sim.scenario.parse import range_rows
 
 
 def main() -> None:
