@@ -11,11 +11,10 @@ import numpy as np
 
 from planner.config import PlannerConfig
 from planner.exact import exact_shortest_path
-from planner.geometry import polyline_length
 from planner.path import densify, pieces_polyline
 from planner.problem import NoPathError, Problem
 from planner.pso import pso
-from planner.pso_planner import Plan, initial_swarm, path_cost, plan_path, polylines, worst_length
+from planner.pso_planner import Plan, initial_swarm, path_cost, plan_path, polylines, swarm_polylines, worst_length
 
 
 class PSOPlanner:
@@ -51,18 +50,10 @@ class PlainPSOPlanner:
         if run.best_cost >= worst_length(problem, c.waypoints):
             raise NoPathError(f"plain PSO's best polyline cuts the {problem.inflation:.3f} m clearance")
         path = densify(polylines(problem, run.best[None])[0], c.spacing_m)
-        return Plan(
-            path=path,
-            length=polyline_length(path),
-            inflation=problem.inflation,
-            plan_time_s=time.perf_counter() - started,
-            iterations=swarm_config.iterations,
-            evaluations=run.evaluations,
-            cost_history=run.cost_history,
-            swarm=polylines(problem, run.positions.reshape(-1, run.positions.shape[-1])).reshape(
-                *run.positions.shape[:2], -1, 2
-            ),
-        )
+        return Plan.of_path(
+            problem, path, time.perf_counter() - started, iterations=swarm_config.iterations,
+            evaluations=run.evaluations, cost_history=run.cost_history, swarm=swarm_polylines(problem, run),
+        )  # fmt: skip
 
     def plan(self, problem: Problem, rng: np.random.Generator) -> np.ndarray:
         return self.solve(problem, rng).path
@@ -78,16 +69,7 @@ class ExactPlanner:
         started = time.perf_counter()
         exact = exact_shortest_path(problem)
         path = pieces_polyline(exact.pieces, self.config.spacing_m)
-        return Plan(
-            path=path,
-            length=polyline_length(path),
-            inflation=problem.inflation,
-            plan_time_s=time.perf_counter() - started,
-            iterations=0,
-            evaluations=0,
-            cost_history=np.zeros(0),
-            swarm=None,
-        )
+        return Plan.of_path(problem, path, time.perf_counter() - started)
 
     def plan(self, problem: Problem, rng: np.random.Generator) -> np.ndarray:
         return self.solve(problem, rng).path

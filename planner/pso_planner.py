@@ -32,6 +32,31 @@ class Plan:
     cost_history: np.ndarray  # (swarms * (iterations + 1),) gbest cost after each iteration of each swarm; (0,) if none
     swarm: np.ndarray | None  # (iterations + 1, n_particles, K + 2, 2) the last swarm's polylines per iteration
 
+    @classmethod
+    def of_path(
+        cls,
+        problem: Problem,
+        path: np.ndarray,
+        plan_time_s: float,
+        *,
+        iterations: int = 0,
+        evaluations: int = 0,
+        cost_history: np.ndarray | None = None,
+        swarm: np.ndarray | None = None,
+    ) -> "Plan":
+        """The plan of a path (n, 2) for this problem: its length and the clearance it keeps; no history by default."""
+        return cls(
+            path=path, length=polyline_length(path), inflation=problem.inflation, plan_time_s=plan_time_s,
+            iterations=iterations, evaluations=evaluations,
+            cost_history=np.zeros(0) if cost_history is None else cost_history, swarm=swarm,
+        )  # fmt: skip
+
+
+def swarm_polylines(problem: Problem, run) -> np.ndarray:
+    """A swarm's positions over its iterations as polylines (iterations + 1, n_particles, K + 2, 2)."""
+    positions = run.positions
+    return polylines(problem, positions.reshape(-1, positions.shape[-1])).reshape(*positions.shape[:2], -1, 2)
+
 
 def polylines(problem: Problem, x: np.ndarray) -> np.ndarray:
     """Particles (n, 2K) to polylines (n, K + 2, 2) from start to goal."""
@@ -88,19 +113,11 @@ def plan_path(problem: Problem, config: PlannerConfig, rng: np.random.Generator)
     path = _best_refined(problem, runs, config)
     if path is None:
         raise NoPathError(f"PSO found no path keeping {problem.inflation:.3f} m from the obstacles")
-    last = runs[-1]
-    return Plan(
-        path=path,
-        length=polyline_length(path),
-        inflation=problem.inflation,
-        plan_time_s=time.perf_counter() - started,
-        iterations=config.pso.iterations * len(runs),
-        evaluations=sum(run.evaluations for run in runs),
-        cost_history=np.concatenate([run.cost_history for run in runs]),
-        swarm=polylines(problem, last.positions.reshape(-1, last.positions.shape[-1])).reshape(
-            *last.positions.shape[:2], -1, 2
-        ),
-    )
+    return Plan.of_path(
+        problem, path, time.perf_counter() - started,
+        iterations=config.pso.iterations * len(runs), evaluations=sum(run.evaluations for run in runs),
+        cost_history=np.concatenate([run.cost_history for run in runs]), swarm=swarm_polylines(problem, runs[-1]),
+    )  # fmt: skip
 
 
 # Ranks classes by their nearest approach to feasibility: a metre of penetration weighs ten of length.

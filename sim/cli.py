@@ -197,8 +197,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
     import mujoco
 
-    from sim.camera.board import calibrate_camera, calibration_json, write_calibration_file
-    from sim.camera.render import pinhole_model
+    from sim.camera.board import calibrate_camera
+    from sim.camera.calibration import calibration_json, write_calibration_file
+    from sim.camera.pinhole import pinhole_model
     from sim.scenario.parse import load_scenario
     from sim.world.build import build_model
 
@@ -331,7 +332,7 @@ def _guarded(handler: Callable[[argparse.Namespace], int], args: argparse.Namesp
         from sim.links.tuio import AddressError
         from sim.loop.planning import InvalidPathError
         from sim.outputs.folder import OutputError, OutputUnusable
-        from sim.scenario.parse import ScenarioError
+        from sim.scenario.model import ScenarioError
     except Exception as error:
         if _SIGNALLED:
             raise _SIGNALLED[0]() from None

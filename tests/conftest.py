@@ -11,7 +11,8 @@ import math  # noqa: E402
 import mujoco  # noqa: E402
 import pytest  # noqa: E402
 
-from sim.scenario.parse import Scenario, parse_scenario  # noqa: E402
+from sim.scenario.model import Scenario
+from sim.scenario.parse import parse_scenario  # noqa: E402
 from sim.world.robot import ROBOT_XML  # noqa: E402
 
 BASE = {

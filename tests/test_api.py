@@ -13,7 +13,8 @@ import sim
 from planner.geometry import polyline_length
 from planner.planners import ExactPlanner
 from sim.loop.planning import InvalidPathError, plan_scenario, problem_for
-from sim.scenario.parse import ScenarioError, parse_scenario
+from sim.scenario.model import ScenarioError
+from sim.scenario.parse import parse_scenario
 from sim.world.build import build_model
 from sim.world.robot import robot_params
 

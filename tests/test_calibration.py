@@ -11,11 +11,13 @@ import pytest
 from conftest import scenario_dict
 from test_camera import Rig, poses
 
-from sim.camera.board import calibrate_camera, decoder_camera
+from sim.camera.board import calibrate_camera
 from sim.camera.calibration import CameraCalibration, read_calibration, write_calibration
 from sim.camera.detector import DetectorConfig, TagDetector
 from sim.camera.lens import distort, fold_radius, undistort
-from sim.scenario.parse import ScenarioError, load_scenario, parse_scenario
+from sim.loop.decoder import decoder_camera
+from sim.scenario.model import ScenarioError
+from sim.scenario.parse import load_scenario, parse_scenario
 
 BARREL = [-0.2, 0.0, 0.0, 0.0, 0.0]
 

@@ -10,7 +10,8 @@ from conftest import scenario_dict
 
 from sim.camera.detector import DetectorConfig, TagDetector, tag_layout
 from sim.camera.render import OverheadCamera
-from sim.control.estimator import EstimatorConfig, PoseTracker
+from sim.control.estimator import EstimatorConfig
+from sim.control.frame_velocity import PoseTracker
 from sim.scenario.parse import parse_scenario
 from sim.world.build import build_model
 from sim.world.robot import resolve_ids, robot_params
@@ -138,7 +139,7 @@ def test_tracker_velocity_matches_constant_motion():
 
 def test_decoding_holds_its_figures_under_read_noise(rig):
     """With 6 grey levels of Gaussian read noise: position <= 1 mm RMS, heading <= 0.5 deg RMS, every frame decoded."""
-    from sim.camera.render import SensorNoise
+    from sim.camera.noise import SensorNoise
 
     noise = SensorNoise(6.0, rig.pinhole.height, rig.pinhole.width, np.random.default_rng(3))
     errors, headings = [], []
@@ -153,7 +154,7 @@ def test_decoding_holds_its_figures_under_read_noise(rig):
 
 
 def test_sensor_noise_is_seeded_and_has_its_std():
-    from sim.camera.render import SensorNoise
+    from sim.camera.noise import SensorNoise
 
     frame = np.full((480, 640), 128, dtype=np.uint8)
     a, b = (SensorNoise(4.0, 480, 640, np.random.default_rng(5)).apply(frame) for _ in range(2))

@@ -7,11 +7,12 @@ import pytest
 from conftest import SHORT, scenario_dict
 
 import sim
-from sim.camera.render import FrameDropout
+from sim.camera.noise import FrameDropout
 from sim.control.estimator import EstimatorConfig, FusedEstimator, ResetEstimator
 from sim.control.odometry import Encoders, OdometryConfig
 from sim.loop.simulation import Simulation
-from sim.scenario.parse import ScenarioError, parse_scenario
+from sim.scenario.model import ScenarioError
+from sim.scenario.parse import parse_scenario
 from sim.world.kinematics import integrate_odometry, wheel_speeds
 
 R, L = 0.035, 0.08

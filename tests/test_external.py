@@ -146,7 +146,7 @@ def test_a_control_address_that_cannot_be_bound_is_exit_2(tmp_path):
 
 def test_in_real_time_a_stale_command_stops_the_wheels():
     """The watchdog: the newest command applies until it is stale_s old, then the wheels get zero."""
-    controller = ExternalController(f"127.0.0.1:{free_port()}", 0.035, 0.08, realtime=True, stale_s=0.1)
+    controller = ExternalController(f"127.0.0.1:{free_port()}", realtime=True, stale_s=0.1)
     controller.reset(None, None)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
         builder = OscMessageBuilder(address="/diffbot/wheels")
@@ -154,8 +154,7 @@ def test_in_real_time_a_stale_command_stops_the_wheels():
             builder.add_arg(value)
         sender.sendto(builder.build().dgram, ("127.0.0.1", controller.socket.getsockname()[1]))
         time.sleep(0.02)
-        v, omega = controller.step(None, 0.0)
-        assert v == pytest.approx(0.14) and omega == pytest.approx(0.0)
+        assert controller.step(None, 0.0) == (4.0, 4.0)  # the wheels' speeds as sent, rad/s
         time.sleep(0.15)
         assert controller.step(None, 0.01) == (0.0, 0.0) and controller.stats.stale_stops == 1
     controller.close()

@@ -9,7 +9,9 @@ import pytest
 from conftest import scenario_dict
 
 from sim.camera.tag import TagConfig, tag_image
-from sim.scenario.parse import ScenarioError, check_clearance, load_scenario, parse_scenario
+from sim.scenario.model import ScenarioError
+from sim.scenario.parse import load_scenario, parse_scenario
+from sim.scenario.validate import check_clearance
 from sim.world.build import build_model, obstacle_geoms
 from sim.world.robot import ROBOT_XML, SCENE_XML, TAG_TEXTURE, robot_params
 

@@ -52,7 +52,7 @@ def test_paper_and_paper_ideal_are_one_world_seen_through_two_chains():
     import dataclasses
     import re
 
-    from sim.camera.render import CameraConfig
+    from sim.camera.config import CameraConfig
     from sim.control.odometry import OdometryConfig
     from sim.scenario.parse import load_scenario
 
@@ -142,8 +142,8 @@ def test_every_random_start_is_found_without_a_prediction_through_every_imperfec
     import dataclasses
 
     from sim.camera.detector import TagDetector
+    from sim.camera.noise import SensorNoise
     from sim.camera.optics import Optics
-    from sim.camera.render import SensorNoise
     from sim.experiments.random_scenarios import benchmark_scenarios
     from sim.loop.planning import default_robot
     from sim.loop.simulation import Simulation

@@ -15,7 +15,8 @@ import sim
 from sim.camera.board import calibrate_camera
 from sim.camera.calibration import read_calibration, write_calibration
 from sim.links.tuio import TuioStream
-from sim.scenario.parse import ScenarioError, parse_scenario
+from sim.scenario.model import ScenarioError
+from sim.scenario.parse import parse_scenario
 from sim.world.build import build_model
 from sim.world.robot import robot_params
 

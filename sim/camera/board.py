@@ -2,25 +2,25 @@
 `calibrateCamera` on the detected corners, then the board laid flat on the floor at a surveyed spot for the
 camera's pose over the floor (`solvePnP`).
 
-The board is a textured box in the scenario's arena (cleared of obstacles, the robot carried out of view),
-rendered through the scenario's whole camera chain: lens distortion, defocus, vignetting, read noise and the
+The board is a textured box added to a scene (the arena cleared of obstacles, the robot carried out of view:
+sim/world/build.py's board_scene), rendered through the camera's whole chain: lens distortion, defocus, vignetting, read noise and the
 JPEG stream. It is held still, so exposure blurs nothing. Nothing here reads MuJoCo's camera: what the
 calibration knows comes from the images and the board's printed geometry alone.
 """
 
 import dataclasses
 import math
-from pathlib import Path
 
 import cv2
 import mujoco
 import numpy as np
 
-from sim.camera.calibration import CameraCalibration, read_calibration, write_calibration
+from sim.camera.calibration import CameraCalibration
+from sim.camera.config import CameraConfig
+from sim.camera.noise import SensorNoise
 from sim.camera.optics import Optics
-from sim.camera.render import CAMERA, OverheadCamera, PinholeModel, SensorNoise
-from sim.scenario.parse import Pose, Scenario
-from sim.world.build import build_spec
+from sim.camera.pinhole import CAMERA
+from sim.camera.render import OverheadCamera
 
 BOARD = "charuco_board"
 BOARD_DICTIONARY = cv2.aruco.DICT_4X4_100
@@ -78,10 +78,12 @@ def make_board(view_height_m: float) -> Board:
     return Board(charuco=charuco, square_m=square, image=image)
 
 
-def calibrate_camera(scenario: Scenario, views: int = DEFAULT_VIEWS, seed: int = 0) -> CameraCalibration:
-    """The scenario's camera calibrated from `views` board poses and the board on the floor; CalibrationFailed if
-    too few views show the board."""
-    rig = _BoardRig(scenario, seed)
+def calibrate_camera(
+    scene: mujoco.MjSpec, camera: CameraConfig, views: int = DEFAULT_VIEWS, seed: int = 0
+) -> CameraCalibration:
+    """The camera of `scene` (an arena with nothing in view, its camera configured by `camera`) calibrated from
+    `views` board poses and the board on the floor; CalibrationFailed if too few views show the board."""
+    rig = _BoardRig(scene, camera, seed)
     try:
         object_points, image_points = [], []
         for _ in range(20 * views):
@@ -93,7 +95,7 @@ def calibrate_camera(scenario: Scenario, views: int = DEFAULT_VIEWS, seed: int =
                 image_points.append(found[1])
         if len(object_points) < max(6, views // 2):
             raise CalibrationFailed(f"the board was found in {len(object_points)} views; calibration needs {views}")
-        size = (scenario.camera.width, scenario.camera.height)
+        size = (camera.width, camera.height)
         flags = cv2.CALIB_USE_LU
         criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
         rms, K, coefficients, _, _ = cv2.calibrateCamera(
@@ -109,12 +111,9 @@ def calibrate_camera(scenario: Scenario, views: int = DEFAULT_VIEWS, seed: int =
 
 
 class _BoardRig:
-    """The arena with the board on a mocap body, the robot carried away, and the scenario's camera chain."""
+    """The scene with the board on a mocap body added, and the camera's whole chain."""
 
-    def __init__(self, scenario: Scenario, seed: int) -> None:
-        c = scenario.camera
-        clear = dataclasses.replace(scenario, obstacles=(), start=Pose(x=-100.0, y=-100.0, theta=0.0))
-        spec = build_spec(clear)
+    def __init__(self, spec: mujoco.MjSpec, c: CameraConfig, seed: int) -> None:
         camera = spec.camera(CAMERA)
         self.centre = np.array(camera.pos[:2], dtype=float)
         self.camera_height = float(camera.pos[2])
@@ -203,65 +202,3 @@ def _add_board(spec: mujoco.MjSpec, board: Board) -> None:
         type=mujoco.mjtGeom.mjGEOM_BOX, size=[sx / 2, sy / 2, BOARD_THICKNESS_M / 2], material=BOARD,
         contype=0, conaffinity=0,
     )  # fmt: skip
-
-
-@dataclasses.dataclass(frozen=True)
-class DecoderCamera:
-    """What the decoder believes of the camera, and where that belief came from (summary.json's `calibration`)."""
-
-    model: PinholeModel
-    source: str
-    reprojection_rms_px: float | None
-
-
-_BOARD_CALIBRATIONS: dict[tuple, CameraCalibration] = {}
-
-
-def decoder_camera(scenario: Scenario, truth: PinholeModel) -> DecoderCamera:
-    """The camera model the loop's decoder uses: MuJoCo's own ("truth"), the board's calibration of this camera
-    ("board": calibrated once per camera and arena in a process, with seed 0, as a lab calibrates once), or a
-    calibration file, which is then the camera's model for the render too."""
-    source = scenario.camera.calibration
-    if source == "truth":
-        return DecoderCamera(truth, source, None)
-    if source == "board":
-        key = (scenario.camera, scenario.arena_size)
-        if key not in _BOARD_CALIBRATIONS:
-            _BOARD_CALIBRATIONS[key] = calibrate_camera(scenario)
-        calibration = _BOARD_CALIBRATIONS[key]
-        return DecoderCamera(calibration.camera_model(), source, calibration.reprojection_rms_px)
-    calibration = read_calibration(Path(source))
-    model = calibration.camera_model() if calibration.has_pose else truth
-    return DecoderCamera(model, source, calibration.reprojection_rms_px)
-
-
-def calibration_json(calibration: CameraCalibration, truth: PinholeModel, file: str) -> dict:
-    """The contract's `diffbot calibrate` document: the calibration, MuJoCo's camera beside it, and the file."""
-
-    def rounded(values, digits: int = 6) -> list:
-        return np.round(np.asarray(values, dtype=float), digits).tolist()
-
-    return {
-        "views": calibration.views,
-        "reprojection_rms_px": round(float(calibration.reprojection_rms_px), 4),
-        "camera_matrix": rounded(calibration.K, 4),
-        "distortion": rounded(calibration.distortion),
-        "camera_position_m": rounded(calibration.position),
-        "truth": {
-            "camera_matrix": rounded(truth.K, 4),
-            "distortion": rounded(truth.distortion),
-            "camera_position_m": rounded(truth.position),
-        },
-        "file": file,
-    }
-
-
-def write_calibration_file(calibration: CameraCalibration, out: Path) -> None:
-    """The YAML written whole or not at all: to a temporary name beside it, then renamed."""
-    out = Path(out)
-    temporary = out.with_name(f".{out.name}.partial.yaml")
-    try:
-        write_calibration(temporary, calibration)
-        temporary.replace(out)
-    finally:
-        temporary.unlink(missing_ok=True)

@@ -14,7 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sim.camera.render import PinholeModel
+from sim.camera.pinhole import PinholeModel
 
 MAX_FILE_BYTES = 1 << 20
 
@@ -142,3 +142,35 @@ def _integer(storage: cv2.FileStorage, key: str, shown: str) -> int:
     if value != int(value) or not 1 <= value <= 1 << 16:
         raise CalibrationError(f"{shown}: {key} must be a whole number of pixels")
     return int(value)
+
+
+def calibration_json(calibration: CameraCalibration, truth: PinholeModel, file: str) -> dict:
+    """The contract's `diffbot calibrate` document: the calibration, MuJoCo's camera beside it, and the file."""
+
+    def rounded(values, digits: int = 6) -> list:
+        return np.round(np.asarray(values, dtype=float), digits).tolist()
+
+    return {
+        "views": calibration.views,
+        "reprojection_rms_px": round(float(calibration.reprojection_rms_px), 4),
+        "camera_matrix": rounded(calibration.K, 4),
+        "distortion": rounded(calibration.distortion),
+        "camera_position_m": rounded(calibration.position),
+        "truth": {
+            "camera_matrix": rounded(truth.K, 4),
+            "distortion": rounded(truth.distortion),
+            "camera_position_m": rounded(truth.position),
+        },
+        "file": file,
+    }
+
+
+def write_calibration_file(calibration: CameraCalibration, out: Path) -> None:
+    """The YAML written whole or not at all: to a temporary name beside it, then renamed."""
+    out = Path(out)
+    temporary = out.with_name(f".{out.name}.partial.yaml")
+    try:
+        write_calibration(temporary, calibration)
+        temporary.replace(out)
+    finally:
+        temporary.unlink(missing_ok=True)

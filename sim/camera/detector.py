@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from planner.bounds import bounded, check_bounds
-from sim.camera.render import PinholeModel
+from sim.camera.pinhole import PinholeModel
 from sim.camera.tag import TagConfig, dictionary
 
 

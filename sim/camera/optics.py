@@ -12,7 +12,8 @@ import math
 import cv2
 import numpy as np
 
-from sim.camera.render import CameraConfig, SensorNoise
+from sim.camera.config import CameraConfig
+from sim.camera.noise import SensorNoise
 
 JPEG_BLOCK = 8  # px: the stream's blocks (sim/aoi.py starts windows on them)
 

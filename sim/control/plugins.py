@@ -42,6 +42,21 @@ class Controller(Protocol):
     def step(self, estimate: np.ndarray, t: float) -> tuple[float, float]: ...
 
 
+@runtime_checkable
+class FrameSink(Protocol):
+    """An observer of each camera frame as it reaches the estimator: its exposure time (s) and the corners (4, 2) of
+    each tag id decoded in it; closed when the run ends."""
+
+    def frame(self, exposure_time: float, tags: dict[int, np.ndarray]) -> None: ...
+
+    def close(self) -> None: ...
+
+
+def plugin_name(plugin: object | None, kind: str) -> str:
+    """How summaries and messages name a planner or controller: its `kind`, or the class of an object passed in."""
+    return kind if plugin is None else type(plugin).__name__
+
+
 class PluginError(ValueError):
     """A `kind` that names nothing usable; the message says what is wrong with it."""
 

@@ -13,12 +13,12 @@ Each is a controller as the contract's protocol has it: `reset(path, goal)`, `st
 import math
 from dataclasses import dataclass
 from enum import Enum
-from functools import cached_property
 
 import numpy as np
 
 from planner.bounds import bounded, check_bounds
 from planner.geometry import wrap_angle
+from sim.control.path import PathGeometry, path_errors, path_geometry
 
 
 class Phase(Enum):
@@ -52,73 +52,6 @@ class ControllerConfig:
 
     def __post_init__(self) -> None:
         check_bounds(self)
-
-
-@dataclass(frozen=True)
-class PathGeometry:
-    """The path as dense points (n, 2) with arc length s (n,), tangent headings (n,) and signed curvature (n,)."""
-
-    points: np.ndarray
-    s: np.ndarray
-    heading: np.ndarray
-    curvature: np.ndarray
-
-    @property
-    def length(self) -> float:
-        return float(self.s[-1])
-
-    @cached_property
-    def segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(x, y) of each segment's start, its (dx, dy), and 1 / its squared length, each (n - 1,): what the
-        nearest-point search reads at every control step, worked out once."""
-        start, step = self.points[:-1], np.diff(self.points, axis=0)
-        inverse = 1.0 / np.einsum("ij,ij->i", step, step)
-        return start[:, 0].copy(), start[:, 1].copy(), step[:, 0].copy(), step[:, 1].copy(), inverse
-
-
-def path_geometry(points: np.ndarray) -> PathGeometry:
-    """Arc length, tangent heading and curvature of a polyline, curvature from heading change per metre."""
-    seg = np.diff(points, axis=0)
-    seg_len = np.hypot(seg[:, 0], seg[:, 1])
-    keep = np.concatenate([[True], seg_len > 1e-9])
-    points = points[keep]
-    if len(points) == 1:
-        # Start on the goal: a path of no length, only the final turn.
-        return PathGeometry(points=points, s=np.zeros(1), heading=np.zeros(1), curvature=np.zeros(1))
-    seg = np.diff(points, axis=0)
-    seg_len = np.hypot(seg[:, 0], seg[:, 1])
-    s = np.concatenate([[0.0], np.cumsum(seg_len)])
-    seg_heading = np.unwrap(np.arctan2(seg[:, 1], seg[:, 0]))
-    heading = np.concatenate([seg_heading, seg_heading[-1:]])
-    # Curvature at vertex i from the turn between its two segments over their mean length.
-    turn = np.diff(seg_heading)
-    mean_len = 0.5 * (seg_len[:-1] + seg_len[1:])
-    curvature = np.concatenate([[0.0], turn / mean_len, [0.0]])
-    # Smooth over a few centimetres: polygonal arcs concentrate their turning at vertices.
-    kernel = np.ones(5) / 5
-    curvature = np.convolve(np.pad(curvature, 2, mode="edge"), kernel, mode="valid")
-    return PathGeometry(points=points, s=s, heading=heading, curvature=curvature)
-
-
-def path_errors(path: PathGeometry, pose: np.ndarray, hint: int) -> tuple[int, float, float, float, float]:
-    """(segment index, arc length s, cross-track e_y, heading error, curvature) of the pose's nearest path point.
-
-    Searches a window ahead of and behind `hint` so the robot never jumps to a far part of the path.
-    """
-    lo, hi = max(hint - 25, 0), min(hint + 100, len(path.points) - 1)
-    x, y = float(pose[0]), float(pose[1])
-    x0, y0, dx, dy, inverse = (column[lo:hi] for column in path.segments)
-    ex, ey = x - x0, y - y0
-    # ndarray.clip, not np.clip: a third of the cost at this size.
-    t = ((ex * dx + ey * dy) * inverse).clip(0.0, 1.0)
-    rx, ry = ex - t * dx, ey - t * dy  # from the segment's nearest point to the pose
-    k = int(np.argmin(rx * rx + ry * ry))
-    i, tk = lo + k, float(t[k])
-    heading = float(path.heading[i])
-    e_y = -math.sin(heading) * float(rx[k]) + math.cos(heading) * float(ry[k])
-    s = path.s[i] + tk * (path.s[i + 1] - path.s[i])
-    curvature = path.curvature[i] + tk * (path.curvature[i + 1] - path.curvature[i])
-    return i, float(s), e_y, wrap_angle(pose[2] - heading), float(curvature)
 
 
 class PathController:

@@ -18,6 +18,7 @@ from planner.pso_planner import path_cost, polylines
 from planner.refine import is_valid
 from sim.experiments.bench_camera import bench_camera
 from sim.experiments.random_scenarios import benchmark_scenarios
+from sim.experiments.tables import table
 from sim.loop.experiment import run
 from sim.loop.planning import default_robot, plan_scenario, problem_for
 from sim.scenario.parse import load_scenario
@@ -31,21 +32,6 @@ CAMERA_CASES = ((640, 480, 0.0), (640, 480, 3.0), (640, 480, 8.0), (1280, 960, 0
 # the ideal camera), not from `paper`, whose own chain is a profile of the loop bench.
 LOOP_SCENARIOS = ("paper_ideal", "cluttered", "narrow_gap", "behind_wall")
 LOOP_RANDOM_EVERY = 3  # every third of the planner's random scenarios runs in the loop too
-
-
-def table(title: str, header: list[str], rows: list[list]) -> str:
-    """A plain-text table with right-aligned columns."""
-    cells = [header] + [[_fmt(v) for v in row] for row in rows]
-    widths = [max(len(row[i]) for row in cells) for i in range(len(header))]
-    lines = [title, "  ".join(h.rjust(w) for h, w in zip(header, widths)), "  ".join("-" * w for w in widths)]
-    lines += ["  ".join(c.rjust(w) for c, w in zip(row, widths)) for row in cells[1:]]
-    return "\n".join(lines)
-
-
-def _fmt(value) -> str:
-    if isinstance(value, float):
-        return f"{value:.4g}" if abs(value) < 1e4 else f"{value:.0f}"
-    return str(value)
 
 
 # The planners side by side: (label, [planner] table). pso_plain once at its defaults and once with a

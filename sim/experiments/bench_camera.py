@@ -17,11 +17,13 @@ import time
 import mujoco
 import numpy as np
 
-from sim.camera.board import decoder_camera
+from sim.camera.config import CameraConfig
 from sim.camera.detector import TagDetector
+from sim.camera.noise import SensorNoise
 from sim.camera.optics import Optics
-from sim.camera.render import CameraConfig, OverheadCamera, SensorNoise
+from sim.camera.render import OverheadCamera
 from sim.camera.windows import WindowCamera, window_side
+from sim.loop.decoder import decoder_camera
 from sim.scenario.parse import load_scenario
 from sim.world.build import build_model
 from sim.world.robot import resolve_ids, robot_params
@@ -47,7 +49,7 @@ APRILTAG3_ORDER = (1, 0, 3, 2)
 
 
 def bench_camera(quick: bool) -> str:
-    from sim.experiments.bench import table
+    from sim.experiments.tables import table
 
     count = 40 if quick else 150
     theirs = _apriltag3()

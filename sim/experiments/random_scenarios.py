@@ -7,7 +7,8 @@ import numpy as np
 from planner.exact import exact_shortest_path
 from planner.problem import NoPathError
 from sim.loop.planning import problem_for
-from sim.scenario.parse import Obstacle, Pose, Scenario, ScenarioError
+from sim.scenario.model import Scenario, ScenarioError
+from sim.world.config import Obstacle, Pose
 from sim.world.robot import RobotParams
 
 ARENA = (4.0, 3.0)

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sim.experiments.runner import RunRecord, RunSpec, run_one
-from sim.scenario.parse import Expectations, Scenario, ScenarioError, load_scenario
+from sim.scenario.model import Expectations, Scenario, ScenarioError
+from sim.scenario.parse import load_scenario
 
 DEFAULT_EXPECT = Expectations(reached_goal=True, collision=False)
 

@@ -25,7 +25,8 @@ import numpy as np
 
 from sim.experiments.runner import Children, Interrupted, RunRecord, RunSpec, run_env, run_one
 from sim.outputs.folder import OutputBusy, OutputUnusable
-from sim.scenario.parse import ScenarioError, load_scenario, resolve_path
+from sim.scenario.model import ScenarioError
+from sim.scenario.parse import load_scenario, resolve_path
 
 RESULTS, AGGREGATE, PLOT = "results.csv", "aggregate.csv", "aggregate.png"
 FIGURES = ("reached_goal", "collision", "final_position_m", "final_heading_deg", "cross_track_rms_m",

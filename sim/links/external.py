@@ -53,13 +53,14 @@ class ControlStats:
 
 
 class ExternalController:
-    """The Controller protocol (reset, step, done) answered by a process on the other end of a UDP socket."""
+    """The Controller protocol (reset, step, done) answered by a process on the other end of a UDP socket. It
+    commands the wheels themselves (`wheel_commands`): step gives (left, right) wheel speeds in rad/s."""
+
+    wheel_commands = True
 
     def __init__(
         self,
         address: str,
-        wheel_radius: float,
-        half_track: float,
         realtime: bool = False,
         timeout_s: float = 5.0,
         stale_s: float = 0.25,
@@ -73,7 +74,6 @@ class ExternalController:
             self.socket.close()
             raise AddressError(f"--control {address}: cannot listen there ({error.strerror or error})") from None
         self.socket.setblocking(False)
-        self.wheel_radius, self.half_track = wheel_radius, half_track
         self.realtime, self.timeout_s, self.stale_s = realtime, timeout_s, stale_s
         self.peer: tuple[str, int] | None = None
         self.stats = ControlStats()
@@ -94,7 +94,7 @@ class ExternalController:
                     )
 
     def step(self, estimate: np.ndarray, t: float) -> tuple[float, float]:
-        """(v, omega) for the period starting at sim time t, from the controller's wheel speeds."""
+        """(left, right) wheel speeds (rad/s) for the period starting at sim time t, as the controller sent them."""
         self.seq += 1
         if self.realtime:
             self._send_tick(t)
@@ -105,10 +105,7 @@ class ExternalController:
                 self.command = (0.0, 0.0)
         else:
             self._await(t)
-        left, right = self.command
-        v = self.wheel_radius * (left + right) / 2
-        omega = self.wheel_radius * (right - left) / (2 * self.half_track)
-        return v, omega
+        return self.command
 
     def frame(self, exposure_time: float, tags: dict) -> None:
         """A frame sink of the loop's, beside the TUIO stream: it counts the frames as the stream numbers them."""

@@ -4,45 +4,24 @@ The loop hands each frame over as a FrameJob (the state's positions when the shu
 over the exposure, the pose the estimate predicts, whether the frame is lost or recorded whole) and takes its
 FrameResult when the pose is due at the estimator. The camera's state (its read noise, the decoder's tracking,
 the window it last read) lives in the Capture only and frames reach it in order, so a run's numbers do not
-depend on where the Capture runs:
-
-- inline, on the loop's thread, when a pose is due the instant it is exposed (no latency: nothing to overlap);
-- in a process of its own (a Python running `sim.loop.capture.serve`) when the camera has latency: a pose that reaches the
-  estimator 100 ms after its exposure has 100 ms of physics to be captured in, on the other core. A thread
-  would not do: the decoder's Python and the physics' contend for the GIL, and measured slower than inline.
-
-Sweeps and suites already run a process per core; their runs capture inline (DIFFBOT_CAPTURE=inline).
+depend on where the Capture runs (inline or in a process of its own: sim/loop/transport.py).
 """
 
-import os
-import pickle
-import queue
-import signal
-import subprocess
-import sys
-import threading
 import time
-import weakref
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
-from sim.camera.board import DecoderCamera
-from sim.camera.detector import Detection, TagDetector
+from sim.camera.config import CameraConfig
+from sim.camera.detector import Detection, DetectorConfig, TagDetector
+from sim.camera.noise import SensorNoise
 from sim.camera.optics import Optics
-from sim.camera.render import OverheadCamera, SensorNoise
+from sim.camera.render import OverheadCamera
+from sim.camera.tag import TagConfig
 from sim.camera.windows import Backdrop, Window, WindowCamera, window_over, window_side
-from sim.scenario.parse import Scenario
+from sim.loop.decoder import DecoderCamera
 from sim.world.robot import RobotParams
-
-# DIFFBOT_CAPTURE=inline keeps every frame on the loop's thread (set for the runs of sweeps and suites).
-CAPTURE_ENV = "DIFFBOT_CAPTURE"
-# The capture process: the caller's sys.path, then the serving loop.
-PATH_ENV = "DIFFBOT_SYS_PATH"
-SERVE = (
-    f"import os, sys; sys.path[:] = os.environ[{PATH_ENV!r}].split(os.pathsep); import sim.loop.capture; sim.loop.capture.serve()"
-)
 
 
 @dataclass(frozen=True)
@@ -76,24 +55,32 @@ class FrameResult:
     detect_s: float
 
 
-class Capture:
-    """One scenario's camera and decoder on a model and state of its own: renderers, optics, read noise and the
-    tag decoder."""
+@dataclass(frozen=True)
+class CameraChain:
+    """What a capture renders and decodes with: the camera, the robot's tag, the decoder's settings, and what the
+    decoder believes of the camera."""
 
-    def __init__(
-        self, model: mujoco.MjModel, scenario: Scenario, decoder: DecoderCamera, robot: RobotParams, qpos_root: int
-    ) -> None:
+    camera: CameraConfig
+    tag: TagConfig
+    detector: DetectorConfig
+    decoder: DecoderCamera
+
+
+class Capture:
+    """One camera chain on a model and state of its own: renderers, optics, read noise and the tag decoder."""
+
+    def __init__(self, model: mujoco.MjModel, chain: CameraChain, robot: RobotParams, qpos_root: int) -> None:
         self.model = model
         self.data = mujoco.MjData(model)
         mujoco.mj_forward(model, self.data)
-        self.scenario, self.decoder, self.root = scenario, decoder, qpos_root
+        self.chain, self.decoder, self.root = chain, chain.decoder, qpos_root
         self.plate_height = robot.plate_height
-        c = scenario.camera
+        c = chain.camera
         self.camera = OverheadCamera(model, self.data, c)
         self.windows: WindowCamera | None = None
         if c.aoi:
-            plate_px = self.camera.truth.pixels_per_m(self.plate_height) * scenario.robot.tag.plate_side_m
-            side = window_side(plate_px, scenario.detector.roi_scale, scenario.detector.edge_reach_px)
+            plate_px = self.camera.truth.pixels_per_m(self.plate_height) * chain.tag.plate_side_m
+            side = window_side(plate_px, chain.detector.roi_scale, chain.detector.edge_reach_px)
             self.windows = WindowCamera(self.camera, side)
         # The decoder's frame when it reads a window: zero but for the last window read into it.
         self.window_frame = np.zeros((c.height, c.width), dtype=np.uint8)
@@ -107,9 +94,9 @@ class Capture:
     def reset(self, seed: int) -> None:
         """A new run: the read noise's own stream from the seed (so it never shifts the planner's draws), a decoder
         that has seen nothing."""
-        s, c = self.scenario, self.scenario.camera
+        chain, c = self.chain, self.chain.camera
         self.noise = SensorNoise(c.noise_std, c.height, c.width, np.random.default_rng([seed, 1]))
-        self.detector = TagDetector(self.decoder.model, s.robot.tag, self.plate_height, s.detector)
+        self.detector = TagDetector(self.decoder.model, chain.tag, self.plate_height, chain.detector)
         self.window_frame[:] = 0
         self.last_window = None
 
@@ -194,7 +181,7 @@ class Capture:
         give it: the edge fit's crop round the expected corners, and past it the band at a window's border that
         the optics change (Optics.window_border_px), on whole blocks of the grid windows start on; None when the
         corners are out of the image."""
-        c = self.scenario.camera
+        c = self.chain.camera
         margin = self.detector.track_reach_px() + self.optics.window_border_px + 1
         return window_over(self.detector.expected_corners(predicted), c.width, c.height, margin, whole_blocks=True)
 
@@ -211,196 +198,3 @@ class Capture:
             mujoco.mj_kinematics(self.model, self.data)
             mujoco.mj_camlight(self.model, self.data)
         return self.backdrop.render(self.data, job.still_pose)
-
-
-class Ticket:
-    """A frame's result to come."""
-
-    def __init__(self, source: "InlineCapture | ProcessCapture", value: FrameResult | None = None) -> None:
-        self.source, self.value = source, value
-
-    def result(self) -> FrameResult:
-        if self.value is None:
-            self.value = self.source.next_result(self)
-        return self.value
-
-
-class InlineCapture:
-    """Frames captured on the caller's thread, as they are handed over."""
-
-    def __init__(self) -> None:
-        self.capture: Capture | None = None
-
-    def setup(self, model: mujoco.MjModel, scenario: Scenario, decoder: DecoderCamera, robot: RobotParams,
-              qpos_root: int) -> None:  # fmt: skip
-        self.capture = Capture(model, scenario, decoder, robot, qpos_root)
-
-    def reset(self, seed: int) -> None:
-        self.capture.reset(seed)
-
-    def submit(self, job: FrameJob) -> Ticket:
-        return Ticket(self, self.capture.capture(job))
-
-    def close(self) -> None:
-        if self.capture is not None:
-            self.capture.close()
-
-
-class ProcessCapture:
-    """Frames captured by a Python process serving `sim.loop.capture.serve`: jobs pickled down its stdin, results read
-    back from its stdout by a thread as soon as they come (so the process never waits on the loop to write), and
-    handed out in order. The process starts when this is made and is set up later, so its start-up overlaps the run's
-    own (the board's calibration, the plan)."""
-
-    def __init__(self) -> None:
-        # The process imports what this one does from where this one does (a notebook's sys.path included): its
-        # sys.path is set to this one's, in this one's order, once the interpreter is up (PYTHONPATH would put it
-        # all ahead of the standard library).
-        self.process = subprocess.Popen(
-            [sys.executable, "-c", SERVE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-            env={**os.environ, CAPTURE_ENV: "inline", PATH_ENV: os.pathsep.join(sys.path)},
-        )  # fmt: skip
-        self.results: queue.SimpleQueue = queue.SimpleQueue()
-        self.reader = threading.Thread(
-            target=_read_results, args=(self.process.stdout, self.results), name="capture-results", daemon=True
-        )
-        self.reader.start()
-        # Dropped without close() (an API caller's Simulation), the process still sees its stdin close, and exits.
-        weakref.finalize(self, _close_quietly, self.process.stdin)
-        self.pending: list[Ticket] = []
-        self.unanswered = 0  # set-ups and resets sent and not yet answered
-
-    def setup(self, model: mujoco.MjModel, scenario: Scenario, decoder: DecoderCamera, robot: RobotParams,
-              qpos_root: int) -> None:  # fmt: skip
-        """What the process must capture: it builds the scenario's model itself (`model` is the caller's)."""
-        self._send(("setup", scenario, decoder, robot, qpos_root))
-        self.unanswered += 1
-
-    def reset(self, seed: int) -> None:
-        self._settle_all()
-        self._send(("reset", seed))
-        self.unanswered += 1
-        while self.unanswered:  # the set-up's answer first: ready, or why not (a missing GL, as inline would say)
-            self.unanswered -= 1
-            self._answer()
-
-    def submit(self, job: FrameJob) -> Ticket:
-        ticket = Ticket(self)
-        self.pending.append(ticket)
-        self._send(("frame", job))
-        return ticket
-
-    def next_result(self, ticket: Ticket) -> FrameResult:
-        """Results come in order: those before `ticket` are filled in on the way."""
-        while self.pending:
-            first = self.pending.pop(0)
-            first.value = self._answer()
-            if first is ticket:
-                return first.value
-        raise RuntimeError("a frame's result was asked for twice")
-
-    def close(self) -> None:
-        """Stop the process: it finishes its frame, and exits when its stdin closes."""
-        try:
-            self._send(None)
-        except RuntimeError:  # gone already
-            pass
-        try:
-            self.process.stdin.close()
-        except OSError:
-            pass
-        try:
-            self.process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait()
-        self.reader.join(timeout=5)
-
-    def _settle_all(self) -> None:
-        while self.pending:
-            self.pending[-1].result()
-
-    def _send(self, message) -> None:
-        try:
-            pickle.dump(message, self.process.stdin, protocol=pickle.HIGHEST_PROTOCOL)
-            self.process.stdin.flush()
-        except (BrokenPipeError, OSError, ValueError) as error:
-            raise RuntimeError(f"the camera's process is gone ({error})") from None
-
-    def _answer(self):
-        while True:  # in slices, so a signal to the loop is handled while it waits
-            try:
-                kind, value = self.results.get(timeout=0.2)
-                break
-            except queue.Empty:
-                continue
-        if kind == "error":
-            raise value
-        if kind == "exit":
-            self.results.put((kind, value))  # for whoever asks next: it is gone for them too
-            raise RuntimeError(f"the camera's process exited (code {self.process.wait()})")
-        return value
-
-
-def _read_results(stream, results: queue.SimpleQueue) -> None:
-    """The capture process's answers, unpickled as they come, then ("exit", None) when it is gone."""
-    try:
-        while True:
-            results.put(pickle.load(stream))
-    except (EOFError, OSError, ValueError, pickle.UnpicklingError):
-        results.put(("exit", None))
-
-
-def _close_quietly(stream) -> None:
-    try:
-        stream.close()
-    except OSError:
-        pass
-
-
-def open_capture(scenario: Scenario) -> InlineCapture | ProcessCapture:
-    """The capture for a run, to be set up: in a process of its own when the camera's latency leaves time to
-    overlap it with the physics (and nothing asked for inline), else inline."""
-    if scenario.camera.latency_s > 0 and os.environ.get(CAPTURE_ENV, "process") != "inline":
-        return ProcessCapture()
-    return InlineCapture()
-
-
-def serve() -> None:
-    """The capture process: setup, then resets and frames from stdin, each answered on stdout in order."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C reaches the loop, which closes this
-    inbox, outbox = sys.stdin.buffer, sys.stdout.buffer
-    sys.stdout = sys.stderr  # nothing but answers on the answers' stream
-    capture = None
-
-    def answer(kind: str, value) -> None:
-        pickle.dump((kind, value), outbox, protocol=pickle.HIGHEST_PROTOCOL)
-        outbox.flush()
-
-    try:
-        while True:
-            try:
-                message = pickle.load(inbox)
-            except EOFError:
-                break
-            if message is None:
-                break
-            try:
-                if message[0] == "setup":
-                    from sim.world.build import build_model
-
-                    scenario = message[1]
-                    capture = Capture(build_model(scenario), *message[1:])
-                    answer("ok", None)
-                elif message[0] == "reset":
-                    capture.reset(message[1])
-                    answer("ok", None)
-                else:
-                    answer("ok", capture.capture(message[1]))
-            except Exception as error:  # handed back, to be raised where the loop asks for the result
-                answer("error", error)
-    except BrokenPipeError:
-        pass
-    finally:
-        if capture is not None:
-            capture.close()

@@ -16,7 +16,8 @@ from planner.pso_planner import Plan
 from sim.control.plugins import Controller, Planner
 from sim.links.external import ExternalController
 from sim.links.tuio import TuioStream, parse_address
-from sim.loop.simulation import Outcome, Simulation
+from sim.loop.outcome import Outcome
+from sim.loop.simulation import Simulation
 from sim.loop.summary import summarise
 from sim.outputs.figure import draw_plan_figure
 from sim.outputs.folder import FIGURE, RECORDING, SUMMARY, OutputDir
@@ -26,11 +27,11 @@ from sim.outputs.recording import (
     log_camera,
     log_plan,
     log_pso,
+    log_robot_shapes,
     log_world,
     open_recording,
-    robot_shape,
 )
-from sim.scenario.parse import Scenario
+from sim.scenario.model import Scenario
 
 
 @dataclass(frozen=True)
@@ -71,29 +72,45 @@ def run(
     """Plan and run the closed loop. out=None writes and prints nothing; else out/run.rrd, summary.json, plan.png,
     or summary.json alone with record="summary" (sweeps of hundreds of runs).
 
-    Raises ScenarioError (bad input) before anything is written, NoPathError or InvalidPathError (no path the
-    robot may follow), OutputBusy or OutputError (the folder); Ctrl-C or SIGTERM leave a closed recording.
-    realtime: the simulation is paced by the wall clock (sim time never runs ahead of it).
-    With [tuio] address set, every frame that reaches the decoder is streamed as TUIO 1.1 (sim/tuio.py).
-    control: HOST:PORT where an external controller's wheel commands are awaited (sim/external.py), in
+    Raises ScenarioError or AddressError (bad input) before anything is built or written, NoPathError or
+    InvalidPathError (no path the robot may follow), OutputBusy or OutputError (the folder); Ctrl-C or SIGTERM leave
+    a closed recording. realtime: the simulation is paced by the wall clock (sim time never runs ahead of it).
+    With [tuio] address set, every frame that reaches the decoder is streamed as TUIO 1.1 (sim/links/tuio.py).
+    control: HOST:PORT where an external controller's wheel commands are awaited (sim/links/external.py), in
     lockstep, or as they come with realtime; it replaces the scenario's controller."""
-    simulation = Simulation(scenario, planner=planner, controller=controller)
-    simulation.realtime = realtime
+    links = Links.open(scenario, control, realtime, control_timeout_s)  # addresses first: they cost nothing to check
     held: tuple[dict, list] | None = None
+    recorded = out is not None and record == "full"
+    rec, memory = open_recording(scenario.name, seed) if recorded else (None, None)
+    log = RunLog(rec, jpeg_quality=scenario.camera.jpeg_quality, raw_images=scenario.camera.raw_images,
+                 tag_id=scenario.robot.tag.id) if recorded else None  # fmt: skip
+    simulation = None
     try:
-        _wire(simulation, scenario, realtime, control, control_timeout_s)
+        simulation = Simulation(
+            scenario, planner=planner, controller=links.controller or controller, log=log,
+            frame_sinks=links.sinks, realtime=realtime,
+        )  # fmt: skip
         if out is None:
             plan = simulation.reset(seed)
             outcome = _drive(simulation, progress)
             return RunResult(summarise(scenario, seed, plan, outcome, rrd=None), plan, outcome)
         # Everything that can be refused as bad input was checked above, before the folder is touched.
         with OutputDir(out) as folder:
-            plan = simulation.reset(seed)
-            if record == "summary":
+            try:
+                plan = simulation.reset(seed)
+            except KeyboardInterrupt:  # Ctrl-C or SIGTERM while it plans: the folder keeps what was recorded
+                if rec is not None:
+                    log.close()
+                    folder.keep_interrupted(close_recording(rec, memory))
+                    rec = None
+                raise
+            if log is None:
                 outcome = _drive(simulation, progress)
                 summary = summarise(scenario, seed, plan, outcome, rrd=None)
             else:
-                outcome, summary = _recorded(scenario, seed, simulation, plan, folder, progress)
+                recording, rec = (rec, memory), None  # _recorded closes it, whatever ends the run
+                outcome = _recorded(scenario, simulation, plan, folder, progress, *recording, log)
+                summary = summarise(scenario, seed, plan, outcome, rrd=RECORDING)
             folder.write(SUMMARY, (json.dumps(summary, indent=2, allow_nan=False) + "\n").encode())
             folder.commit()
             # The outputs are whole: releasing the folder, the renderers and the capture process is not to be cut
@@ -102,12 +119,45 @@ def run(
             return RunResult(summary, plan, outcome)
     finally:
         try:
-            for sink in simulation.frame_sinks:  # the TUIO stream and the external controller, if any
-                sink.close()
-            simulation.close()
+            if rec is not None:  # a run that never reached its loop: nothing of its recording is kept
+                log.close()
+                close_recording(rec, memory)
+            links.close()
+            if simulation is not None:
+                simulation.close()
         finally:
             if held is not None:
                 _release_signals(held)
+
+
+@dataclass
+class Links:
+    """The run's links to other processes: an external controller in place of the scenario's, and the TUIO stream.
+    Each is a frame sink of the loop's; their addresses are parsed and bound when they open."""
+
+    controller: ExternalController | None
+    sinks: tuple
+
+    @classmethod
+    def open(cls, scenario: Scenario, control: str | None, realtime: bool, timeout_s: float) -> "Links":
+        sinks = []
+        try:
+            external = None
+            if control is not None:
+                external = ExternalController(control, realtime, timeout_s)
+                sinks.append(external)
+            if scenario.tuio.address:
+                address = parse_address(scenario.tuio.address, "--tuio")
+                sinks.append(TuioStream(address, scenario.camera.width, scenario.camera.height, scenario.tuio.source))
+        except BaseException:
+            for sink in sinks:
+                sink.close()
+            raise
+        return cls(controller=external, sinks=tuple(sinks))
+
+    def close(self) -> None:
+        for sink in self.sinks:
+            sink.close()
 
 
 # What a committed run's clean-up holds back.
@@ -134,32 +184,11 @@ def _release_signals(held: tuple[dict, list]) -> None:
         signal.raise_signal(arrived[0])
 
 
-def _wire(simulation: Simulation, scenario: Scenario, realtime: bool, control: str | None, timeout_s: float) -> None:
-    """The run's links to other processes: an external controller in place of the scenario's, and the TUIO stream.
-    Each is a frame sink, so the caller closes them with the others."""
-    if control is not None:
-        robot = simulation.robot
-        external = ExternalController(control, robot.wheel_radius, robot.half_track, realtime, timeout_s)
-        simulation.controller = external
-        simulation.frame_sinks.append(external)
-    if scenario.tuio.address:
-        address = parse_address(scenario.tuio.address, "--tuio")
-        stream = TuioStream(address, scenario.camera.width, scenario.camera.height, scenario.tuio.source)
-        simulation.frame_sinks.append(stream)
-
-
 def _recorded(
-    scenario: Scenario, seed: int, simulation: Simulation, plan: Plan, folder: OutputDir, progress: bool
-) -> tuple[Outcome, dict]:
-    """The run with its recording and figure written to the folder (pending its commit)."""
-    rec, memory = open_recording(scenario.name, seed)
-    log = RunLog(
-        rec,
-        jpeg_quality=scenario.camera.jpeg_quality,
-        raw_images=scenario.camera.raw_images,
-        tag_id=scenario.robot.tag.id,
-    )
-    simulation.log = log
+    scenario: Scenario, simulation: Simulation, plan: Plan, folder: OutputDir, progress: bool, rec, memory, log: RunLog
+) -> Outcome:
+    """The run with its recording (opened by the caller, closed here) and figure written to the folder, pending its
+    commit."""
     finished = False
     try:
         _log_static(rec, scenario, simulation, plan)
@@ -177,7 +206,7 @@ def _recorded(
         folder.write(
             FIGURE, draw_plan_figure(outcome.last_frame, simulation.pinhole, plan.path, outcome.driven, start, goal)
         )
-    return outcome, summarise(scenario, seed, plan, outcome)
+    return outcome
 
 
 def _drive(simulation: Simulation, progress: bool) -> Outcome:
@@ -217,7 +246,4 @@ def _log_static(rec, scenario: Scenario, simulation: Simulation, plan: Plan) -> 
         log_pso(rec, plan.cost_history, plan.swarm)
     p = simulation.pinhole
     log_camera(rec, p.K, p.width, p.height, p.rotation, p.position)
-    plate = scenario.robot.tag.plate_side_m
-    robot_shape(rec, "/world/robot/true", (40, 170, 60), plate)
-    robot_shape(rec, "/world/robot/estimated", (230, 120, 20), plate)
-    robot_shape(rec, "/world/robot/fused", (200, 40, 200), plate)
+    log_robot_shapes(rec, scenario.robot.tag.plate_side_m)

@@ -11,12 +11,13 @@ import mujoco
 import numpy as np
 
 from planner import PlannerConfig
-from planner.geometry import polyline_length, segment_penetration
+from planner.geometry import segment_penetration
 from planner.path import densify
 from planner.problem import Problem, make_problem
 from planner.pso_planner import Plan
-from sim.control.plugins import make_planner
-from sim.scenario.parse import Scenario, check_clearance
+from sim.control.plugins import make_planner, plugin_name
+from sim.scenario.model import Scenario
+from sim.scenario.validate import check_clearance
 from sim.world.build import build_model
 from sim.world.robot import ROBOT_XML, RobotParams, robot_params
 
@@ -31,7 +32,7 @@ class InvalidPathError(RuntimeError):
 
 def scenario_robot(scenario: Scenario) -> RobotParams:
     """The robot's parameters as this scenario builds it (its tag plate sets the footprint)."""
-    return robot_params(build_model(scenario))
+    return robot_params(build_model(scenario.world))
 
 
 def inflation(robot: RobotParams, config: PlannerConfig) -> float:
@@ -67,17 +68,7 @@ def make_plan(planner, problem: Problem, rng: np.random.Generator, spacing: floa
         return plan
     raw = planner.plan(problem, rng)
     elapsed = time.perf_counter() - started
-    path = densify(check_path(problem, raw, name), spacing)
-    return Plan(
-        path=path,
-        length=polyline_length(path),
-        inflation=problem.inflation,
-        plan_time_s=elapsed,
-        iterations=0,
-        evaluations=0,
-        cost_history=np.zeros(0),
-        swarm=None,
-    )
+    return Plan.of_path(problem, densify(check_path(problem, raw, name), spacing), elapsed)
 
 
 def check_path(problem: Problem, path, name: str) -> np.ndarray:
@@ -120,15 +111,10 @@ def default_robot() -> RobotParams:
     return robot_params(mujoco.MjModel.from_xml_path(str(ROBOT_XML)))
 
 
-def planner_name(planner, config: PlannerConfig) -> str:
-    """How messages name a planner: its kind, or its class for an object passed in."""
-    return config.kind if planner is None else type(planner).__name__
-
-
 def plan_scenario(scenario: Scenario, seed: int, robot: RobotParams | None = None, planner=None) -> Plan:
     """Plan a scenario from one seed with its `[planner] kind` (or the planner given); checked as make_plan does."""
     robot = robot or scenario_robot(scenario)
-    name = planner_name(planner, scenario.planner)
+    name = plugin_name(planner, scenario.planner.kind)
     planner = planner or make_planner(scenario.planner, scenario.base_dir)
     rng = np.random.default_rng(seed)
     return make_plan(planner, problem_for(scenario, robot), rng, scenario.planner.spacing_m, name)

@@ -10,6 +10,7 @@ import bisect
 import math
 import time
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import mujoco
@@ -17,20 +18,24 @@ import numpy as np
 
 from planner.geometry import wrap_angle
 from planner.pso_planner import Plan
-from sim.camera.board import decoder_camera
 from sim.camera.detector import TagDetector
+from sim.camera.noise import FrameDropout
 from sim.camera.optics import Optics
-from sim.camera.render import FrameDropout, OverheadCamera
-from sim.control.estimator import ESTIMATORS, PoseTracker
+from sim.camera.render import OverheadCamera
+from sim.control.estimator import ESTIMATORS, ResetEstimator
+from sim.control.frame_velocity import PoseTracker
 from sim.control.odometry import Encoders
-from sim.control.plugins import Controller, Planner, make_controller, make_planner
-from sim.control.samson import path_errors, path_geometry
+from sim.control.path import PathGeometry, path_errors, path_geometry
+from sim.control.plugins import Controller, FrameSink, Planner, make_controller, make_planner, plugin_name
 from sim.control.wheel_pi import WheelSpeedPI
 from sim.links.external import ExternalController
-from sim.loop.capture import FrameJob, FrameResult, InlineCapture, Ticket, open_capture
-from sim.loop.planning import make_plan, planner_name, problem_for
+from sim.loop.capture import CameraChain, FrameJob, FrameResult
+from sim.loop.decoder import decoder_camera
+from sim.loop.outcome import Outcome, Timing
+from sim.loop.planning import make_plan, problem_for
+from sim.loop.transport import InlineCapture, Ticket, open_capture
 from sim.outputs.recording import NullLog, RunLog
-from sim.scenario.parse import Scenario
+from sim.scenario.model import Scenario
 from sim.scenario.validate import check_world
 from sim.world.build import TOUCH_SENSOR, build_model
 from sim.world.kinematics import wheel_speeds
@@ -46,53 +51,6 @@ TRACKING_SPEED = 0.005
 BLUR_STEP_PX, MAX_EXPOSURE_RENDERS = 0.5, 8
 # Wheel-speed setpoints keep this margin below the no-load speed at the supply voltage.
 WHEEL_SPEED_MARGIN = 0.8
-
-
-@dataclass
-class Timing:
-    """Wall time (s) spent in each stage of the loop."""
-
-    render_s: float = 0.0
-    detect_s: float = 0.0
-    physics_s: float = 0.0
-    control_s: float = 0.0
-    log_s: float = 0.0
-
-
-@dataclass
-class Outcome:
-    """What a closed-loop run measured, against MuJoCo's ground truth.
-
-    status: "goal reached", "collision", "timeout" (the controller never finished in time), "off goal"
-    (it finished outside the goal's tolerance) or "never decoded" (the tag was never seen, so nothing moved).
-    """
-
-    status: str
-    reached_goal: bool
-    collision: bool
-    sim_time_s: float
-    wall_time_s: float
-    steps: int
-    final_pose: np.ndarray
-    frames: int
-    detected: int
-    windows: int  # frames the decoder read as a window (area-of-interest readout)
-    times: np.ndarray  # (n,) sim time of each control step (s)
-    true_poses: np.ndarray  # (n, 3) MuJoCo's pose at each control step
-    estimates: np.ndarray  # (n, 3) the estimate the controller was given (NaN before the first decode)
-    cross_track: np.ndarray  # (k,) true cross-track error (m) at the control steps while translating
-    estimate_errors: np.ndarray  # (m, 2) position (m) and heading (rad) error of each decoded frame
-    # (steps, 2) the (left, right) motor voltages of each physics step: the run's physics, to replay bare
-    voltages: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    timing: Timing = field(default_factory=Timing)
-    last_frame: np.ndarray | None = None  # the last full frame recorded (RGB); None for a run with no recording
-    calibration: dict = field(default_factory=lambda: {"source": "truth", "reprojection_rms_px": None})
-    control: dict | None = None  # an external controller's link: what it carried (sim/external.py)
-
-    @property
-    def driven(self) -> np.ndarray:
-        """(n, 2) true axle-centre positions at each control step."""
-        return self.true_poses[:, :2]
 
 
 def is_touching(sensors: np.ndarray, address: int | None) -> bool:
@@ -125,32 +83,40 @@ class Simulation:
         planner: Planner | None = None,
         controller: Controller | None = None,
         log: RunLog | None = None,
+        frame_sinks: Sequence[FrameSink] = (),
+        realtime: bool = False,
     ) -> None:
+        """planner, controller: objects in place of the scenario's `kind`s; log: the run's recording (the caller opens
+        and closes it); frame_sinks: observers of each frame as it reaches the estimator (the TUIO stream, an
+        external controller); realtime: paced by the wall clock."""
         self.scenario = scenario
-        self.model = build_model(scenario)
+        self.model = build_model(scenario.world)
         self.data = mujoco.MjData(self.model)
         mujoco.mj_forward(self.model, self.data)
         self.ids: RobotIds = resolve_ids(self.model)
         self.robot = robot_params(self.model)
         check_world(scenario, self.model, self.robot)
-        self.planner_name = planner_name(planner, scenario.planner)
+        self.planner_name = plugin_name(planner, scenario.planner.kind)
+        self.controller_name = plugin_name(controller, scenario.controller.kind)
         self.planner = planner or make_planner(scenario.planner, scenario.base_dir)
         self.controller = controller or make_controller(scenario.controller, scenario.base_dir)
         self.log = log or NullLog()
-        # Observers of each frame as it reaches the estimator: frame(exposure time, {tag id: corners (4, 2)}).
-        self.frame_sinks: list = []
-        self.realtime = False  # paced by the wall clock (sim.run's realtime)
+        self.frame_sinks = tuple(frame_sinks)
+        self.realtime = realtime
         # The camera as the API and the scoring see it (it renders only when asked); the loop's frames are rendered
-        # and decoded by a capture of their own, inline or in a process beside the physics (sim/capture.py).
+        # and decoded by a capture of their own, inline or in a process beside the physics (sim/loop/transport.py).
         self.camera = OverheadCamera(self.model, self.data, scenario.camera)
         self.pinhole = self.camera.truth  # for scoring, the recording and the figure; never for decoding
         self.plate_m_to_px = self.pinhole.pixels_per_m(self.robot.plate_height)
         # How far the plate's corners are from the axle centre: a turn moves them by this times the angle.
         self.tag_reach_m = scenario.robot.tag.plate_side_m / math.sqrt(2)
-        self.capture = open_capture(scenario)  # a process of its own starts now, while the board is calibrated
+        self.capture = open_capture(scenario.camera)  # a process of its own starts now, while the board is calibrated
         try:
-            self.decoder_camera = decoder_camera(scenario, self.pinhole)
-            self.capture.setup(self.model, scenario, self.decoder_camera, self.robot, self.ids.qpos_root)
+            self.decoder_camera = decoder_camera(scenario.world, self.pinhole)
+            chain = CameraChain(
+                camera=scenario.camera, tag=scenario.robot.tag, detector=scenario.detector, decoder=self.decoder_camera
+            )
+            self.capture.setup(self.model, scenario.world, chain, self.robot, self.ids.qpos_root)
         except BaseException:
             self.capture.close()
             raise
@@ -159,11 +125,25 @@ class Simulation:
         self.max_wheel_speed = WHEEL_SPEED_MARGIN * min(m.no_load_speed(m.supply_voltage) for m in self.motors)
         self.touch_sensor = int(self.model.sensor(TOUCH_SENSOR).adr[0]) if scenario.obstacles else None
         self.control_every = control_steps(scenario.controller.rate_hz, self.model.opt.timestep)
+        self.timestep = self.model.opt.timestep
+        # What every physics step reads and writes, looked up once (MjData's views are made anew on each access).
+        self._sensors, self._ctrl = self.data.sensordata, self.data.ctrl
+        # A controller that commands the wheels themselves (an external one: rad/s, left and right), not (v, omega).
+        self.wheel_commands = bool(getattr(self.controller, "wheel_commands", False))
         # Frames handed to the capture and not yet settled, in order; and those that reached the decoder, found or
         # not, on their way to the estimator: [arrival time, frame, (time, encoder angles) once due].
         self.frames: deque[_Frame] = deque()
         self.in_flight: deque[list] = deque()
+        # Each run's own parts, made by reset(seed).
         self.plan: Plan | None = None
+        self.dropout: FrameDropout | None = None
+        self.tracker: PoseTracker | None = None
+        self.encoders: Encoders | None = None
+        self.estimator: ResetEstimator | None = None  # or the FusedEstimator that extends it
+        self.wheel_loops: list[WheelSpeedPI] = []
+        self.scoring_path: PathGeometry | None = None
+        self.timeout = math.inf
+        self.state: _RunState | None = None
 
     def reset(self, seed: int = 0) -> Plan:
         """Plan from this seed and put the robot back on its start; raises NoPathError or InvalidPathError."""
@@ -187,18 +167,20 @@ class Simulation:
         self.scoring_path = path_geometry(self.plan.path)
         self.controller.reset(self.plan.path.copy(), np.array([s.goal.x, s.goal.y, s.goal.theta]))
         self.timeout = s.sim.timeout_base_s + s.sim.timeout_per_m_s * self.plan.length
-        # What every physics step reads and writes, looked up once.
-        self._sensors, self._ctrl, self._dt = d.sensordata, d.ctrl, model.opt.timestep
         self.state = _RunState()
         return self.plan
 
     @property
     def done(self) -> bool:
-        return self.state.status is not None
+        return self.state is not None and self.state.status is not None
 
     def step(self) -> None:
         """One control period: the controller on the current estimate, then physics (and frames) until the next."""
         st, d = self.state, self.data
+        if st is None:
+            raise RuntimeError(
+                "Simulation.step() before reset(seed): reset plans the run and puts the robot on its start"
+            )
         if st.status is not None:
             return
         started = time.perf_counter()
@@ -230,15 +212,19 @@ class Simulation:
     def result(self) -> Outcome:
         """What the run measured; the first call also sends what the log still buffers."""
         st = self.state
+        if st is None:
+            raise RuntimeError("Simulation.result() before reset(seed): there is no run to report")
         if not st.closed:
             t0 = time.perf_counter()
             self._settle_all()  # frames still on their way are counted and recorded, as they were decoded
-            self.log.close()  # the frames still encoding, and the last buffered seconds
+            self.log.send()  # the frames still encoding, and the last buffered seconds
             st.timing.log_s += time.perf_counter() - t0
             st.wall_s += time.perf_counter() - t0
             st.closed = True
         return Outcome(
             status=st.status or "interrupted",
+            planner=self.planner_name,
+            controller=self.controller_name,
             reached_goal=st.status == "goal reached",
             collision=st.status == "collision",
             sim_time_s=float(self.data.time),
@@ -270,6 +256,12 @@ class Simulation:
         finally:
             self.camera.close()
 
+    def __enter__(self) -> "Simulation":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
     @property
     def recording(self) -> bool:
         """Whether a recording takes the run (the log is not the NullLog)."""
@@ -284,7 +276,10 @@ class Simulation:
 
     def wheel_setpoints(self, v: float, omega: float) -> tuple[float, float]:
         """(left, right) wheel speeds for (v, omega), scaled down together to stay under the wheel limit."""
-        left, right = wheel_speeds(v, omega, self.robot.wheel_radius, self.robot.half_track)
+        return self.limit_wheels(*wheel_speeds(v, omega, self.robot.wheel_radius, self.robot.half_track))
+
+    def limit_wheels(self, left: float, right: float) -> tuple[float, float]:
+        """(left, right) wheel speeds (rad/s) scaled down together to stay under the wheel limit."""
         scale = max(abs(left), abs(right)) / self.max_wheel_speed
         if scale > 1.0:
             left, right = left / scale, right / scale
@@ -387,7 +382,7 @@ class Simulation:
             error = (math.hypot(*(found.pose[:2] - truth[:2])), wrap_angle(found.pose[2] - truth[2]))
             st.estimate_errors.append(error)
             log.velocity(step, now, (moving.speed, moving.yaw_rate), (true_speed, velocity[2]))
-            log.pose("/world/robot/estimated", "/world/trail/estimated", step, now, found.pose)
+            log.decoded(step, now, found.pose)
             log.errors_estimate(step, now, error[0], math.degrees(error[1]))
         if result.read is not None:
             st.windows += 1
@@ -399,7 +394,7 @@ class Simulation:
             seen = result.full[0] if self.optics_ideal else result.full[1]
             st.last_frame = result.full[0]
         log.frame(step, now, seen, None if found is None else found.corners)
-        log.pose("/world/robot/true", "/world/trail/true", step, now, frame.true_pose)
+        log.truth(step, now, frame.true_pose)
         st.timing.log_s += time.perf_counter() - t0
 
     def _exposure_poses(self, exposure: float) -> np.ndarray:
@@ -437,7 +432,8 @@ class Simulation:
         t0 = time.perf_counter()
         estimate = self.estimator.odometry(d.time, self._encoders())
         if estimate is not None:
-            st.setpoints = self.wheel_setpoints(*self.controller.step(estimate.copy(), d.time))
+            command = self.controller.step(estimate.copy(), d.time)
+            st.setpoints = self.limit_wheels(*command) if self.wheel_commands else self.wheel_setpoints(*command)
             self.log.fused(st.step, d.time, estimate, position_spread(self.estimator.covariance))
         truth = true_pose(d, self.ids)
         st.times.append(d.time)
@@ -461,8 +457,8 @@ class Simulation:
         sensors, ctrl, now = self._sensors, self._ctrl, d.time
         t0 = time.perf_counter()
         left, right = sensors.item(speed_left), sensors.item(speed_right)
-        volts_left = self.wheel_loops[0].step(st.setpoints[0], left, self._dt)
-        volts_right = self.wheel_loops[1].step(st.setpoints[1], right, self._dt)
+        volts_left = self.wheel_loops[0].step(st.setpoints[0], left, self.timestep)
+        volts_right = self.wheel_loops[1].step(st.setpoints[1], right, self.timestep)
         ctrl[motor_left], ctrl[motor_right] = volts_left, volts_right
         st.voltages.append((volts_left, volts_right))
         t1 = time.perf_counter()

@@ -6,8 +6,8 @@ import numpy as np
 
 from planner.geometry import wrap_angle
 from planner.pso_planner import Plan
-from sim.loop.simulation import Outcome
-from sim.scenario.parse import Scenario
+from sim.loop.outcome import Outcome
+from sim.scenario.model import Scenario
 
 RECORDING = "run.rrd"
 
@@ -38,13 +38,13 @@ def summarise(scenario: Scenario, seed: int, plan: Plan, outcome: Outcome, rrd: 
         "wall_time_s": round(outcome.wall_time_s, 3),
         "real_time_factor": rounded(outcome.sim_time_s / outcome.wall_time_s if outcome.wall_time_s > 0 else None, 2),
         "plan": {
-            "planner": scenario.planner.kind,
+            "planner": outcome.planner,
             "length_m": round(plan.length, 6),
             "inflation_m": round(plan.inflation, 6),
             "plan_time_s": round(plan.plan_time_s, 4),
             "iterations": plan.iterations,
         },
-        "controller": scenario.controller.kind if outcome.control is None else "external",
+        "controller": outcome.controller if outcome.control is None else "external",
         "final_error": {
             "position_m": round(math.hypot(final[0] - goal.x, final[1] - goal.y), 6),
             "heading_deg": round(abs(math.degrees(wrap_angle(final[2] - goal.theta))), 4),

@@ -3,7 +3,7 @@
 import cv2
 import numpy as np
 
-from sim.camera.render import PinholeModel
+from sim.camera.pinhole import PinholeModel
 
 PLAN_BGR = (0, 0, 0)
 DRIVEN_BGR = (60, 170, 40)

@@ -24,10 +24,9 @@ THREAD_ENCODE_PIXELS = 100_000  # frames of at least this many pixels are encode
 
 OBSTACLE_COLOUR = (38, 89, 204)
 PLAN_COLOUR = (20, 20, 20)
-TRUE_COLOUR = (40, 170, 60)
-ESTIMATE_COLOUR = (230, 120, 20)
-FUSED_COLOUR = (200, 40, 200)
-TRAIL_COLOURS = {"true": TRUE_COLOUR, "estimated": ESTIMATE_COLOUR, "fused": FUSED_COLOUR}
+# The robot's three poses: MuJoCo's truth, the decoded tag, the estimate the controller used. Each is drawn under
+# /world/robot/<name> and trails under /world/trail/<name>, in its colour.
+ROBOT_COLOURS = {"true": (40, 170, 60), "estimated": (230, 120, 20), "fused": (200, 40, 200)}
 
 
 def blueprint() -> rrb.Blueprint:
@@ -147,19 +146,21 @@ def log_camera(
     )
 
 
-def robot_shape(rec: rr.RecordingStream, entity: str, colour: tuple[int, int, int], plate_side: float) -> None:
-    """The robot drawn under its pose entity: the plate and an arrow along the heading, static."""
+def log_robot_shapes(rec: rr.RecordingStream, plate_side: float) -> None:
+    """The robot drawn under each of its pose entities, in that pose's colour: the plate and an arrow along the
+    heading, static."""
     half = plate_side / 2
-    rec.log(
-        f"{entity}/body",
-        rr.Boxes3D(centers=[[0, 0, 0.07]], half_sizes=[[half, half, 0.035]], colors=[colour]),
-        static=True,
-    )
-    rec.log(
-        f"{entity}/heading",
-        rr.Arrows3D(origins=[[0, 0, 0.11]], vectors=[[half * 1.5, 0, 0]], colors=[colour]),
-        static=True,
-    )
+    for name, colour in ROBOT_COLOURS.items():
+        rec.log(
+            f"/world/robot/{name}/body",
+            rr.Boxes3D(centers=[[0, 0, 0.07]], half_sizes=[[half, half, 0.035]], colors=[colour]),
+            static=True,
+        )
+        rec.log(
+            f"/world/robot/{name}/heading",
+            rr.Arrows3D(origins=[[0, 0, 0.11]], vectors=[[half * 1.5, 0, 0]], colors=[colour]),
+            static=True,
+        )
 
 
 def nanoseconds(seconds):
@@ -220,15 +221,22 @@ class RunLog:
         elif len(self.motor_rows) % TRAIL_STEPS == 0:
             self._log_trails()
 
-    def pose(self, entity: str, trail: str, step: int, time: float, pose: np.ndarray) -> None:
-        """A robot pose (true or estimated, m and rad), and a point of its trail."""
-        steps, times, values = self.poses[entity]
+    def truth(self, step: int, time: float, pose: np.ndarray) -> None:
+        """MuJoCo's pose of the robot at a frame (m, rad)."""
+        self._pose("true", step, time, pose)
+        self.trail_stamp = step, time
+
+    def decoded(self, step: int, time: float, pose: np.ndarray) -> None:
+        """The pose the decoder read off a frame (m, rad)."""
+        self._pose("estimated", step, time, pose)
+
+    def _pose(self, name: str, step: int, time: float, pose: np.ndarray) -> None:
+        """One of the robot's poses (ROBOT_COLOURS' names), and a point of its trail."""
+        steps, times, values = self.poses[f"/world/robot/{name}"]
         steps.append(step)
         times.append(time)
         values.append(np.array(pose, dtype=float))
-        self.trails[trail].append((pose[0], pose[1], 0.005))
-        if entity == "/world/robot/true":
-            self.trail_stamp = step, time
+        self.trails[name].append((pose[0], pose[1], 0.005))
 
     def frame(self, step: int, time: float, image: np.ndarray | None, corners: np.ndarray | None) -> None:
         """One camera frame: the full image (RGB, or grey as the decoder saw it) under the pinhole when one is
@@ -289,7 +297,7 @@ class RunLog:
 
     def fused(self, step: int, time: float, pose: np.ndarray, position_std: float | None) -> None:
         """The estimate the controller uses (m, rad) and, from a filter, its 1-sigma position uncertainty (m)."""
-        self.pose("/world/robot/fused", "/world/trail/fused", step, time, pose)
+        self._pose("fused", step, time, pose)
         if position_std is not None:
             self.scalar("/estimate/fused_position_std", step, time, position_std)
 
@@ -352,9 +360,9 @@ class RunLog:
             return
         self.trails_at = self.trail_stamp
         self._at(*self.trail_stamp)
-        for trail, points in self.trails.items():
-            colour = TRAIL_COLOURS[trail.rsplit("/", 1)[-1]]
-            self.rec.log(trail, rr.LineStrips3D([np.array(points)], colors=[colour], radii=[0.003]))
+        for name, points in self.trails.items():
+            strip = rr.LineStrips3D([np.array(points)], colors=[ROBOT_COLOURS[name]], radii=[0.003])
+            self.rec.log(f"/world/trail/{name}", strip)
 
     def _columns(self, entity: str, steps, times, columns) -> None:
         indexes = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=nanoseconds(times))]
@@ -375,13 +383,17 @@ class RunLog:
             columns = rr.EncodedImage.columns(blob=blobs, media_type=["image/jpeg"] * len(rows))
             self._columns(entity, steps, times, columns)
 
-    def close(self) -> None:
-        """Send what is buffered; closing twice is harmless."""
+    def send(self) -> None:
+        """Send what is buffered, the frames still encoding included."""
         self._send_images()
+        self.flush()
+
+    def close(self) -> None:
+        """Send what is buffered and stop the encoder's thread; closing twice is harmless."""
+        self.send()
         if self.encoder is not None:
             self.encoder.shutdown(wait=True)
             self.encoder = None
-        self.flush()
 
 
 class NullLog:
@@ -390,7 +402,10 @@ class NullLog:
     def motors(self, *args) -> None:
         pass
 
-    def pose(self, *args) -> None:
+    def truth(self, *args) -> None:
+        pass
+
+    def decoded(self, *args) -> None:
         pass
 
     def frame(self, *args) -> None:
@@ -412,6 +427,9 @@ class NullLog:
         pass
 
     def errors_tracking(self, *args) -> None:
+        pass
+
+    def send(self) -> None:
         pass
 
     def close(self) -> None:

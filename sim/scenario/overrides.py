@@ -4,7 +4,7 @@ import copy
 import tomllib
 from typing import Any
 
-from sim.scenario.parse import ScenarioError
+from sim.scenario.model import ScenarioError
 
 
 def split_values(text: str) -> list[str]:

@@ -8,22 +8,23 @@ import stat
 import tomllib
 import types
 import typing
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 from planner import PlannerConfig
 from planner.bounds import BoundsError, describe, ranges
 from sim.camera.calibration import CalibrationError, read_calibration
+from sim.camera.config import CALIBRATION_SOURCES, CameraConfig
 from sim.camera.detector import DetectorConfig
-from sim.camera.render import CALIBRATION_SOURCES, CameraConfig
 from sim.control.estimator import EstimatorConfig
 from sim.control.odometry import OdometryConfig
 from sim.control.plugins import PluginError, make_controller, make_planner
 from sim.control.samson import ControllerConfig
 from sim.control.wheel_pi import WheelControlConfig
 from sim.links.tuio import TuioConfig
-from sim.world.build import MotorConfig, RobotConfig, SimConfig
+from sim.scenario.model import GOAL_TOLERANCE_DEG, GOAL_TOLERANCE_M, Expectations, Scenario, ScenarioError
+from sim.scenario.overrides import apply
+from sim.world.config import MotorConfig, Obstacle, Pose, RobotConfig, SimConfig
 from sim.world.robot import MODELS_DIR
 
 SCENARIOS_DIR = MODELS_DIR / "scenarios"
@@ -36,98 +37,6 @@ THETA_RANGE_DEG = (-360.0, 360.0)
 TOLERANCE_RANGE_M, TOLERANCE_RANGE_DEG = (1e-4, 1.0), (0.01, 180.0)
 RADIUS_RANGE_M = (1e-3, 10.0)
 SHIPPED_NAME = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
-# The testbed's own judgement of "goal reached" (contract): the true final pose within these of the goal.
-GOAL_TOLERANCE_M, GOAL_TOLERANCE_DEG = 0.01, 2.0
-
-
-class ScenarioError(ValueError):
-    """A scenario that cannot be used; the message names the file and the field."""
-
-
-@dataclass(frozen=True, kw_only=True)
-class Pose:
-    """A planar pose in the world frame: metres, and radians counter-clockwise from +x."""
-
-    x: float
-    y: float
-    theta: float
-
-
-@dataclass(frozen=True, kw_only=True)
-class Obstacle:
-    """A fixed upright cylinder (m)."""
-
-    x: float
-    y: float
-    radius: float
-
-
-@dataclass(frozen=True, kw_only=True)
-class Expectations:
-    """What `diffbot suite` holds a run of this scenario to ([expect]); None: not checked."""
-
-    reached_goal: bool | None = None
-    collision: bool | None = None
-    final_position_m_max: float | None = None
-    final_heading_deg_max: float | None = None
-    cross_track_rms_m_max: float | None = None
-    fused_position_rms_m_max: float | None = None
-    detected_fraction_min: float | None = None
-
-    def failures(self, summary: dict) -> list[str]:
-        """Each expectation the run's summary does not meet, with the measured value."""
-        pose = summary["pose_estimate"]
-        measured = {
-            "reached_goal": summary["reached_goal"],
-            "collision": summary["collision"],
-            "final_position_m": summary["final_error"]["position_m"],
-            "final_heading_deg": summary["final_error"]["heading_deg"],
-            "cross_track_rms_m": summary["tracking"]["cross_track_rms_m"],
-            "fused_position_rms_m": pose["fused_position_rms_m"],
-            "detected_fraction": pose["detected"] / pose["frames"] if pose["frames"] else None,
-        }
-        out = []
-        for name in ("reached_goal", "collision"):
-            wanted = getattr(self, name)
-            if wanted is not None and measured[name] != wanted:
-                out.append(f"{name} is {str(measured[name]).lower()}, expected {str(wanted).lower()}")
-        for f in dataclasses.fields(self):
-            if f.name.endswith(("_max", "_min")) and getattr(self, f.name) is not None:
-                quantity, limit, is_max = f.name[:-4], getattr(self, f.name), f.name.endswith("_max")
-                value = measured[quantity]
-                if value is None or (value > limit if is_max else value < limit):
-                    shown = "not measured" if value is None else f"{value:.6g}"
-                    out.append(f"{quantity} {shown} {'>' if is_max else '<'} {f.name[-3:]} {limit:g}")
-        return out
-
-
-@dataclass(frozen=True, kw_only=True)
-class Scenario:
-    name: str
-    source: str  # the file it came from, for messages
-    arena_size: tuple[float, float]
-    start: Pose
-    goal: Pose
-    obstacles: tuple[Obstacle, ...]
-    goal_tolerance_m: float = GOAL_TOLERANCE_M
-    goal_tolerance_deg: float = GOAL_TOLERANCE_DEG
-    robot: RobotConfig = field(default_factory=RobotConfig)
-    motors: MotorConfig = field(default_factory=MotorConfig)
-    camera: CameraConfig = field(default_factory=CameraConfig)
-    planner: PlannerConfig = field(default_factory=PlannerConfig)
-    controller: ControllerConfig = field(default_factory=ControllerConfig)
-    sim: SimConfig = field(default_factory=SimConfig)
-    detector: DetectorConfig = field(default_factory=DetectorConfig)
-    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
-    wheel_control: WheelControlConfig = field(default_factory=WheelControlConfig)
-    odometry: OdometryConfig = field(default_factory=OdometryConfig)
-    tuio: TuioConfig = field(default_factory=TuioConfig)
-    expect: Expectations = field(default_factory=Expectations)
-
-    @property
-    def base_dir(self) -> Path:
-        """The folder of the scenario's file, where a `module:attr` plug-in may live."""
-        return Path(self.source).resolve().parent
 
 
 OPTION_TABLES: dict[str, type] = {
@@ -163,8 +72,6 @@ def load_scenario(name_or_path: str = DEFAULT_SCENARIO, overrides: dict[str, Any
     the file and field."""
     path, raw = read_scenario(name_or_path)
     if overrides:
-        from sim.scenario.overrides import apply
-
         raw = apply(raw, overrides)
     return parse_scenario(raw, str(path))
 
@@ -329,19 +236,6 @@ def _check_plugins(scenario: Scenario, fail) -> None:
             make(config, scenario.base_dir)
         except PluginError as error:
             fail(key, str(error))
-
-
-def check_clearance(scenario: Scenario, inflation: float, wall_margin: float) -> None:
-    """Start and goal must leave the robot `wall_margin` from the walls and `inflation` from every obstacle edge."""
-    fail = _failer(scenario.source)
-    size_x, size_y = scenario.arena_size
-    for key, pose in (("start", scenario.start), ("goal", scenario.goal)):
-        if min(pose.x, pose.y, size_x - pose.x, size_y - pose.y) < wall_margin:
-            fail(key, f"({pose.x}, {pose.y}) is within the robot's radius {wall_margin:.3f} m of the arena wall")
-        for i, obstacle in enumerate(scenario.obstacles):
-            gap = math.hypot(pose.x - obstacle.x, pose.y - obstacle.y) - obstacle.radius
-            if gap < inflation:
-                fail(key, f"is {gap:.3f} m from the edge of obstacles[{i}], within the clearance {inflation:.3f} m")
 
 
 def _failer(source: str) -> typing.Callable[[str, str], typing.NoReturn]:

@@ -1,9 +1,11 @@
-"""Checks of a scenario that need its compiled world; `plan` and `run` both make them, so they agree on what is valid."""
+"""Checks of a scenario that need its compiled world or its robot; `plan` and `run` both make them, so they agree on what is valid."""
+
+import math
 
 import mujoco
 
-from sim.camera.render import pinhole_model
-from sim.scenario.parse import Scenario, ScenarioError
+from sim.camera.pinhole import pinhole_model
+from sim.scenario.model import Scenario, ScenarioError
 from sim.world.robot import RobotParams
 
 # Narrowest tag cell (px) the decoder is trusted with: measured to decode every pose at 1.35 px
@@ -28,3 +30,21 @@ def check_world(scenario: Scenario, model: mujoco.MjModel, robot: RobotParams) -
             f"needs {MIN_CELL_PX} px: raise camera.width and camera.height, lower camera.height_m, or raise "
             f"robot.tag_size_m"
         )
+
+
+def check_clearance(scenario: Scenario, inflation: float, wall_margin: float) -> None:
+    """Start and goal must leave the robot `wall_margin` from the walls and `inflation` from every obstacle edge."""
+    size_x, size_y = scenario.arena_size
+    for key, pose in (("start", scenario.start), ("goal", scenario.goal)):
+        if min(pose.x, pose.y, size_x - pose.x, size_y - pose.y) < wall_margin:
+            raise ScenarioError(
+                f"{scenario.source}: {key}: ({pose.x}, {pose.y}) is within the robot's radius {wall_margin:.3f} m "
+                "of the arena wall"
+            )
+        for i, obstacle in enumerate(scenario.obstacles):
+            gap = math.hypot(pose.x - obstacle.x, pose.y - obstacle.y) - obstacle.radius
+            if gap < inflation:
+                raise ScenarioError(
+                    f"{scenario.source}: {key}: is {gap:.3f} m from the edge of obstacles[{i}], within the clearance "
+                    f"{inflation:.3f} m"
+                )

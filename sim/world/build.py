@@ -1,24 +1,19 @@
-"""The simulated world of one scenario, composed with MjSpec from models/scene.xml."""
+"""The simulated world, composed with MjSpec from models/scene.xml: the arena, its camera, obstacles, the robot."""
 
-from __future__ import annotations
-
+import dataclasses
 import math
-from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
 
 import mujoco
 import numpy as np
 
-from planner.bounds import bounded, check_bounds
 from sim.camera.calibration import read_calibration
+from sim.camera.config import CALIBRATION_SOURCES
 from sim.camera.lens import canvas_for
-from sim.camera.render import CALIBRATION_SOURCES, CAMERA, MJ_TO_CV, fitted_camera_matrix, set_intrinsics
-from sim.camera.tag import TAG_IDS, TagConfig, tag_image
+from sim.camera.pinhole import CAMERA, MJ_TO_CV, fitted_camera_matrix, set_intrinsics
+from sim.camera.tag import TagConfig, tag_image
 from sim.world import robot as names
-
-if TYPE_CHECKING:
-    from sim.scenario.parse import Scenario
+from sim.world.config import MotorConfig, Pose, World
 
 FLOOR = "floor"
 OBSTACLE_PREFIX = "obstacle_"
@@ -31,61 +26,19 @@ CONTACT_FOUND = 1
 # Geom group the renderer leaves out (MjvOption shows groups 0-2): the obstacles' collision cylinders.
 HIDDEN_GROUP = 3
 VISUAL_SIDES = 32
-MAX_TIMESTEP = 0.0025
 
 
-@dataclass(frozen=True, kw_only=True)
-class RobotConfig:
-    """The robot's tag: AprilTag 36h11 id, black-square side (m), white quiet zone (cells)."""
-
-    tag_id: int = bounded(0, 0, TAG_IDS - 1, "AprilTag 36h11 has 587 markers")
-    tag_size_m: float = bounded(0.144, 0.02, 0.5, "the black square's side; its plate must fit the robot's top")
-    tag_border_cells: int = bounded(1, 1, 4, "white quiet zone; the plate grows with it")
-
-    def __post_init__(self) -> None:
-        check_bounds(self)
-
-    @property
-    def tag(self) -> TagConfig:
-        return TagConfig(id=self.tag_id, size_m=self.tag_size_m, border_cells=self.tag_border_cells)
-
-
-@dataclass(frozen=True, kw_only=True)
-class MotorConfig:
-    """`eq11` integrates the armature current (inductance on); `eq12` is the reduced model, L_a = 0."""
-
-    model: Literal["eq11", "eq12"] = "eq11"
-    supply_voltage: float = bounded(12.0, 1.0, 24.0, "V; the 12 V motor's windings take twice that at most")
-
-    def __post_init__(self) -> None:
-        check_bounds(self)
-
-
-@dataclass(frozen=True, kw_only=True)
-class SimConfig:
-    """Physics step (s), obstacle height (m), and the run's timeout: base + per metre of path (s)."""
-
-    # The tyres' contacts have a 5 ms time constant: steps past half of it are not resolved.
-    timestep: float = bounded(0.002, 1e-4, MAX_TIMESTEP, "s; half the tyres' 5 ms contact time constant at most")
-    obstacle_height: float = bounded(0.2, 0.01, 2.0, "m")
-    timeout_base_s: float = bounded(15.0, 1.0, 600.0, "s of sim time before the path's share")
-    timeout_per_m_s: float = bounded(6.0, 0.0, 120.0, "s of sim time per metre of path")
-
-    def __post_init__(self) -> None:
-        check_bounds(self)
-
-
-def build_spec(scenario: Scenario) -> mujoco.MjSpec:
-    """The scene for a scenario: arena size, camera over it, obstacles, the robot at its start pose."""
+def build_spec(world: World) -> mujoco.MjSpec:
+    """The scene of a world: arena size, camera over it, obstacles, the robot at its start pose."""
     spec = mujoco.MjSpec.from_file(str(names.SCENE_XML))
-    spec.option.timestep = scenario.sim.timestep
-    size_x, size_y = scenario.arena_size
+    spec.option.timestep = world.sim.timestep
+    size_x, size_y = world.arena_size
     floor = spec.geom(FLOOR)
     floor.pos = [size_x / 2, size_y / 2, 0.0]
     floor.size = [size_x / 2, size_y / 2, floor.size[2]]
-    _place_camera(spec, scenario)
-    height = scenario.sim.obstacle_height
-    if scenario.obstacles:
+    _place_camera(spec, world)
+    height = world.sim.obstacle_height
+    if world.obstacles:
         # The obstacles' cylinders in a static body of their own, so a contact sensor counts the robot's touches
         # of any of them inside mj_step (the loop reads one number a step, not the contact list).
         obstacles = spec.worldbody.add_body(name=OBSTACLES_BODY)
@@ -94,7 +47,7 @@ def build_spec(scenario: Scenario) -> mujoco.MjSpec:
             objname=names.CHASSIS, reftype=mujoco.mjtObj.mjOBJ_BODY, refname=OBSTACLES_BODY,
             intprm=[CONTACT_FOUND, 0, 1],
         )  # fmt: skip
-        for i, obstacle in enumerate(scenario.obstacles):
+        for i, obstacle in enumerate(world.obstacles):
             obstacles.add_geom(
                 name=f"{OBSTACLE_PREFIX}{i}",
                 type=mujoco.mjtGeom.mjGEOM_CYLINDER,
@@ -102,21 +55,30 @@ def build_spec(scenario: Scenario) -> mujoco.MjSpec:
                 pos=[obstacle.x, obstacle.y, height / 2],
                 group=HIDDEN_GROUP,
             )
-        _add_obstacles_visual(spec, scenario, height)
+        _add_obstacles_visual(spec, world, height)
     chassis = spec.body(names.CHASSIS)
-    start = scenario.start
+    start = world.start
     chassis.pos = [start.x, start.y, chassis.pos[2]]
     chassis.quat = [math.cos(start.theta / 2), 0.0, 0.0, math.sin(start.theta / 2)]
-    _set_tag(spec, scenario.robot.tag)
-    _set_motors(spec, scenario.motors)
+    _set_tag(spec, world.robot.tag)
+    _set_motors(spec, world.motors)
     return spec
 
 
-def build_model(scenario: Scenario) -> mujoco.MjModel:
-    return build_spec(scenario).compile()
+def build_model(world: World) -> mujoco.MjModel:
+    return build_spec(world).compile()
 
 
-def _add_obstacles_visual(spec: mujoco.MjSpec, scenario: Scenario, height: float) -> None:
+# Where the robot is carried to be out of the camera's view (m).
+OUT_OF_VIEW = Pose(x=-100.0, y=-100.0, theta=0.0)
+
+
+def board_scene(world: World) -> mujoco.MjSpec:
+    """The world's arena and camera as a calibration board is shown to it: no obstacles, the robot out of view."""
+    return build_spec(dataclasses.replace(world, obstacles=(), start=OUT_OF_VIEW))
+
+
+def _add_obstacles_visual(spec: mujoco.MjSpec, world: World, height: float) -> None:
     """All obstacles drawn as one mesh of prisms: llvmpipe pays about 50 us per geom drawn, one draw each.
 
     The cylinders themselves collide but are not drawn; this mesh has no contacts and no mass.
@@ -124,7 +86,7 @@ def _add_obstacles_visual(spec: mujoco.MjSpec, scenario: Scenario, height: float
     vertices, faces = [], []
     angles = np.linspace(0.0, 2 * np.pi, VISUAL_SIDES, endpoint=False)
     ring = np.column_stack([np.cos(angles), np.sin(angles)])
-    for obstacle in scenario.obstacles:
+    for obstacle in world.obstacles:
         base = len(vertices)
         rim = np.array([obstacle.x, obstacle.y]) + obstacle.radius * ring
         # Separate vertices for the sides and each cap, so caps shade flat and sides smooth.
@@ -154,16 +116,16 @@ def _add_obstacles_visual(spec: mujoco.MjSpec, scenario: Scenario, height: float
     )
 
 
-def _place_camera(spec: mujoco.MjSpec, scenario: Scenario) -> None:
+def _place_camera(spec: mujoco.MjSpec, world: World) -> None:
     """The overhead camera over the arena's centre, its view fitted to the arena; or, with a calibration file,
     the camera that file describes (its intrinsics and lens, and its pose when it has one)."""
-    size_x, size_y = scenario.arena_size
+    size_x, size_y = world.arena_size
     camera = spec.camera(CAMERA)
-    config = scenario.camera
+    config = world.camera
     camera.pos = [size_x / 2, size_y / 2, config.height_m]
     plate = spec.geom(names.PLATE)
     plate_height = spec.body(names.CHASSIS).pos[2] + plate.pos[2] + plate.size[2]
-    K, distortion = fitted_camera_matrix(config, scenario.arena_size, plate_height), np.array(config.distortion)
+    K, distortion = fitted_camera_matrix(config, world.arena_size, plate_height), np.array(config.distortion)
     if config.calibration not in CALIBRATION_SOURCES:
         calibration = read_calibration(Path(config.calibration))
         K, distortion = calibration.K, calibration.distortion
@@ -202,6 +164,6 @@ def _set_motors(spec: mujoco.MjSpec, motors: MotorConfig) -> None:
 
 
 def obstacle_geoms(model: mujoco.MjModel) -> np.ndarray:
-    """Geom ids of the scenario's obstacles, in scenario order."""
+    """Geom ids of the world's obstacles, in its order."""
     ids = [g for g in range(model.ngeom) if (model.geom(g).name or "").startswith(OBSTACLE_PREFIX)]
     return np.array(sorted(ids, key=lambda g: int(model.geom(g).name[len(OBSTACLE_PREFIX) :])), dtype=int)

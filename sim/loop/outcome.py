@@ -1,0 +1,54 @@
+"""What a closed-loop run measured, and where its wall time went."""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Timing:
+    """Wall time (s) spent in each stage of the loop."""
+
+    render_s: float = 0.0
+    detect_s: float = 0.0
+    physics_s: float = 0.0
+    control_s: float = 0.0
+    log_s: float = 0.0
+
+
+@dataclass
+class Outcome:
+    """What a closed-loop run measured, against MuJoCo's ground truth.
+
+    status: "goal reached", "collision", "timeout" (the controller never finished in time), "off goal"
+    (it finished outside the goal's tolerance) or "never decoded" (the tag was never seen, so nothing moved).
+    """
+
+    status: str
+    planner: str  # its `kind`, or the class of the object passed in
+    controller: str
+    reached_goal: bool
+    collision: bool
+    sim_time_s: float
+    wall_time_s: float
+    steps: int
+    final_pose: np.ndarray
+    frames: int
+    detected: int
+    windows: int  # frames the decoder read as a window (area-of-interest readout)
+    times: np.ndarray  # (n,) sim time of each control step (s)
+    true_poses: np.ndarray  # (n, 3) MuJoCo's pose at each control step
+    estimates: np.ndarray  # (n, 3) the estimate the controller was given (NaN before the first decode)
+    cross_track: np.ndarray  # (k,) true cross-track error (m) at the control steps while translating
+    estimate_errors: np.ndarray  # (m, 2) position (m) and heading (rad) error of each decoded frame
+    # (steps, 2) the (left, right) motor voltages of each physics step: the run's physics, to replay bare
+    voltages: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    timing: Timing = field(default_factory=Timing)
+    last_frame: np.ndarray | None = None  # the last full frame recorded (RGB); None for a run with no recording
+    calibration: dict = field(default_factory=lambda: {"source": "truth", "reprojection_rms_px": None})
+    control: dict | None = None  # an external controller's link: what it carried (sim/external.py)
+
+    @property
+    def driven(self) -> np.ndarray:
+        """(n, 2) true axle-centre positions at each control step."""
+        return self.true_poses[:, :2]
