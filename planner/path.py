@@ -54,10 +54,6 @@ def arc_from(centre: np.ndarray, radius: float, entry: np.ndarray, sweep: float)
     return Arc(centre=np.asarray(centre, dtype=float), radius=float(radius), start_angle=angle, sweep=float(sweep))
 
 
-def pieces_length(pieces: list[Piece] | tuple[Piece, ...]) -> float:
-    return float(sum(piece.length for piece in pieces))
-
-
 def pieces_polyline(pieces: list[Piece] | tuple[Piece, ...], spacing: float) -> np.ndarray:
     """The pieces as a polyline (n, 2) no more than spacing between points, its arcs never cutting inside their circles."""
     points = [pieces[0].start[None]]

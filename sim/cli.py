@@ -100,7 +100,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from sim.world.robot import robot_params
 
     scenario = load_scenario(args.scenario)
-    model = build_model(scenario)
+    model = build_model(scenario.world)
     robot = robot_params(model)
     # The same world checks as `run`, so the two agree on what is valid.
     check_world(scenario, model, robot)
@@ -201,7 +201,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from sim.camera.calibration import calibration_json, write_calibration_file
     from sim.camera.pinhole import pinhole_model
     from sim.scenario.parse import load_scenario
-    from sim.world.build import build_model
+    from sim.world.build import board_scene, build_model
 
     out = Path(args.out)
     if out.is_dir():
@@ -209,13 +209,13 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     if not out.absolute().parent.is_dir():
         raise CliError(f"--out {args.out}: the folder {out.absolute().parent} does not exist", EXIT_BAD_INPUT)
     scenario = load_scenario(args.scenario, overrides(args.set))
-    calibration = calibrate_camera(scenario, views=args.views, seed=args.seed)
+    calibration = calibrate_camera(board_scene(scenario.world), scenario.camera, views=args.views, seed=args.seed)
     try:
         write_calibration_file(calibration, out)
     except OSError as error:
         raise CliError(f"cannot write {args.out}: {error.strerror or error}", EXIT_FAILED) from None
     # MuJoCo's camera is read only here, to print the truth beside the calibration.
-    model = build_model(scenario)
+    model = build_model(scenario.world)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     print(json.dumps(calibration_json(calibration, pinhole_model(model, data), str(out)), allow_nan=False))
@@ -325,40 +325,23 @@ def _guarded(handler: Callable[[argparse.Namespace], int], args: argparse.Namesp
     # module's initialisation can come back as another error (an extension's "initialization failed").
     try:
         from planner.problem import NoPathError
-        from sim.camera.board import CalibrationFailed
-        from sim.camera.calibration import CalibrationError
-        from sim.camera.render import RenderError
-        from sim.links.external import ControllerSilent
-        from sim.links.tuio import AddressError
-        from sim.loop.planning import InvalidPathError
-        from sim.outputs.folder import OutputError, OutputUnusable
-        from sim.scenario.model import ScenarioError
+        from sim.errors import BadInput, RunFailed
     except Exception as error:
         if _SIGNALLED:
             raise _SIGNALLED[0]() from None
         # The simulator could not load: most often the environment (an unknown MUJOCO_GL, a missing library).
         raise CliError(f"cannot load the simulator ({type(error).__name__}: {error})", EXIT_FAILED) from None
 
-    # Each failure the testbed knows: its line's prefix and its exit code, the first match deciding.
-    known = (
-        (ScenarioError, "bad scenario: ", EXIT_BAD_INPUT),
-        (OutputUnusable, "", EXIT_BAD_INPUT),
-        (OutputError, "", EXIT_FAILED),
-        (NoPathError, "no path: ", EXIT_FAILED),
-        (InvalidPathError, "invalid path: ", EXIT_FAILED),
-        (AddressError, "", EXIT_BAD_INPUT),
-        (ControllerSilent, "", EXIT_FAILED),
-        (CalibrationError, "bad calibration file: ", EXIT_BAD_INPUT),
-        (CalibrationFailed, "calibration failed: ", EXIT_FAILED),
-        (RenderError, "cannot render: ", EXIT_FAILED),
-    )
     try:
         return handler(args)
     except CliError:
         raise
-    except tuple(kind for kind, _, _ in known) as error:
-        prefix, code = next((prefix, code) for kind, prefix, code in known if isinstance(error, kind))
-        raise CliError(f"{prefix}{error}", code) from None
+    except BadInput as error:
+        raise CliError(f"{error.prefix}{error}", EXIT_BAD_INPUT) from None
+    except RunFailed as error:
+        raise CliError(f"{error.prefix}{error}", EXIT_FAILED) from None
+    except NoPathError as error:  # the planner's own (planner/ knows nothing of sim/)
+        raise CliError(f"no path: {error}", EXIT_FAILED) from None
     except BrokenPipeError:
         raise CliError("stdout was closed", EXIT_FAILED) from None
     except MemoryError:

@@ -70,7 +70,7 @@ def test_a_users_planner_and_controller_reach_the_goal_through_sim_run(short):
     """Both seams at once: the user's path is the one tracked, and the testbed judges the user's controller."""
     result = sim.run(short, seed=1, planner=Detour(), controller=Unicycle())
     assert result.summary["reached_goal"], result.summary
-    problem = problem_for(short, robot_params(build_model(short)))
+    problem = problem_for(short, robot_params(build_model(short.world)))
     assert result.plan.length == pytest.approx(polyline_length(Detour().plan(problem, None)), rel=1e-9)
     assert result.plan.length > 1.05 * sim.run(short, seed=1).plan.length
     assert result.summary["tracking"]["cross_track_rms_m"] <= 0.02

@@ -18,6 +18,7 @@ from sim.camera.lens import distort, fold_radius, undistort
 from sim.loop.decoder import decoder_camera
 from sim.scenario.model import ScenarioError
 from sim.scenario.parse import load_scenario, parse_scenario
+from sim.world.build import board_scene
 
 BARREL = [-0.2, 0.0, 0.0, 0.0, 0.0]
 
@@ -53,7 +54,11 @@ def test_a_decoder_not_told_of_the_distortion_is_centimetres_off():
 @pytest.fixture(scope="module")
 def barrel():
     scenario = parse_scenario(scenario_dict(camera={"distortion": [-0.2, 0.02, 0.0005, -0.0005, 0.0]}), "unit.toml")
-    return scenario, calibrate_camera(scenario), Rig(camera={"distortion": [-0.2, 0.02, 0.0005, -0.0005, 0.0]})
+    return (
+        scenario,
+        calibrate_camera(board_scene(scenario.world), scenario.camera),
+        Rig(camera={"distortion": [-0.2, 0.02, 0.0005, -0.0005, 0.0]}),
+    )
 
 
 def test_calibration_recovers_a_known_lens(barrel):
@@ -90,7 +95,7 @@ def test_the_board_belief_is_made_without_mujocos_camera():
             raise AssertionError(f"the truth's {name} was read")
 
     scenario = load_scenario("open", {"camera.calibration": "board", "camera.distortion": BARREL})
-    belief = decoder_camera(scenario, Untouchable())
+    belief = decoder_camera(scenario.world, Untouchable())
     assert belief.source == "board" and belief.reprojection_rms_px < 0.2
     assert belief.model.distortion[0] == pytest.approx(-0.2, abs=0.01)
 

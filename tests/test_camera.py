@@ -23,7 +23,7 @@ class Rig:
 
     def __init__(self, **tables) -> None:
         self.scenario = parse_scenario(scenario_dict(**tables), "unit.toml")
-        self.model = build_model(self.scenario)
+        self.model = build_model(self.scenario.world)
         self.data = mujoco.MjData(self.model)
         self.ids = resolve_ids(self.model)
         self.params = robot_params(self.model)

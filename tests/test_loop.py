@@ -39,7 +39,7 @@ def test_the_runs_voltages_replayed_on_bare_physics_end_it_where_the_loop_did():
     scenario = parse_scenario(scenario_dict(**SHORT), "short.toml")
     outcome = run(scenario, seed=1).outcome
     assert outcome.voltages.shape == (outcome.steps, 2) and np.abs(outcome.voltages).max() > 1.0
-    model = build_model(scenario)
+    model = build_model(scenario.world)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     ids = resolve_ids(model)

@@ -10,7 +10,7 @@ from sim.world.build import build_model
 from sim.world.dynamics import eq10_rollout
 from sim.world.kinematics import body_velocity, lateral_slip, rolling_residuals
 from sim.world.robot import resolve_ids, robot_params
-from sim.world.state import true_pose, true_velocity, wheel_speeds, wheel_torques
+from sim.world.state import sensed_wheel_speeds, true_pose, true_velocity, wheel_torques
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +20,7 @@ def world(request):
     from sim.scenario.parse import parse_scenario
 
     scenario = parse_scenario(scenario_dict(start={"x": 1.0, "y": 1.5, "theta_deg": 20.0}), "unit.toml")
-    model = build_model(scenario)
+    model = build_model(scenario.world)
     return model, resolve_ids(model), robot_params(model)
 
 
@@ -42,7 +42,7 @@ def drive(world, volts_left: float, volts_right: float, seconds: float) -> dict[
         mujoco.mj_forward(model, data)
         log["pose"].append(true_pose(data, ids))
         log["vel"].append(true_velocity(data, ids))
-        log["wheels"].append(wheel_speeds(data, ids))
+        log["wheels"].append(sensed_wheel_speeds(data, ids))
         log["torques"].append(wheel_torques(data, ids))
         mujoco.mj_step(model, data)
     return {key: np.array(value) for key, value in log.items()}

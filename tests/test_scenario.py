@@ -72,7 +72,7 @@ def test_unreadable_and_malformed_files_are_named(tmp_path):
 
 def test_obstacles_appear_in_the_compiled_model_at_their_place_and_size():
     scenario = parse_scenario(scenario_dict(obstacles=OBSTACLES), "unit.toml")
-    model = build_model(scenario)
+    model = build_model(scenario.world)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     geoms = obstacle_geoms(model)
@@ -88,7 +88,7 @@ def test_robot_starts_at_the_start_pose_and_floor_matches_arena():
     scenario = parse_scenario(
         scenario_dict(arena={"size": [5.0, 2.0]}, start={"x": 0.7, "y": 0.6, "theta_deg": 135.0}), "u.toml"
     )
-    model = build_model(scenario)
+    model = build_model(scenario.world)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     from sim.world.robot import resolve_ids
@@ -113,7 +113,7 @@ def test_tag_texture_is_regenerated_from_its_parameters():
     """The committed PNG that robot.xml loads is exactly what cv2.aruco makes; a scenario's tag id lands in the model."""
     committed = cv2.imread(str(ROBOT_XML.parent / "assets" / "tag36h11_0.png"))
     assert np.array_equal(committed, tag_image(TagConfig())[:, :, ::-1])
-    model = build_model(parse_scenario(scenario_dict(robot={"tag_id": 7}), "u.toml"))
+    model = build_model(parse_scenario(scenario_dict(robot={"tag_id": 7}), "u.toml").world)
     texture = model.texture(TAG_TEXTURE)
     pixels = model.tex_data[texture.adr[0] : texture.adr[0] + texture.width[0] * texture.height[0] * 3]
     expected = tag_image(TagConfig(id=7))

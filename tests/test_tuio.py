@@ -17,7 +17,7 @@ from sim.camera.calibration import read_calibration, write_calibration
 from sim.links.tuio import TuioStream
 from sim.scenario.model import ScenarioError
 from sim.scenario.parse import parse_scenario
-from sim.world.build import build_model
+from sim.world.build import board_scene, build_model
 from sim.world.robot import robot_params
 
 DIFFBOT = [sys.executable, "-m", "sim.cli"]
@@ -73,7 +73,7 @@ def streamed(tmp_path_factory):
     )
     client.shutdown()
     client.server_close()
-    calibration = calibrate_camera(scenario)
+    calibration = calibrate_camera(board_scene(scenario.world), scenario.camera)
     path = tmp_path_factory.mktemp("tuio") / "camera.yaml"
     write_calibration(path, calibration)
     return result, decoded, recorder, fseq, read_calibration(path)
@@ -86,9 +86,8 @@ def _run_with_sink(scenario, sink):
     made = experiment.Simulation
 
     class Watched(made):
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            self.frame_sinks.append(sink)
+        def __init__(self, *args, frame_sinks=(), **kwargs):
+            super().__init__(*args, frame_sinks=(*frame_sinks, sink), **kwargs)
 
     experiment.Simulation = Watched
     try:
@@ -109,7 +108,7 @@ def test_the_streamed_position_is_the_decoded_pose_through_the_calibration(strea
     """De-normalised with the calibration file alone, within 1 mm of the loop's decoded pose."""
     result, decoded, recorder, _, calibration = streamed
     poses = [tags for _, tags in decoded.frames if tags]
-    plate_height = robot_params(build_model(parse_scenario(scenario_dict(**SHORT), "short.toml"))).plate_height
+    plate_height = robot_params(build_model(parse_scenario(scenario_dict(**SHORT), "short.toml").world)).plate_height
     for (_, _, position, _), tags in zip(recorder.updates, poses):
         ours = floor_point(calibration, position, plate_height)
         decoded_centre = calibration.camera_model().intersect_plane(tags[0], plate_height)[:, :2].mean(axis=0)

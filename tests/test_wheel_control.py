@@ -10,7 +10,7 @@ from sim.scenario.parse import parse_scenario
 from sim.world.build import build_model
 from sim.world.motor import motor_params
 from sim.world.robot import resolve_ids
-from sim.world.state import wheel_speeds
+from sim.world.state import sensed_wheel_speeds
 
 
 def run_pi(model: mujoco.MjModel, setpoints: list[tuple[float, float]]) -> tuple[np.ndarray, np.ndarray]:
@@ -22,18 +22,18 @@ def run_pi(model: mujoco.MjModel, setpoints: list[tuple[float, float]]) -> tuple
     speeds, volts = [], []
     for seconds, target in setpoints:
         for _ in range(int(round(seconds / dt))):
-            left, right = wheel_speeds(data, ids)
+            left, right = sensed_wheel_speeds(data, ids)
             for loop, actuator, measured in zip(loops, ids.motors, (left, right)):
                 data.ctrl[actuator] = loop.step(target, measured, dt)
             mujoco.mj_step(model, data)
-            speeds.append(wheel_speeds(data, ids))
+            speeds.append(sensed_wheel_speeds(data, ids))
             volts.append((data.ctrl[ids.motors[0]], data.ctrl[ids.motors[1]]))
     return np.array(speeds), np.array(volts)
 
 
 @pytest.fixture(scope="module")
 def floor_model() -> mujoco.MjModel:
-    return build_model(parse_scenario(scenario_dict(start={"x": 0.5, "y": 1.5, "theta_deg": 0.0}), "unit.toml"))
+    return build_model(parse_scenario(scenario_dict(start={"x": 0.5, "y": 1.5, "theta_deg": 0.0}), "unit.toml").world)
 
 
 def test_pi_settles_within_2_percent_of_step_on_the_floor(floor_model):

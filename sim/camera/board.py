@@ -21,6 +21,7 @@ from sim.camera.noise import SensorNoise
 from sim.camera.optics import Optics
 from sim.camera.pinhole import CAMERA
 from sim.camera.render import OverheadCamera
+from sim.errors import RunFailed
 
 BOARD = "charuco_board"
 BOARD_DICTIONARY = cv2.aruco.DICT_4X4_100
@@ -38,8 +39,10 @@ FLOOR_SPOTS = ((0.0, 0.0), (-0.45, -0.4), (0.45, -0.4), (-0.45, 0.4), (0.45, 0.4
 UPSAMPLE = 2
 
 
-class CalibrationFailed(RuntimeError):
+class CalibrationFailed(RunFailed):
     """The board was not seen in enough views to calibrate."""
+
+    prefix = "calibration failed: "
 
 
 @dataclasses.dataclass(frozen=True)

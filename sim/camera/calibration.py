@@ -15,12 +15,15 @@ import cv2
 import numpy as np
 
 from sim.camera.pinhole import PinholeModel
+from sim.errors import BadInput
 
 MAX_FILE_BYTES = 1 << 20
 
 
-class CalibrationError(ValueError):
+class CalibrationError(BadInput):
     """A calibration file that cannot be read or does not describe a camera."""
+
+    prefix = "bad calibration file: "
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,6 @@ tag's corner layout to those points gives (x, y, theta) of the axle centre.
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Literal
 
 import cv2
 import numpy as np
@@ -21,12 +20,11 @@ from sim.camera.tag import TagConfig, dictionary
 
 @dataclass(frozen=True, kw_only=True)
 class DetectorConfig:
-    """upscale: ROI magnification before decoding; roi_scale: ROI side in plate widths around the prediction;
-    method: "plane" (rays meet the plate's plane, rigid 2-D fit) or "ippe" (OpenCV's IPPE-square PnP)."""
+    """upscale: ROI magnification before decoding; roi_scale: ROI side in plate widths around the prediction. The
+    pose is fitted on the plate's plane (each corner's ray meets it, then a rigid 2-D fit)."""
 
     upscale: int = bounded(4, 1, 8, "ROI magnification; 8 already makes a 1000 px ROI")
     roi_scale: float = bounded(2.5, 1.2, 10.0, "ROI side in plate widths")
-    method: Literal["plane", "ippe"] = "plane"
     # Plate blobs in the full frame are found by brightness, relative to the frame's white (the level of its
     # brightest pixels, a tenth of a plate's white): over plate_level of it first (0: skip that), then over
     # the mean around them (a window of two plate widths) by plate_contrast of it, which follows vignetting
@@ -284,30 +282,9 @@ class TagDetector:
 
     def fit(self, corners: np.ndarray, full_frame: bool = True) -> Detection:
         """The robot's pose from the marker's four corners (4, 2), pixels in the marker's own order."""
-        if self.config.method == "ippe":
-            world = self._ippe_world(corners)
-        else:
-            world = self.pinhole.intersect_plane(corners, self.plate_height)[:, :2]
+        world = self.pinhole.intersect_plane(corners, self.plate_height)[:, :2]
         pose, _, residual = rigid_fit(self.layout, world)
         return Detection(corners=corners, pose=pose, residual_m=residual, full_frame=full_frame)
-
-    def _ippe_world(self, corners: np.ndarray) -> np.ndarray:
-        """Corner positions on the plate from OpenCV's IPPE-square solution, in the world (4, 2)."""
-        h = self.tag.size_m / 2
-        object_points = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], dtype=np.float64)
-        ok, rvec, tvec = cv2.solvePnP(
-            object_points,
-            corners.astype(np.float64),
-            self.pinhole.K,
-            self.pinhole.distortion,
-            flags=cv2.SOLVEPNP_IPPE_SQUARE,
-        )
-        if not ok:
-            return self.pinhole.intersect_plane(corners, self.plate_height)[:, :2]
-        rot, _ = cv2.Rodrigues(rvec)
-        in_camera = object_points @ rot.T + tvec.reshape(1, 3)
-        in_world = (in_camera @ self.pinhole.rotation) + self.pinhole.position
-        return in_world[:, :2]
 
 
 # The edge fit's crop reaches this far (px) past its profiles, for their bilinear samples.

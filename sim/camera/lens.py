@@ -15,7 +15,6 @@ as the dark corners of such a lens do.
 """
 
 import functools
-import math
 
 import cv2
 import numpy as np
@@ -131,8 +130,3 @@ def canvas_for(K: np.ndarray, coefficients: np.ndarray, width: int, height: int)
     if not np.any(coefficients):
         return width, height
     return lens_warp(K, coefficients, width, height).canvas_size
-
-
-def focal_for_fovy(fovy_deg: float, height: int) -> float:
-    """The focal length (px) of a vertical field of view over `height` pixels."""
-    return 0.5 * height / math.tan(math.radians(fovy_deg) / 2)

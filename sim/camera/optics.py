@@ -15,7 +15,7 @@ import numpy as np
 from sim.camera.config import CameraConfig
 from sim.camera.noise import SensorNoise
 
-JPEG_BLOCK = 8  # px: the stream's blocks (sim/aoi.py starts windows on them)
+JPEG_BLOCK = 8  # px: the stream's blocks (sim/camera/windows.py starts windows on them)
 
 
 class Optics:

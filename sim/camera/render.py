@@ -13,10 +13,13 @@ import numpy as np
 from sim.camera.config import CameraConfig
 from sim.camera.lens import lens_warp
 from sim.camera.pinhole import CAMERA, pinhole_model, set_frustum
+from sim.errors import RunFailed
 
 
-class RenderError(RuntimeError):
+class RenderError(RunFailed):
     """No OpenGL context could be made for offscreen rendering."""
+
+    prefix = "cannot render: "
 
 
 class Offscreen:

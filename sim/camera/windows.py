@@ -3,8 +3,8 @@
 The window is rendered by a camera whose frustum is exactly that window of the full image: the same focal
 lengths, the principal point moved by the window's offset, so its pixels are the full render's pixels (the
 same pixel grid; tests/test_aoi.py holds them equal). With a lens, the window of the pinhole canvas that the
-lens maps into the window is rendered and warped. Windows start on multiples of ALIGN pixels, so a JPEG
-stream's 8 x 8 blocks inside them are the full frame's blocks.
+lens maps into the window is rendered and warped. Windows start on multiples of ALIGN pixels, the JPEG stream's
+block, so the blocks inside a window are the full frame's blocks.
 """
 
 import math
@@ -14,9 +14,10 @@ import cv2
 import mujoco
 import numpy as np
 
+from sim.camera.optics import JPEG_BLOCK
 from sim.camera.render import OverheadCamera
 
-ALIGN = 8
+ALIGN = JPEG_BLOCK
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ from planner.planners import SHIPPED as SHIPPED_PLANNERS
 from planner.problem import Problem
 from sim.control.pure_pursuit import PurePursuitController
 from sim.control.samson import ControllerConfig, PathController
+from sim.errors import BadInput
 
 SHIPPED_CONTROLLERS = {"samson": PathController, "pure_pursuit": PurePursuitController}
 REFERENCE = re.compile(r"^(?P<module>[A-Za-z_][\w.]*):(?P<attr>[A-Za-z_]\w*(\.[A-Za-z_]\w*)*)$")
@@ -57,7 +58,7 @@ def plugin_name(plugin: object | None, kind: str) -> str:
     return kind if plugin is None else type(plugin).__name__
 
 
-class PluginError(ValueError):
+class PluginError(BadInput):
     """A `kind` that names nothing usable; the message says what is wrong with it."""
 
 

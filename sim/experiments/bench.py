@@ -26,8 +26,6 @@ from sim.world.build import build_model
 from sim.world.robot import resolve_ids
 
 PLANNER_SEEDS = (0, 1, 2)
-# (width, height, read-noise std in grey levels) for the camera benchmark.
-CAMERA_CASES = ((640, 480, 0.0), (640, 480, 3.0), (640, 480, 8.0), (1280, 960, 0.0), (1280, 960, 3.0))
 # The benches vary the camera and the odometry themselves, so they start from `paper_ideal` (paper's world with
 # the ideal camera), not from `paper`, whose own chain is a profile of the loop bench.
 LOOP_SCENARIOS = ("paper_ideal", "cluttered", "narrow_gap", "behind_wall")
@@ -150,7 +148,7 @@ def bare_physics_rtf(scenario, voltages: np.ndarray, replay: bool = True) -> flo
     """Real-time factor of mj_step alone on the scenario's model from its start, one step per row of voltages
     (steps, 2): the run's own (left, right) motor voltages replayed, so the physics does the run's work (the robot
     driving, its contacts rolling), or with `replay` false the motors left at 0 V (the robot at rest)."""
-    model = build_model(scenario)
+    model = build_model(scenario.world)
     motors = resolve_ids(model).motors
     rows = voltages.tolist() if replay else [(0.0, 0.0)] * len(voltages)
     best = math.inf

@@ -73,12 +73,12 @@ def _apriltag3():
 def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
     scenario = load_scenario("open")
     scenario = dataclasses.replace(scenario, camera=CameraConfig(**settings))
-    model = build_model(scenario)
+    model = build_model(scenario.world)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     ids, params = resolve_ids(model), robot_params(model)
     camera = OverheadCamera(model, data, scenario.camera)
-    believed = decoder_camera(scenario, camera.truth).model
+    believed = decoder_camera(scenario.world, camera.truth).model
     if motion == "untold":
         believed = dataclasses.replace(believed, distortion=np.zeros(5))
         motion = None

@@ -1,13 +1,11 @@
 """One run of `diffbot run` in a process of its own, as sweeps and suites run them: a crash, a hang or a
 runaway run never takes the caller down.
 
-Each process's software renderer rasterizes in its own thread (LP_NUM_THREADS=0, set by `sim` unless the user
-set it; see sim/__init__.py) and each run captures its frames inline (DIFFBOT_CAPTURE=inline, sim/capture.py), so
-N jobs at once take a core each and never start a thread or a process per core to fight over.
+Each process gets sim/env.py's run_env(): its software renderer and OpenCV on one thread, and its frames captured
+inline, so N jobs at once take a core each and never start a thread or a process per core to fight over.
 """
 
 import json
-import os
 import subprocess
 import sys
 import threading
@@ -15,6 +13,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from sim.env import child_env
+from sim.outputs.folder import SUMMARY
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -52,22 +53,6 @@ def toml_literal(value: Any) -> str:
     return repr(value)
 
 
-# What each run's process needs in its environment, as this process has it (sim/__init__.py sets the defaults):
-# one rasterizer and one OpenCV thread, and, with a process per core already (a local job, a Ray task holding one
-# CPU), its frames captured inline rather than in a process of its own beside it.
-RUN_ENV = (
-    ("MUJOCO_GL", "egl"),
-    ("LP_NUM_THREADS", "0"),
-    ("OPENCV_FOR_THREADS_NUM", "1"),
-    ("DIFFBOT_CAPTURE", "inline"),
-)
-
-
-def run_env() -> dict[str, str]:
-    """RUN_ENV's variables as this process has them, their defaults where it has none."""
-    return {key: os.environ.get(key, default) for key, default in RUN_ENV}
-
-
 def command(spec: RunSpec) -> list[str]:
     sets = [f"--set={key}={toml_literal(value)}" for key, value in spec.overrides.items()]
     return [sys.executable, "-m", "sim.cli", "run", spec.scenario, "--seed", str(spec.seed), "--out", spec.out,
@@ -80,7 +65,7 @@ class Interrupted(Exception):
 
 def run_one(spec: RunSpec, children: "Children | None" = None) -> RunRecord:
     """Run the spec in a child process within its time limit and read back what it wrote."""
-    env = {**os.environ, **run_env()}
+    env = child_env()
     started = time.perf_counter()
     process = subprocess.Popen(
         command(spec), stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, env=env
@@ -102,7 +87,7 @@ def run_one(spec: RunSpec, children: "Children | None" = None) -> RunRecord:
     wall = time.perf_counter() - started
     code, lines = process.returncode, stderr.strip().splitlines()
     reason = lines[-1].removeprefix("diffbot: ") if lines else ""
-    summary_path = Path(spec.out) / "summary.json"
+    summary_path = Path(spec.out) / SUMMARY
     summary = json.loads(summary_path.read_text()) if code in (0, 1) and summary_path.exists() else None
     if code == 0:
         return RunRecord(spec=spec, status="ok", summary=summary, reason="", wall_s=wall)

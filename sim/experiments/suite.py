@@ -12,7 +12,9 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+from sim.errors import BadInput
 from sim.experiments.runner import RunRecord, RunSpec, run_one
+from sim.loop.summary import figures
 from sim.scenario.model import Expectations, Scenario, ScenarioError
 from sim.scenario.parse import load_scenario
 
@@ -31,16 +33,16 @@ class Verdict:
 
 
 def seed_range(text: str) -> list[int]:
-    """`A-B` (inclusive) or `A`: the seeds; ScenarioError for an empty or malformed range."""
+    """`A-B` (inclusive) or `A`: the seeds; BadInput for an empty or malformed range."""
     first, sep, last = text.partition("-")
     try:
         lo, hi = int(first), int(last) if sep else int(first)
     except ValueError:
-        raise ScenarioError(f"--seeds {text!r}: must be A-B or A, whole numbers >= 0") from None
+        raise BadInput(f"--seeds {text!r}: must be A-B or A, whole numbers >= 0") from None
     if lo < 0 or hi < lo:
-        raise ScenarioError(f"--seeds {text!r}: the range is empty")
+        raise BadInput(f"--seeds {text!r}: the range is empty")
     if hi - lo >= 10_000:
-        raise ScenarioError(f"--seeds {text!r}: at most 10000 seeds")
+        raise BadInput(f"--seeds {text!r}: at most 10000 seeds")
     return list(range(lo, hi + 1))
 
 
@@ -66,7 +68,7 @@ def judge(scenario: Scenario, record: RunRecord) -> Verdict:
     expect = scenario.expect if scenario.expect != Expectations() else DEFAULT_EXPECT
     if record.summary is None:
         return Verdict(scenario, record, [f"did not run to the end: {record.reason}"])
-    return Verdict(scenario, record, expect.failures(record.summary))
+    return Verdict(scenario, record, expect.failures(figures(record.summary)))
 
 
 def run_suite(paths: list[str], seeds: list[int], jobs: int, junit: str | None, time_limit_s: float = 600.0) -> int:
@@ -118,7 +120,7 @@ def check_writable(path: Path) -> None:
     """--junit must name a file that can be written, checked before the runs rather than after them."""
     folder = path.parent
     if path.is_dir() or not folder.is_dir() or not os.access(folder, os.W_OK):
-        raise ScenarioError(f"--junit {path}: cannot write a file there")
+        raise BadInput(f"--junit {path}: cannot write a file there")
 
 
 def write_junit(verdicts: list[Verdict], path: Path, seconds: float) -> None:
@@ -143,4 +145,4 @@ def write_junit(verdicts: list[Verdict], path: Path, seconds: float) -> None:
     try:
         path.write_text(ET.tostring(suites, encoding="unicode", xml_declaration=True) + "\n")
     except OSError as error:
-        raise ScenarioError(f"--junit {path}: cannot write ({error.strerror or error})") from None
+        raise BadInput(f"--junit {path}: cannot write ({error.strerror or error})") from None

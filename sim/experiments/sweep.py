@@ -8,7 +8,6 @@ Engines: `local` (N processes here) or `ray` (Ray tasks, one CPU each, on a clus
 """
 
 import csv
-import fcntl
 import itertools
 import math
 import os
@@ -23,12 +22,16 @@ from typing import Any
 
 import numpy as np
 
-from sim.experiments.runner import Children, Interrupted, RunRecord, RunSpec, run_env, run_one
-from sim.outputs.folder import OutputBusy, OutputUnusable
+from sim.env import run_env
+from sim.errors import BadInput
+from sim.experiments.runner import Children, Interrupted, RunRecord, RunSpec, run_one
+from sim.loop.summary import figures
+from sim.outputs.folder import FolderLock
 from sim.scenario.model import ScenarioError
 from sim.scenario.parse import load_scenario, resolve_path
 
 RESULTS, AGGREGATE, PLOT = "results.csv", "aggregate.csv", "aggregate.png"
+SWEEP_LOCK = ".diffbot-sweep.lock"
 FIGURES = ("reached_goal", "collision", "final_position_m", "final_heading_deg", "cross_track_rms_m",
            "fused_position_rms_m", "detected", "frames", "sim_time_s", "wall_time_s", "real_time_factor")  # fmt: skip
 AGGREGATED = ("final_position_m", "cross_track_rms_m", "real_time_factor")
@@ -49,7 +52,7 @@ def plan_sweep(
     """Every combination, each checked as a scenario before anything runs (ScenarioError: bad input)."""
     keys = [key for key, _ in sets]
     if len(set(keys)) != len(keys):
-        raise ScenarioError(f"--set: a key given twice ({', '.join(k for k in keys if keys.count(k) > 1)})")
+        raise BadInput(f"--set: a key given twice ({', '.join(k for k in keys if keys.count(k) > 1)})")
     combos = list(itertools.product(*[values for _, values in sets]))
     specs, names = [], {}
     for scenario in scenarios:
@@ -76,28 +79,16 @@ def run_name(scenario: str, seed: int, overrides: dict[str, Any]) -> str:
 
 def row(record: RunRecord, sweep: Sweep) -> dict[str, Any]:
     """The results.csv row of a finished run."""
-    spec, summary = record.spec, record.summary or {}
+    spec, summary = record.spec, record.summary
     values = {
         "id": spec.id, "scenario": sweep.scenario_names[spec.scenario], "seed": spec.seed, "status": record.status,
         **{key: spec.overrides[key] for key in sweep.keys},
     }  # fmt: skip
-    pose, final = summary.get("pose_estimate", {}), summary.get("final_error", {})
-    figures = {
-        "reached_goal": summary.get("reached_goal"),
-        "collision": summary.get("collision"),
-        "final_position_m": final.get("position_m"),
-        "final_heading_deg": final.get("heading_deg"),
-        "cross_track_rms_m": summary.get("tracking", {}).get("cross_track_rms_m"),
-        "fused_position_rms_m": pose.get("fused_position_rms_m"),
-        "detected": pose.get("detected"),
-        "frames": pose.get("frames"),
-        "sim_time_s": summary.get("sim_time_s"),
-        "wall_time_s": round(record.wall_s, 3),
-        "real_time_factor": summary.get("real_time_factor"),
-    }
+    measured = figures(summary) if summary else {}
     return {
         **values,
-        **figures,
+        **{key: measured.get(key) for key in FIGURES},
+        "wall_time_s": round(record.wall_s, 3),
         "out": os.path.relpath(spec.out, Path(spec.out).parent.parent),
         "reason": record.reason,
     }
@@ -114,17 +105,13 @@ def done_ids(path: Path, header: list[str]) -> set[str]:
     with open(path, newline="") as handle:
         reader = csv.DictReader(handle)
         if reader.fieldnames != header:
-            raise ScenarioError(f"{path}: written by a sweep with other --set keys; use another --out")
+            raise BadInput(f"{path}: written by a sweep with other --set keys; use another --out")
         return {r["id"] for r in reader}
 
 
 def execute(sweep: Sweep, out: Path, jobs: int, engine: str, address: str | None, progress: bool) -> int:
     """Run what results.csv does not hold yet, a row each as they finish; then aggregate. The exit code."""
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise OutputUnusable(f"--out {out}: cannot create the sweep's folder ({error.strerror or error})") from None
-    with _locked(out):
+    with FolderLock(out, SWEEP_LOCK, "diffbot sweep"):
         header = columns(sweep)
         results = out / RESULTS
         done = done_ids(results, header)
@@ -191,13 +178,13 @@ def connect_ray(address: str | None) -> None:
     try:
         import ray
     except ImportError:
-        raise ScenarioError("--engine ray needs Ray, an optional extra: pip install 'diffbot[ray]'") from None
+        raise BadInput("--engine ray needs Ray, an optional extra: pip install 'diffbot[ray]'") from None
     _probe(address)
     try:
         ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
                  runtime_env={"env_vars": run_env()})  # fmt: skip
     except Exception as error:  # Ray raises several types for an unreachable cluster
-        raise ScenarioError(
+        raise BadInput(
             f"--address {address}: cannot connect to a Ray cluster ({type(error).__name__}: {error})"
         ) from None
 
@@ -208,33 +195,11 @@ def _probe(address: str | None, timeout_s: float = 5.0) -> None:
         return
     host, sep, port = address.removeprefix("ray://").rpartition(":")
     if not sep or not port.isdigit() or not host:
-        raise ScenarioError(f"--address {address}: must be HOST:PORT, ray://HOST:PORT, auto or local")
+        raise BadInput(f"--address {address}: must be HOST:PORT, ray://HOST:PORT, auto or local")
     try:
         socket.create_connection((host, int(port)), timeout=timeout_s).close()
     except OSError as error:
-        raise ScenarioError(f"--address {address}: no Ray cluster answers there ({error.strerror or error})") from None
-
-
-class _locked:
-    """The sweep folder's lock: two sweeps into one folder would write each other's rows."""
-
-    def __init__(self, out: Path) -> None:
-        self.path = out / ".diffbot-sweep.lock"
-
-    def __enter__(self) -> None:
-        try:
-            self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        except OSError as error:
-            raise OutputUnusable(f"--out {self.path.parent}: cannot write there ({error.strerror or error})") from None
-        try:
-            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(self.fd)
-            raise OutputBusy(f"--out {self.path.parent}: another diffbot sweep is writing it") from None
-
-    def __exit__(self, *exc) -> None:
-        fcntl.flock(self.fd, fcntl.LOCK_UN)
-        os.close(self.fd)
+        raise BadInput(f"--address {address}: no Ray cluster answers there ({error.strerror or error})") from None
 
 
 class Progress:

@@ -33,6 +33,7 @@ from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
 from pythonosc.osc_message_builder import OscMessageBuilder
 
 from planner.bounds import BoundsError
+from sim.errors import BadInput
 
 PROFILE = "/tuio/2Dobj"
 
@@ -54,7 +55,7 @@ class TuioConfig:
             raise BoundsError("source", "must be a printable name of 1 to 100 characters")
 
 
-class AddressError(ValueError):
+class AddressError(BadInput):
     """A HOST:PORT that cannot be parsed or used."""
 
 

@@ -16,6 +16,7 @@ from planner.path import densify
 from planner.problem import Problem, make_problem
 from planner.pso_planner import Plan
 from sim.control.plugins import make_planner, plugin_name
+from sim.errors import RunFailed
 from sim.scenario.model import Scenario
 from sim.scenario.validate import check_clearance
 from sim.world.build import build_model
@@ -26,8 +27,10 @@ END_TOLERANCE_M = 1e-3
 CLEARANCE_TOLERANCE_M = 1e-6
 
 
-class InvalidPathError(RuntimeError):
+class InvalidPathError(RunFailed):
     """A planner's path that the robot must not follow; the message says where it fails."""
+
+    prefix = "invalid path: "
 
 
 def scenario_robot(scenario: Scenario) -> RobotParams:

@@ -9,8 +9,6 @@ from planner.pso_planner import Plan
 from sim.loop.outcome import Outcome
 from sim.scenario.model import Scenario
 
-RECORDING = "run.rrd"
-
 
 def rms(values: np.ndarray) -> float | None:
     """Root mean square, or None for no values."""
@@ -22,7 +20,7 @@ def rounded(value: float | None, digits: int) -> float | None:
     return None if value is None or not math.isfinite(value) else round(float(value), digits)
 
 
-def summarise(scenario: Scenario, seed: int, plan: Plan, outcome: Outcome, rrd: str | None = RECORDING) -> dict:
+def summarise(scenario: Scenario, seed: int, plan: Plan, outcome: Outcome, rrd: str | None) -> dict:
     """The contract's summary.json for one run."""
     goal, final, errors, ct = scenario.goal, outcome.final_pose, outcome.estimate_errors, outcome.cross_track
     fused = fused_errors(outcome)
@@ -73,6 +71,25 @@ def summarise(scenario: Scenario, seed: int, plan: Plan, outcome: Outcome, rrd: 
         },
         "timing": {key: round(value, 3) for key, value in vars(outcome.timing).items()},
         "rrd": rrd,
+    }
+
+
+def figures(summary: dict) -> dict:
+    """The figures runs are compared by, flat, from a summary.json: results.csv's columns, [expect]'s quantities
+    and the benchmarks' rows all read them here."""
+    pose, final = summary["pose_estimate"], summary["final_error"]
+    return {
+        "reached_goal": summary["reached_goal"],
+        "collision": summary["collision"],
+        "final_position_m": final["position_m"],
+        "final_heading_deg": final["heading_deg"],
+        "cross_track_rms_m": summary["tracking"]["cross_track_rms_m"],
+        "fused_position_rms_m": pose["fused_position_rms_m"],
+        "detected": pose["detected"],
+        "frames": pose["frames"],
+        "detected_fraction": pose["detected"] / pose["frames"] if pose["frames"] else None,
+        "sim_time_s": summary["sim_time_s"],
+        "real_time_factor": summary["real_time_factor"],
     }
 
 

@@ -22,14 +22,11 @@ import weakref
 import mujoco
 
 from sim.camera.config import CameraConfig
+from sim.env import captures_inline, child_env
 from sim.loop.capture import CameraChain, Capture, FrameJob, FrameResult
 from sim.world.build import build_model
 from sim.world.config import World
 from sim.world.robot import RobotParams
-
-# DIFFBOT_CAPTURE=inline keeps every frame on the loop's thread (set for the runs of sweeps and suites).
-CAPTURE_ENV = "DIFFBOT_CAPTURE"
-
 
 # The capture process: the caller's sys.path, then the serving loop.
 PATH_ENV = "DIFFBOT_SYS_PATH"
@@ -84,7 +81,7 @@ class ProcessCapture:
         # all ahead of the standard library).
         self.process = subprocess.Popen(
             [sys.executable, "-c", SERVE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-            env={**os.environ, CAPTURE_ENV: "inline", PATH_ENV: os.pathsep.join(sys.path)},
+            env=child_env(**{PATH_ENV: os.pathsep.join(sys.path)}),
         )  # fmt: skip
         self.results: queue.SimpleQueue = queue.SimpleQueue()
         self.reader = threading.Thread(
@@ -188,7 +185,7 @@ def _close_quietly(stream) -> None:
 def open_capture(camera: CameraConfig) -> InlineCapture | ProcessCapture:
     """The capture for a run, to be set up: in a process of its own when the camera's latency leaves time to
     overlap it with the physics (and nothing asked for inline), else inline."""
-    if camera.latency_s > 0 and os.environ.get(CAPTURE_ENV, "process") != "inline":
+    if camera.latency_s > 0 and not captures_inline():
         return ProcessCapture()
     return InlineCapture()
 

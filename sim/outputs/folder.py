@@ -11,13 +11,15 @@ import fcntl
 import os
 from pathlib import Path
 
+from sim.errors import BadInput, RunFailed
+
 SUMMARY, RECORDING, FIGURE = "summary.json", "run.rrd", "plan.png"
 INTERRUPTED_RECORDING = "run.interrupted.rrd"
 LOCK = ".diffbot.lock"
 OUTPUTS = (SUMMARY, RECORDING, FIGURE, INTERRUPTED_RECORDING)
 
 
-class OutputUnusable(ValueError):
+class OutputUnusable(BadInput):
     """The folder cannot be made or taken: bad input (exit 2), and nothing in it is touched."""
 
 
@@ -25,8 +27,55 @@ class OutputBusy(OutputUnusable):
     """Another run holds the folder (exit 2)."""
 
 
-class OutputError(RuntimeError):
+class OutputError(RunFailed):
     """The folder or a file in it cannot be written (the message names which, and why)."""
+
+
+class FolderLock:
+    """An exclusive lock on a folder, held through a lock file in it that names the holder's pid: a second holder is
+    refused at once, naming the first. Runs and sweeps each take one (their own file) for as long as they write."""
+
+    def __init__(self, folder: Path, name: str, what: str) -> None:
+        self.path, self.what = folder / name, what
+        self.fd: int | None = None
+
+    def acquire(self) -> None:
+        """Take the lock; OutputUnusable if the folder cannot be made, OutputBusy if another holds it."""
+        folder = self.path.parent
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as error:
+            raise OutputUnusable(
+                f"--out {folder}: cannot create the output directory there ({error.strerror or error})"
+            ) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            # A lock on a file its holder has just unlinked guards nothing: the name must still be this file.
+            if os.fstat(fd).st_ino != os.stat(self.path).st_ino:
+                raise BlockingIOError
+        except (BlockingIOError, FileNotFoundError):
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise OutputBusy(f"--out {folder}: another {self.what} is writing it (pid {holder})") from None
+        self.fd = fd
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+
+    def release(self) -> None:
+        if self.fd is not None:
+            # Unlink while holding the lock, so a holder waiting on the old file does not take a stale one.
+            self.path.unlink(missing_ok=True)
+            fcntl.flock(self.fd, fcntl.LOCK_UN)
+            os.close(self.fd)
+            self.fd = None
+
+    def __enter__(self) -> "FolderLock":
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
 
 
 class OutputDir:
@@ -34,30 +83,16 @@ class OutputDir:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        self.lock_fd: int | None = None
+        self.lock = FolderLock(self.path, LOCK, "diffbot run")
         self.pending: dict[str, Path] = {}
 
     def __enter__(self) -> "OutputDir":
+        self.lock.acquire()
         try:
-            self.path.mkdir(parents=True, exist_ok=True)
-            fd = os.open(self.path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-        except OSError as error:
-            raise OutputUnusable(
-                f"--out {self.path}: cannot create the output directory there ({error.strerror or error})"
-            ) from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            # A lock on a file its holder has just unlinked guards nothing: the name must still be this file.
-            if os.fstat(fd).st_ino != os.stat(self.path / LOCK).st_ino:
-                raise BlockingIOError
-        except (BlockingIOError, FileNotFoundError):
-            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
-            os.close(fd)
-            raise OutputBusy(f"--out {self.path}: another diffbot run is writing it (pid {holder})") from None
-        self.lock_fd = fd
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        self._remove(OUTPUTS)
+            self._remove(OUTPUTS)
+        except BaseException:
+            self.lock.release()
+            raise
         return self
 
     def temporary(self, name: str) -> Path:
@@ -107,9 +142,4 @@ class OutputDir:
         for path in self.pending.values():
             path.unlink(missing_ok=True)
         self.pending.clear()
-        if self.lock_fd is not None:
-            # Unlink while holding the lock, so a run waiting on the old file does not take a stale one.
-            (self.path / LOCK).unlink(missing_ok=True)
-            fcntl.flock(self.lock_fd, fcntl.LOCK_UN)
-            os.close(self.lock_fd)
-            self.lock_fd = None
+        self.lock.release()

@@ -11,6 +11,7 @@ from sim.control.estimator import EstimatorConfig
 from sim.control.odometry import OdometryConfig
 from sim.control.samson import ControllerConfig
 from sim.control.wheel_pi import WheelControlConfig
+from sim.errors import BadInput
 from sim.links.tuio import TuioConfig
 from sim.world.config import MotorConfig, Obstacle, Pose, RobotConfig, SimConfig, World
 
@@ -18,8 +19,10 @@ from sim.world.config import MotorConfig, Obstacle, Pose, RobotConfig, SimConfig
 GOAL_TOLERANCE_M, GOAL_TOLERANCE_DEG = 0.01, 2.0
 
 
-class ScenarioError(ValueError):
+class ScenarioError(BadInput):
     """A scenario that cannot be used; the message names the file and the field."""
+
+    prefix = "bad scenario: "
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -34,18 +37,8 @@ class Expectations:
     fused_position_rms_m_max: float | None = None
     detected_fraction_min: float | None = None
 
-    def failures(self, summary: dict) -> list[str]:
-        """Each expectation the run's summary does not meet, with the measured value."""
-        pose = summary["pose_estimate"]
-        measured = {
-            "reached_goal": summary["reached_goal"],
-            "collision": summary["collision"],
-            "final_position_m": summary["final_error"]["position_m"],
-            "final_heading_deg": summary["final_error"]["heading_deg"],
-            "cross_track_rms_m": summary["tracking"]["cross_track_rms_m"],
-            "fused_position_rms_m": pose["fused_position_rms_m"],
-            "detected_fraction": pose["detected"] / pose["frames"] if pose["frames"] else None,
-        }
+    def failures(self, measured: dict) -> list[str]:
+        """Each expectation a run's figures (sim/loop/summary.py's `figures`) do not meet, with the measured value."""
         out = []
         for name in ("reached_goal", "collision"):
             wanted = getattr(self, name)

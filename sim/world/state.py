@@ -23,7 +23,7 @@ def true_velocity(data: mujoco.MjData, ids: RobotIds) -> np.ndarray:
     return np.array([vx, vy, r20 * wx + r21 * wy + r22 * wz])
 
 
-def wheel_speeds(data: mujoco.MjData, ids: RobotIds) -> tuple[float, float]:
+def sensed_wheel_speeds(data: mujoco.MjData, ids: RobotIds) -> tuple[float, float]:
     """(left, right) wheel speeds from the speed encoders (rad/s)."""
     left, right = (float(data.sensordata[adr]) for adr in ids.wheel_speeds)
     return left, right
