@@ -226,9 +226,17 @@ views_value = ranged(int, 6, 200)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from sim.experiments.bench import run_benchmarks
 
-    run_benchmarks(args.only, quick=args.quick)
+    outputs = {option: Path(value) for option, value in (("--json", args.json), ("--markdown", args.markdown)) if value}
+    for option, path in outputs.items():  # a file that cannot be written is found before the minutes of benchmarks
+        if path.is_dir() or not path.absolute().parent.is_dir() or not os.access(path.absolute().parent, os.W_OK):
+            raise CliError(f"{option} {path}: cannot write a file there", EXIT_BAD_INPUT)
+    run_benchmarks(
+        args.only, quick=args.quick, json_path=outputs.get("--json"), markdown_path=outputs.get("--markdown")
+    )
     return EXIT_OK
 
 
@@ -292,6 +300,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="one part (repeatable)",
     )
     bench.add_argument("--quick", action="store_true", help="fewer scenarios and frames, for a smoke test")
+    bench.add_argument("--json", metavar="FILE", help="also write every table as JSON (title and rows)")
+    bench.add_argument("--markdown", metavar="FILE", help="also write the tables as BENCHMARKS.md is written")
     bench.set_defaults(handler=cmd_bench)
     return parser
 
@@ -324,6 +334,7 @@ def _guarded(handler: Callable[[argparse.Namespace], int], args: argparse.Namesp
     # Imported here, under main's handlers: these pull in numpy and MuJoCo, which take a while. A signal inside a
     # module's initialisation can come back as another error (an extension's "initialization failed").
     try:
+        import sim.loop.experiment  # noqa: F401  (the simulator itself: numpy, MuJoCo and its GL, OpenCV, Rerun)
         from planner.problem import NoPathError
         from sim.errors import BadInput, RunFailed
     except Exception as error:

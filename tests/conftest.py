@@ -69,11 +69,24 @@ SHORT = dict(
 )
 
 
+def short_scenario(**tables) -> Scenario:
+    """SHORT (0.6 m to the goal past one obstacle, a few seconds of sim time) with whole tables replaced or added."""
+    return parse_scenario(scenario_dict(**SHORT, **tables), "short.toml")
+
+
+# What the wall clock decides in a summary.json (or plan JSON), at any depth: the rest is number for number.
+TIMINGS = frozenset({"plan_time_s", "wall_time_s", "real_time_factor", "timing"})
+
+
+def timeless(document: dict) -> dict:
+    """The document less its timings, at every depth."""
+    return {k: (timeless(v) if isinstance(v, dict) else v) for k, v in document.items() if k not in TIMINGS}
+
+
 @pytest.fixture(scope="session")
 def short_run(tmp_path_factory):
     """A short scenario run end to end once per session: (output directory, summary)."""
     from sim.loop.experiment import run
 
     out = tmp_path_factory.mktemp("short")
-    scenario = parse_scenario(scenario_dict(**SHORT), "short.toml")
-    return out, run(scenario, seed=1, out=out).summary
+    return out, run(short_scenario(), seed=1, out=out).summary

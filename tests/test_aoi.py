@@ -6,7 +6,7 @@ import cv2
 import mujoco
 import numpy as np
 import pytest
-from conftest import SHORT, scenario_dict
+from conftest import SHORT, scenario_dict, short_scenario
 from test_camera import Rig, poses
 
 from sim.camera.windows import ALIGN, Backdrop, WindowCamera, window_side
@@ -63,7 +63,7 @@ def test_the_window_follows_the_robot_and_decodes_as_the_full_frame():
 def test_a_lost_tag_falls_back_to_a_full_frame_and_is_reacquired():
     """The robot carried 40 cm while the estimate stays put: the window at the prediction misses it, the frame
     is read whole, and the tag is found where it now is."""
-    simulation = Simulation(parse_scenario(scenario_dict(**SHORT), "short.toml"))
+    simulation = Simulation(short_scenario())
     simulation.reset(0)
     for _ in range(20):
         simulation.step()
@@ -139,7 +139,7 @@ def test_a_frame_recorded_at_a_windows_instant_is_the_window_over_the_static_sce
     decodes there (not one it tracks, which reads the tag's surroundings only), the window is pasted over the
     static scene, nothing else rendered, and the result is the full render (grey levels within 2 on 99.9 % of the
     frame, and on 99 % of the robot's own pixels)."""
-    simulation = Simulation(parse_scenario(scenario_dict(**SHORT, camera=camera), "short.toml"))
+    simulation = Simulation(short_scenario(camera=camera))
     simulation.reset(0)
     for _ in range(20):
         simulation.step()

@@ -7,11 +7,12 @@ import textwrap
 
 import numpy as np
 import pytest
-from conftest import SHORT, scenario_dict
+from conftest import SHORT, scenario_dict, short_scenario
 
 import sim
 from planner.geometry import polyline_length
 from planner.planners import ExactPlanner
+from sim.cli import main
 from sim.loop.planning import InvalidPathError, plan_scenario, problem_for
 from sim.scenario.model import ScenarioError
 from sim.scenario.parse import parse_scenario
@@ -53,7 +54,7 @@ class Unicycle:
 
 @pytest.fixture(scope="module")
 def short():
-    return parse_scenario(scenario_dict(**SHORT), "short.toml")
+    return short_scenario()
 
 
 def test_run_without_out_writes_nothing_and_returns_the_summary(short, tmp_path, monkeypatch, capsys):
@@ -74,6 +75,26 @@ def test_a_users_planner_and_controller_reach_the_goal_through_sim_run(short):
     assert result.plan.length == pytest.approx(polyline_length(Detour().plan(problem, None)), rel=1e-9)
     assert result.plan.length > 1.05 * sim.run(short, seed=1).plan.length
     assert result.summary["tracking"]["cross_track_rms_m"] <= 0.02
+    # The summary names the objects that planned and drove, not the scenario's kinds they stood in for.
+    assert result.summary["plan"]["planner"] == "Detour" and result.summary["controller"] == "Unicycle"
+
+
+def test_the_summary_names_the_scenarios_kinds_when_nothing_is_passed(short):
+    summary = sim.run(short, seed=1, record="summary").summary
+    assert summary["plan"]["planner"] == "pso" and summary["controller"] == "samson"
+
+
+@pytest.mark.parametrize("address", ["no-port", "127.0.0.1:0x50", "256.1.1.1:7000"])
+def test_a_bad_control_address_is_refused_before_anything_is_built(short, monkeypatch, capsys, address):
+    """Through the CLI's own main: exit 2 naming --control, and no world, renderer or capture was made for it."""
+    import sim.loop.experiment
+
+    def built(*args, **kwargs):
+        raise AssertionError("the simulation was built before the address was checked")
+
+    monkeypatch.setattr(sim.loop.experiment, "Simulation", built)
+    assert main(["run", "paper", "--control", address, "--quiet"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1].startswith("diffbot: --control")
 
 
 def test_a_users_plugins_load_by_module_attr_from_beside_the_scenario(tmp_path):
@@ -235,5 +256,5 @@ def test_reached_goal_is_judged_on_the_truth_not_on_the_controller():
         def step(self, estimate, t):
             return 0.0, 0.0
 
-    result = sim.run(parse_scenario(scenario_dict(**SHORT), "short.toml"), seed=1, controller=Quitter())
+    result = sim.run(short_scenario(), seed=1, controller=Quitter())
     assert result.outcome.status == "off goal" and not result.summary["reached_goal"]

@@ -6,7 +6,7 @@ import signal
 from pathlib import Path
 
 import pytest
-from conftest import SHORT, scenario_dict
+from conftest import SHORT, scenario_dict, short_scenario, timeless
 
 from sim.loop.experiment import run
 from sim.loop.simulation import Simulation
@@ -18,28 +18,20 @@ CHAIN = {"latency_s": 0.06, "exposure_s": 0.02, "dropout": 0.1, "dropout_burst_f
 
 
 def capture_processes() -> set[int]:
-    """The pids of every `python -m sim.loop.capture` on the machine."""
+    """The pids of every capture process (`sim.loop.transport.serve`) on the machine."""
     found = set()
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
-                if b"sim.loop.capture" in (entry / "cmdline").read_bytes():
+                if b"sim.loop.transport.serve()" in (entry / "cmdline").read_bytes():
                     found.add(int(entry.name))
             except OSError:
                 pass
     return found
 
 
-def _summary_without_timing(summary: dict) -> dict:
-    summary = dict(summary)
-    for key in ("wall_time_s", "real_time_factor", "timing"):
-        summary.pop(key, None)
-    summary["plan"] = {k: v for k, v in summary["plan"].items() if k != "plan_time_s"}
-    return summary
-
-
 def test_a_run_captured_in_a_process_gives_the_numbers_of_one_captured_inline(monkeypatch):
-    scenario = parse_scenario(scenario_dict(**SHORT, camera=CHAIN), "short.toml")
+    scenario = short_scenario(camera=CHAIN)
     simulation = Simulation(scenario)
     assert type(simulation.capture).__name__ == "ProcessCapture"
     simulation.close()
@@ -47,7 +39,7 @@ def test_a_run_captured_in_a_process_gives_the_numbers_of_one_captured_inline(mo
     monkeypatch.setenv("DIFFBOT_CAPTURE", "inline")
     inline = run(scenario, seed=3).summary
     assert beside["reached_goal"] and beside["pose_estimate"]["detected"] > 0
-    assert _summary_without_timing(beside) == _summary_without_timing(inline)
+    assert timeless(beside) == timeless(inline)
 
 
 def test_a_run_without_a_recording_gives_the_numbers_of_one_recorded(tmp_path):
@@ -58,12 +50,12 @@ def test_a_run_without_a_recording_gives_the_numbers_of_one_recorded(tmp_path):
     unrecorded = run(scenario, seed=2, out=tmp_path / "summary", record="summary").summary
     assert recorded["pose_estimate"]["detected"] > 0 and recorded["rrd"] and not unrecorded["rrd"]
     recorded.pop("rrd"), unrecorded.pop("rrd")
-    assert _summary_without_timing(recorded) == _summary_without_timing(unrecorded)
+    assert timeless(recorded) == timeless(unrecorded)
 
 
 def test_the_capture_process_ends_with_its_run():
     before = capture_processes()
-    scenario = parse_scenario(scenario_dict(**SHORT, camera=CHAIN), "short.toml")
+    scenario = short_scenario(camera=CHAIN)
     simulation = Simulation(scenario)
     (pid,) = capture_processes() - before
     simulation.reset(0)
@@ -75,7 +67,7 @@ def test_the_capture_process_ends_with_its_run():
 
 def test_a_capture_process_that_dies_fails_the_run_in_one_line():
     """A crash on the camera's side is the loop's error, said once, not a hang."""
-    scenario = parse_scenario(scenario_dict(**SHORT, camera=CHAIN), "short.toml")
+    scenario = short_scenario(camera=CHAIN)
     simulation = Simulation(scenario)
     try:
         simulation.reset(0)
@@ -96,7 +88,7 @@ def test_a_simulation_dropped_without_close_does_not_leave_its_capture_process_r
     import time
 
     before = capture_processes()
-    simulation = Simulation(parse_scenario(scenario_dict(**SHORT, camera=CHAIN), "short.toml"))
+    simulation = Simulation(short_scenario(camera=CHAIN))
     simulation.reset(0)
     (pid,) = capture_processes() - before
     del simulation

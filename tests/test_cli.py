@@ -6,12 +6,12 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import SHORT, ring_toml, scenario_dict
+from conftest import ring_toml, short_scenario, timeless
 
 from sim.cli import plan_json
 from sim.loop.experiment import run
 from sim.loop.planning import plan_scenario
-from sim.scenario.parse import load_scenario, parse_scenario
+from sim.scenario.parse import load_scenario
 
 DIFFBOT = [sys.executable, "-m", "sim.cli"]
 VALID = """name = "t"
@@ -116,23 +116,18 @@ def test_plan_prints_the_contract_json(tmp_path):
     assert plan["path"][0] == [0.4, 0.4] and plan["path"][-1] == [3.6, 2.6]
 
 
-def without_timing(document: dict) -> dict:
-    drop = {"plan_time_s", "wall_time_s", "real_time_factor", "timing"}
-    return {k: (without_timing(v) if isinstance(v, dict) else v) for k, v in document.items() if k not in drop}
-
-
 def test_same_seed_same_plan_json():
     scenario = load_scenario("cluttered")
     first, second = (plan_json(scenario, 4, plan_scenario(scenario, 4)) for _ in range(2))
-    assert without_timing(first) == without_timing(second)
-    assert without_timing(first) != without_timing(plan_json(scenario, 5, plan_scenario(scenario, 5)))
+    assert timeless(first) == timeless(second)
+    assert timeless(first) != timeless(plan_json(scenario, 5, plan_scenario(scenario, 5)))
 
 
 def test_same_seed_same_summary(short_run, tmp_path):
     """A second run of the same scenario and seed gives the same summary.json, number for number, timings aside."""
     _, first = short_run
-    second = run(parse_scenario(scenario_dict(**SHORT), "short.toml"), seed=1, out=tmp_path).summary
-    assert without_timing(first) == without_timing(second)
+    second = run(short_scenario(), seed=1, out=tmp_path).summary
+    assert timeless(first) == timeless(second)
 
 
 def test_plan_refuses_the_camera_that_run_refuses(tmp_path):

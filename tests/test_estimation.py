@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import SHORT, scenario_dict
+from conftest import SHORT, scenario_dict, short_scenario
 
 import sim
 from sim.camera.noise import FrameDropout
@@ -46,7 +46,7 @@ def latency_runs():
     runs = {}
     for kind in ("fused", "reset"):
         tables = dict(camera={"latency_s": 0.1}, odometry=IMPERFECT_ODOMETRY, estimator={"kind": kind})
-        runs[kind] = sim.run(parse_scenario(scenario_dict(**SHORT, **tables), "short.toml"), seed=1).summary
+        runs[kind] = sim.run(short_scenario(**tables), seed=1).summary
     return runs
 
 

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import timeless
 from pythonosc.osc_message_builder import OscMessageBuilder
 
 from sim.links.external import ExternalController
@@ -78,8 +79,7 @@ def _throw_junk(port: int, count: int) -> None:
 
 def _same(summary: dict) -> dict:
     """The summary less what the wall clock decides: timings, and the link's re-sent ticks."""
-    same = {k: v for k, v in summary.items() if k not in ("wall_time_s", "real_time_factor", "timing")}
-    same["plan"] = {k: v for k, v in summary["plan"].items() if k != "plan_time_s"}
+    same = timeless(summary)
     same["control"] = {k: v for k, v in summary["control"].items() if k not in ("resent", "address")}
     return same
 

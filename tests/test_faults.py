@@ -115,12 +115,23 @@ def test_a_signal_mid_run_stops_the_cameras_process_too(tmp_path, sig, code):
     assert not capture_processes() - before
 
 
-@pytest.mark.parametrize("delay", [0.15, 0.3, 0.5, 0.8])
+def wait_until_importing(process: subprocess.Popen) -> None:
+    """Until the CLI has its handlers and is loading the simulator: numpy's core is mapped into the process (nothing
+    before the CLI's main imports numpy). A signal before then meets the interpreter's own start-up, not ours."""
+    deadline = time.monotonic() + 60
+    while b"_multiarray_umath" not in Path(f"/proc/{process.pid}/maps").read_bytes():
+        assert process.poll() is None and time.monotonic() < deadline, process.communicate()
+        time.sleep(0.002)
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.1, 0.3, 0.6])
 def test_ctrl_c_during_start_up_prints_no_traceback(short, tmp_path, delay):
     """While the modules load too: an interrupt inside an extension's initialisation, or inside a dataclass's
-    generated code (which CPython otherwise marks to end the process by SIGINT), is still "interrupted", 130."""
+    generated code (which CPython otherwise marks to end the process by SIGINT), is still "interrupted", 130.
+    `delay` after the simulator starts loading lands in numpy's, MuJoCo's, OpenCV's or Rerun's initialisation."""
     out = tmp_path / "out"
     process = start_run(short, out)
+    wait_until_importing(process)
     time.sleep(delay)
     process.send_signal(signal.SIGINT)
     _, stderr = process.communicate(timeout=60)

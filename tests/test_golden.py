@@ -10,18 +10,12 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import timeless
 
 import sim
 
 GOLDEN = Path(__file__).resolve().parent / "golden"
 RUNS = (("paper_ideal", 0), ("cluttered", 1), ("paper", 2))
-
-
-def timeless(summary: dict) -> dict:
-    """summary.json less what the wall clock decides: wall time, real-time factor, the stages' timings, plan time."""
-    out = {key: value for key, value in summary.items() if key not in ("wall_time_s", "real_time_factor", "timing")}
-    out["plan"] = {key: value for key, value in summary["plan"].items() if key != "plan_time_s"}
-    return out
 
 
 def golden_summary(name: str, seed: int) -> dict:

@@ -4,15 +4,17 @@ import copy
 import json
 import math
 
+import cv2
 import mujoco
 import numpy as np
 import pytest
 import rrd
-from conftest import SHORT, scenario_dict
+from conftest import SHORT, scenario_dict, short_scenario
 
 from sim.control.samson import ControllerConfig, PathController, Phase
 from sim.loop.experiment import run
 from sim.loop.simulation import Simulation
+from sim.outputs.figure import DRIVEN_BGR
 from sim.scenario.parse import parse_scenario
 from sim.world.kinematics import integrate_odometry
 
@@ -26,7 +28,9 @@ def test_short_scenario_reaches_the_goal_pose(short_run):
     assert summary["tracking"]["cross_track_rms_m"] <= 0.01
     assert summary["pose_estimate"]["detected"] >= 0.95 * summary["pose_estimate"]["frames"]
     assert json.loads((out / "summary.json").read_text()) == summary
-    assert (out / "plan.png").stat().st_size > 0
+    figure = cv2.imread(str(out / "plan.png"))
+    assert figure.shape == (960, 1280, 3)  # the 640 x 480 frame, twice over
+    assert (np.abs(figure.astype(int) - DRIVEN_BGR).sum(axis=2) < 30).sum() > 100  # the driven path is drawn
 
 
 def test_the_runs_voltages_replayed_on_bare_physics_end_it_where_the_loop_did():
@@ -36,7 +40,7 @@ def test_the_runs_voltages_replayed_on_bare_physics_end_it_where_the_loop_did():
     from sim.world.robot import resolve_ids
     from sim.world.state import true_pose
 
-    scenario = parse_scenario(scenario_dict(**SHORT), "short.toml")
+    scenario = short_scenario()
     outcome = run(scenario, seed=1).outcome
     assert outcome.voltages.shape == (outcome.steps, 2) and np.abs(outcome.voltages).max() > 1.0
     model = build_model(scenario.world)

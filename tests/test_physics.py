@@ -5,6 +5,7 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from conftest import scenario_dict
 
 from sim.world.build import build_model
 from sim.world.dynamics import eq10_rollout
@@ -15,7 +16,6 @@ from sim.world.state import sensed_wheel_speeds, true_pose, true_velocity, wheel
 
 @pytest.fixture(scope="module")
 def world(request):
-    from conftest import scenario_dict
 
     from sim.scenario.parse import parse_scenario
 

@@ -18,6 +18,7 @@ def test_the_custom_planner_and_controller_example_reaches_the_goal():
     summary = namespace["result"].summary
     assert summary["reached_goal"] and not summary["collision"]
     assert summary["plan"]["length_m"] > 4.0
+    assert summary["plan"]["planner"] == "GridPlanner" and summary["controller"] == "PointAndShoot"
 
 
 def test_the_api_overview_runs():

@@ -5,13 +5,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import rrd
-from conftest import SHORT, scenario_dict
+from conftest import short_scenario
 
 import sim.loop.simulation
 from sim.loop.experiment import run
-from sim.scenario.parse import parse_scenario
+from sim.loop.planning import plan_scenario
 
 CONTRACT_ENTITIES = {
     "/world/obstacles",
@@ -73,7 +74,7 @@ def test_each_measurement_is_recorded_when_it_arrives_with_its_age_since_exposur
     exposure ends (to one 2 ms physics step), 70 ms after the mid-exposure it is stamped with, and the recording
     says so at the arrival; only the poses still in flight when the run ends (at most 60 ms of frames) are not."""
     camera = {"latency_s": 0.06, "exposure_s": 0.02}
-    summary = run(parse_scenario(scenario_dict(**SHORT, camera=camera), "short.toml"), seed=1, out=tmp_path).summary
+    summary = run(short_scenario(camera=camera), seed=1, out=tmp_path).summary
     steps, ages = rrd.scalars(tmp_path / "run.rrd", "/estimate/measurement_age")
     assert summary["pose_estimate"]["detected"] - 2 <= len(ages) <= summary["pose_estimate"]["detected"]
     assert ages.min() >= 0.07 - 1e-9 and ages.max() <= 0.07 + 0.002 + 1e-9
@@ -90,9 +91,11 @@ def test_motor_series_have_one_value_per_control_step(short_run):
 
 
 def test_pso_convergence_is_on_its_own_timeline(short_run):
+    """The recorded best-cost series is the run's plan's own history, iteration for iteration."""
     out, summary = short_run
     steps, costs = rrd.scalars_on(out / "run.rrd", "/planner/pso/gbest_cost", "pso_iter")
-    assert len(costs) == len(steps) > 1 and costs[-1] <= costs[0]
+    history = plan_scenario(short_scenario(), seed=1).cost_history
+    assert list(steps) == list(range(len(history))) and np.allclose(costs, history, rtol=1e-6)
 
 
 def test_rrd_verify_passes(short_run):
@@ -113,7 +116,7 @@ def test_interrupted_run_leaves_a_complete_recording_and_no_summary(tmp_path, mo
         return real(*args)
 
     monkeypatch.setattr(sim.loop.simulation, "is_touching", interrupt_later)
-    scenario = parse_scenario(scenario_dict(**SHORT), "short.toml")
+    scenario = short_scenario()
     with pytest.raises(KeyboardInterrupt):
         run(scenario, seed=1, out=tmp_path)
     assert not (tmp_path / "summary.json").exists() and not (tmp_path / "run.rrd").exists()

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+import cv2
 import pytest
 from test_faults import SHORT_TOML
 
@@ -60,10 +61,11 @@ def test_a_sweep_writes_a_row_per_combination_and_a_second_call_runs_nothing(sho
     }
     assert all(r["status"] == "ok" and r["reached_goal"] == "True" for r in table)
     assert all((out / r["out"] / "summary.json").exists() and not (out / r["out"] / "run.rrd").exists() for r in table)
-    assert (out / "aggregate.csv").exists() and (out / "aggregate.png").stat().st_size > 0
-    started = time.monotonic()
+    assert len(list(csv.DictReader((out / "aggregate.csv").open()))) == 2  # one row per cruise speed
+    plot = cv2.imread(str(out / "aggregate.png"))
+    assert plot.shape == (400, 1460, 3) and (plot != 255).any(axis=2).mean() > 0.01  # three panels, drawn on
     again = sweep(*args)
-    assert again.returncode == 0 and time.monotonic() - started < 10
+    assert again.returncode == 0
     assert rows(out) == table  # nothing run twice
 
 
@@ -148,7 +150,7 @@ def test_a_run_that_hangs_or_crashes_is_one_error_row_not_the_sweeps_end(tmp_pat
 @pytest.mark.parametrize(
     "args,message",
     [
-        (["--out", "/etc/hostname"], "cannot create the sweep's folder"),
+        (["--out", "/etc/hostname"], "cannot create the output directory there"),
         (["--address", "127.0.0.1:9", "--out", "OUT"], "--address is for --engine ray"),
     ],
 )

@@ -7,7 +7,7 @@ import threading
 
 import numpy as np
 import pytest
-from conftest import SHORT, scenario_dict
+from conftest import SHORT, scenario_dict, short_scenario
 from pythonosc.osc_server import BlockingOSCUDPServer
 from pythontuio import TuioClient, TuioListener
 
@@ -57,7 +57,7 @@ def floor_point(calibration, position, plate_height: float) -> np.ndarray:
 @pytest.fixture(scope="module")
 def streamed(tmp_path_factory):
     """A short run streamed to python-tuio's TuioClient on loopback, beside the loop's own decoded frames."""
-    scenario = parse_scenario(scenario_dict(**SHORT), "short.toml")
+    scenario = short_scenario()
     client = TuioClient(("127.0.0.1", 0))
     recorder = Recorder()
     client.add_listener(recorder)
@@ -108,7 +108,7 @@ def test_the_streamed_position_is_the_decoded_pose_through_the_calibration(strea
     """De-normalised with the calibration file alone, within 1 mm of the loop's decoded pose."""
     result, decoded, recorder, _, calibration = streamed
     poses = [tags for _, tags in decoded.frames if tags]
-    plate_height = robot_params(build_model(parse_scenario(scenario_dict(**SHORT), "short.toml").world)).plate_height
+    plate_height = robot_params(build_model(short_scenario().world)).plate_height
     for (_, _, position, _), tags in zip(recorder.updates, poses):
         ours = floor_point(calibration, position, plate_height)
         decoded_centre = calibration.camera_model().intersect_plane(tags[0], plate_height)[:, :2].mean(axis=0)

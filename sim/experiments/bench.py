@@ -4,11 +4,16 @@ Every figure comes from a run of this module on the machine at hand; scenarios a
 """
 
 import dataclasses
+import json
 import math
+import os
+import platform
 import statistics
 import tempfile
 import time
+from pathlib import Path
 
+import cv2
 import mujoco
 import numpy as np
 
@@ -18,7 +23,7 @@ from planner.pso_planner import path_cost, polylines
 from planner.refine import is_valid
 from sim.experiments.bench_camera import bench_camera
 from sim.experiments.random_scenarios import benchmark_scenarios
-from sim.experiments.tables import table
+from sim.experiments.tables import Table
 from sim.loop.experiment import run
 from sim.loop.planning import default_robot, plan_scenario, problem_for
 from sim.scenario.parse import load_scenario
@@ -48,7 +53,7 @@ PLANNER_ROWS = (
 )
 
 
-def bench_planner(quick: bool) -> str:
+def bench_planner(quick: bool) -> list[Table]:
     """The shipped planners and pyswarms' GlobalBestPSO on the same scenarios and seeds, against the exact optimum."""
     robot = default_robot()
     scenarios = benchmark_scenarios(robot, count=6 if quick else 18)
@@ -77,11 +82,9 @@ def bench_planner(quick: bool) -> str:
         "time median ms",
         "time max ms",
     ]
-    note = (
-        "" if theirs[0] is not None else "\n(pyswarms not installed: pip install -e '.[bench]' for the comparison row)"
-    )
+    note = "" if theirs[0] is not None else "(pyswarms not installed: pip install -e '.[bench]' for the comparison row)"
     title = f"Planners: {len(scenarios)} random 4 x 3 m scenarios (4-16 obstacles) x {len(PLANNER_SEEDS)} seeds, ratio = length / exact optimum"
-    return table(title, header, rows) + note
+    return [Table(title, header, rows, note)]
 
 
 def _planner_config(base, settings: dict):
@@ -175,7 +178,7 @@ LOOP_PROFILES = (
 )
 
 
-def bench_loop(quick: bool) -> str:
+def bench_loop(quick: bool) -> list[Table]:
     """Closed-loop runs of shipped and random scenarios under each camera profile: outcome, errors, the loop's
     real-time factor beside bare physics' (mj_step alone on the same model, the run's own motor voltages replayed
     step by step, measured right after; and, for reference, the same step count with the robot at rest),
@@ -207,8 +210,8 @@ def bench_loop(quick: bool) -> str:
               "final mm", "final deg", "cross-track RMS mm", "windows %", "render ms/frame", "detect ms/frame",
               "physics s", "control s", "log s"]  # fmt: skip
     title = "Closed loop: shipped and random scenarios, 640 x 480 at 30 Hz in the loop, physics 2 ms, seed 0"
-    summary = table("Loop / bare physics, per camera", ["camera", "runs", "median", "min", "max"], medians)
-    return table(title, header, rows) + "\n\n" + summary
+    summary = Table("Loop / bare physics, per camera", ["camera", "runs", "median", "min", "max"], medians)
+    return [Table(title, header, rows), summary]
 
 
 def _loop_row(label: str, name: str, s: dict, bare: float, at_rest: float) -> list:
@@ -230,7 +233,7 @@ ESTIMATOR_ROWS += [({"dropout": dropout, "dropout_burst_frames": 3.0}, kind) for
 ESTIMATOR_ROWS += [({"occlusion_start_s": 4.0, "occlusion_s": 2.0}, kind) for kind in ("fused", "reset")]
 
 
-def bench_estimators(quick: bool) -> str:
+def bench_estimators(quick: bool) -> list[Table]:
     """Latency and dropout against the two estimators, with imperfect encoders: the value of the fusion, measured."""
     scenarios = [load_scenario(name) for name in (LOOP_SCENARIOS[:1] if quick else LOOP_SCENARIOS)]
     odometry = dataclasses.replace(scenarios[0].odometry, **IMPERFECT_ODOMETRY)
@@ -261,13 +264,13 @@ def bench_estimators(quick: bool) -> str:
               "cross-track RMS mm", "estimate RMS mm"]  # fmt: skip
     names = ", ".join(s.name for s in scenarios)
     title = f"Estimators: {names}; encoders of 1920 counts, radius +0.8 %, half-track -1.5 %; seed 0"
-    return table(title, header, rows)
+    return [Table(title, header, rows)]
 
 
 CONTROLLERS = ("samson", "pure_pursuit")
 
 
-def bench_controllers(quick: bool) -> str:
+def bench_controllers(quick: bool) -> list[Table]:
     """The shipped controllers on the same plans in the loop: tracking, final error and time to goal."""
     scenarios = [load_scenario(name) for name in (LOOP_SCENARIOS[:2] if quick else LOOP_SCENARIOS)]
     if not quick:
@@ -302,7 +305,7 @@ def bench_controllers(quick: bool) -> str:
     title = (
         f"Controllers: the same PSO plans of {len(scenarios)} shipped and random scenarios, camera in the loop, seed 0"
     )
-    return table(title, header, rows)
+    return [Table(title, header, rows)]
 
 
 PARTS = {
@@ -312,10 +315,55 @@ PARTS = {
     "controllers": bench_controllers,
     "estimators": bench_estimators,
 }
+# What each part measures, as BENCHMARKS.md says it above the part's tables.
+ABOUT = {
+    "planner": "Every shipped planner, and pyswarms' GlobalBestPSO on the same cost and budget (the `bench` extra), "
+    "on the same seeded random worlds, against the exact tangent-graph optimum; every path is checked against the "
+    "clearance.",
+    "camera": "The decoder on rendered frames of random poses, one imperfection of a real camera at a time, with "
+    "and without the loop's prediction, against MuJoCo's truth and beside AprilTag 3 (pupil-apriltags, the `bench` "
+    "extra) on the same frames.",
+    "loop": "Closed-loop runs under each camera profile: each run's real-time factor beside bare physics' (mj_step "
+    "alone on the same model, the run's own voltages replayed, best of 3, measured right after; and the same steps "
+    "with the robot at rest), their ratio, and where the wall time went.",
+    "controllers": "The shipped controllers on the same PSO plans, camera in the loop.",
+    "estimators": "The two estimators under camera latency, lost frames and an occlusion, with miscalibrated "
+    "1920-count encoders.",
+}
 
 
-def run_benchmarks(only: list[str] | None, quick: bool = False) -> None:
+def run_benchmarks(
+    only: list[str] | None, quick: bool = False, json_path: Path | None = None, markdown_path: Path | None = None
+) -> None:
+    """Run the parts asked for (all by default) and print their tables; also as JSON and as BENCHMARKS.md if asked."""
+    done: list[tuple[str, list[Table], float]] = []
     for name in only or list(PARTS):
         started = time.perf_counter()
-        print(PARTS[name](quick))
-        print(f"({name}: {time.perf_counter() - started:.0f} s)\n", flush=True)
+        tables = PARTS[name](quick)
+        seconds = time.perf_counter() - started
+        print("\n\n".join(t.text() for t in tables))
+        print(f"({name}: {seconds:.0f} s)\n", flush=True)
+        done.append((name, tables, seconds))
+    if json_path is not None:
+        document = [t.json() for _, tables, _ in done for t in tables]
+        json_path.write_text(json.dumps(document, indent=1, allow_nan=False) + "\n")
+    if markdown_path is not None:
+        markdown_path.write_text(benchmarks_markdown(done, quick))
+
+
+def benchmarks_markdown(done: list[tuple[str, list[Table], float]], quick: bool) -> str:
+    """BENCHMARKS.md: where and how the figures were measured, then each part's tables as printed."""
+    versions = f"Python {platform.python_version()}, MuJoCo {mujoco.__version__}, OpenCV {cv2.__version__}"
+    command = "diffbot bench" + "".join(f" --only {name}" for name, _, _ in done) * (len(done) < len(PARTS))
+    lines = [
+        "# Benchmarks",
+        "",
+        f"Written by `{command}{' --quick' if quick else ''} --markdown BENCHMARKS.md` on {time.strftime('%Y-%m-%d')}: "
+        f"{os.cpu_count()} cores ({platform.machine()}), no GPU (the software renderer, llvmpipe), {versions}. "
+        "`make bench` installs the `bench` extra (pyswarms, AprilTag 3) for the peers' rows first. Timings on a "
+        "shared virtual machine move by 20-40 % from run to run; the ratios to bare physics move less.",
+    ]
+    for name, tables, seconds in done:
+        lines += ["", f"## {name.capitalize()}", "", ABOUT[name], "", "```"]
+        lines += ["\n\n".join(t.text() for t in tables), f"({name}: {seconds:.0f} s)", "```"]
+    return "\n".join(lines) + "\n"

@@ -23,6 +23,7 @@ from sim.camera.noise import SensorNoise
 from sim.camera.optics import Optics
 from sim.camera.render import OverheadCamera
 from sim.camera.windows import WindowCamera, window_side
+from sim.experiments.tables import Table
 from sim.loop.decoder import decoder_camera
 from sim.scenario.parse import load_scenario
 from sim.world.build import build_model
@@ -48,18 +49,16 @@ PREDICTION_OFF_M, TRACK_OFF_M, TRACK_OFF_RAD = 0.01, 0.002, math.radians(0.5)
 APRILTAG3_ORDER = (1, 0, 3, 2)
 
 
-def bench_camera(quick: bool) -> str:
-    from sim.experiments.tables import table
-
+def bench_camera(quick: bool) -> list[Table]:
     count = 40 if quick else 150
     theirs = _apriltag3()
     rows = [_condition(label, settings, motion, count, theirs) for label, settings, motion in CONDITIONS]
     header = ["condition", "poses", "decoded % (predicted)", "decoded % (none)", "tracked %", "decoded % (window)",
               "RMS mm (predicted)", "RMS mm (none)", "RMS mm (tracked)", "RMS mm (window)", "max mm", "heading RMS deg",
               "AprilTag 3 decoded %", "AprilTag 3 RMS mm", "decode ms", "AprilTag 3 ms"]  # fmt: skip
-    note = "" if theirs else "\n(pupil-apriltags not installed: pip install -e '.[bench]' for the AprilTag 3 columns)"
+    note = "" if theirs else "(pupil-apriltags not installed: pip install -e '.[bench]' for the AprilTag 3 columns)"
     title = "Camera: random poses over the 4 x 3 m arena, 640 x 480, 3 m up; each imperfection alone, against MuJoCo's truth"
-    return table(title, header, rows) + note
+    return [Table(title, header, rows, note)]
 
 
 def _apriltag3():

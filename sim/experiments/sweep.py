@@ -25,6 +25,7 @@ import numpy as np
 from sim.env import run_env
 from sim.errors import BadInput
 from sim.experiments.runner import Children, Interrupted, RunRecord, RunSpec, run_one
+from sim.experiments.sweep_plot import plot_aggregate
 from sim.loop.summary import figures
 from sim.outputs.folder import FolderLock
 from sim.scenario.model import ScenarioError
@@ -263,8 +264,6 @@ def aggregate(rows: list[dict[str, str]], keys: list[str], out: Path) -> str:
         )
     numeric = [i for i, key in enumerate(keys) if all(_number(r[i]) is not None for r in table)]
     if len(keys) == 1 and numeric:
-        from sim.experiments.sweep_plot import plot_aggregate
-
         plot_aggregate(keys[0], table, out / PLOT)
     return _text_table(header, table)
 

@@ -126,6 +126,9 @@ def run(
             if simulation is not None:
                 simulation.close()
         finally:
+            # Nothing of the run's may be freed once a held signal is let go: a handler that runs inside a finaliser
+            # (the recording stream's) is swallowed there, and the run would end as if no signal had come.
+            simulation = log = rec = memory = recording = None
             if held is not None:
                 _release_signals(held)
 

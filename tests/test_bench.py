@@ -1,0 +1,47 @@
+"""diffbot bench's tables as data: the same table printed, as JSON (contract) and in BENCHMARKS.md."""
+
+import json
+
+import pytest
+
+from sim.cli import main
+from sim.experiments.bench import benchmarks_markdown
+from sim.experiments.tables import Table
+
+TABLE = Table("Planners: a title", ["planner", "plans", "ratio median", "time ms"], [["pso", 3, "1.00003", 4.5e-2]])
+
+
+def test_a_table_as_json_is_keyed_by_its_printed_headers_with_numbers_as_numbers():
+    document = TABLE.json()
+    assert document == {
+        "title": "Planners: a title",
+        "rows": [{"planner": "pso", "plans": 3, "ratio median": 1.00003, "time ms": 0.045}],
+    }
+    assert json.loads(json.dumps(document, allow_nan=False)) == document
+    assert Table("t", ["x"], [[float("nan")]]).json()["rows"] == [{"x": None}]
+
+
+def test_the_markdown_holds_each_part_as_printed():
+    text = benchmarks_markdown([("planner", [TABLE], 8.0)], quick=True)
+    assert text.startswith("# Benchmarks\n") and "## Planner" in text
+    assert TABLE.text() in text and "(planner: 8 s)" in text and "--only planner --quick" in text
+
+
+@pytest.mark.parametrize("option", ["--json", "--markdown"])
+def test_an_output_that_cannot_be_written_is_refused_before_any_benchmark_runs(tmp_path, capsys, option):
+    assert main(["bench", "--only", "planner", option, str(tmp_path / "missing" / "out")]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"diffbot: {option} {tmp_path / 'missing' / 'out'}: cannot write a file there"
+    ]
+
+
+@pytest.mark.slow
+def test_the_quick_planner_bench_writes_its_table_as_json_and_markdown(tmp_path, capsys):
+    """`diffbot bench --only planner --quick` end to end (10 s): the printed table is the one in both files."""
+    assert main(["bench", "--only", "planner", "--quick", "--json", str(tmp_path / "b.json"),
+                 "--markdown", str(tmp_path / "B.md")]) == 0  # fmt: skip
+    printed = capsys.readouterr().out
+    (table,) = json.loads((tmp_path / "b.json").read_text())
+    assert table["title"] in printed and table["title"] in (tmp_path / "B.md").read_text()
+    assert {row["planner"] for row in table["rows"]} >= {"pso: clusters + archive + taut refinement"}
+    assert all(row["violations"] == 0 for row in table["rows"])
