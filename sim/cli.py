@@ -334,7 +334,7 @@ def _guarded(handler: Callable[[argparse.Namespace], int], args: argparse.Namesp
     # Imported here, under main's handlers: these pull in numpy and MuJoCo, which take a while. A signal inside a
     # module's initialisation can come back as another error (an extension's "initialization failed").
     try:
-        import sim.loop.experiment  # noqa: F401  (the simulator itself: numpy, MuJoCo and its GL, OpenCV, Rerun)
+        import sim.world  # noqa: F401  (the simulator's core: numpy, MuJoCo and its GL, OpenCV)
         from planner.problem import NoPathError
         from sim.errors import BadInput, RunFailed
     except Exception as error:
