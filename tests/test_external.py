@@ -1,6 +1,7 @@
 """An external controller in the loop: the example TUIO controller drives runs through the wire, in lockstep."""
 
 import json
+import math
 import socket
 import subprocess
 import sys
@@ -10,8 +11,10 @@ from pathlib import Path
 
 import pytest
 from conftest import timeless
+from pythonosc.osc_message import OscMessage
 from pythonosc.osc_message_builder import OscMessageBuilder
 
+from sim.cli import main
 from sim.links.external import ExternalController
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -103,6 +106,7 @@ def test_lockstep_runs_give_the_same_summary_twice(paper_twice):
     assert _same(first) == _same(second)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["cluttered", "narrow_gap"])
 def test_the_example_controller_reaches_two_more_goals(name, tmp_path):
     run, summary = wired_run(name, tmp_path / name)
@@ -167,3 +171,66 @@ def test_in_real_time_the_example_controller_reaches_the_goal_at_the_wall_clocks
     assert run.returncode == 0, run.stderr
     assert summary["reached_goal"] and summary["control"]["pacing"] == "realtime"
     assert 0.9 <= summary["real_time_factor"] <= 1.05
+
+
+def _answer_then_fall_silent(port: int, answers: int, stop: threading.Event) -> None:
+    """A controller that says hello, answers the first `answers` periods with the wheels still, then says nothing;
+    at period 5 another process sends a hello and wheel commands of its own."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as link:
+        link.bind(("127.0.0.1", 0))
+        link.settimeout(0.05)
+        while not stop.is_set():
+            link.sendto(OscMessageBuilder(address="/diffbot/hello").build().dgram, ("127.0.0.1", port))
+            try:
+                data, peer = link.recvfrom(4096)
+                break
+            except TimeoutError:
+                continue
+        intruded = False
+        while not stop.is_set():
+            message = OscMessage(data)
+            # Periods 1 to `answers`, each as often as it is asked for (a tick re-sent is the same period).
+            if message.address == "/diffbot/tick" and message.params[0] == 5 and not intruded:
+                # Someone else on the machine tries to take the run over, just before period 5's answer.
+                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as intruder:
+                    intruder.sendto(OscMessageBuilder(address="/diffbot/hello").build().dgram, ("127.0.0.1", port))
+                    hijack = OscMessageBuilder(address="/diffbot/wheels")
+                    for value in (5, 50.0, 50.0, 1):
+                        hijack.add_arg(value)
+                    intruder.sendto(hijack.build().dgram, ("127.0.0.1", port))
+                intruded = True
+            if message.address == "/diffbot/tick" and message.params[0] <= answers:
+                reply = OscMessageBuilder(address="/diffbot/wheels")
+                for value in (message.params[0], 0.0, 0.0, 0):
+                    reply.add_arg(value)
+                link.sendto(reply.build().dgram, peer)
+            try:
+                data, peer = link.recvfrom(4096)
+            except TimeoutError:
+                continue
+
+
+def test_a_controller_that_falls_silent_mid_run_leaves_the_summary_of_the_run_it_drove(tmp_path, capsys):
+    """The loop ran, so the failed run's outputs are written: summary.json with its `control` and the reason. The
+    controller that said hello first holds the run: another sender's datagrams are counted, said once, dropped."""
+    port, stop = free_port(), threading.Event()
+    peer = threading.Thread(target=_answer_then_fall_silent, args=(port, 20, stop), daemon=True)
+    peer.start()
+    try:
+        code = main(["run", "paper_ideal", "--out", str(tmp_path), "--quiet", "--record", "summary",
+                     "--control", f"127.0.0.1:{port}", "--control-timeout", "0.3"])  # fmt: skip
+    finally:
+        stop.set()
+        peer.join(timeout=5)
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and "the controller went silent" in lines[-1] and "(the run ended at" in lines[-1], lines
+    assert sum("not the controller" in line and "said hello first" in line for line in lines) == 1
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"] == "controller failed" and summary["control"]["commands"] == 20
+    assert summary["control"]["foreign"] == 2  # the intruder's hello and command, dropped: the wheels stayed still
+    assert summary["final_error"]["position_m"] == pytest.approx(math.dist((0.4, 0.4), (3.6, 2.6)), abs=0.002)
+    assert (
+        summary["sim_time_s"] >= 0.2 - 1e-9
+        and summary["controller"] == "external"
+        and "went silent" in summary["failure"]
+    )

@@ -7,6 +7,7 @@ is bad input that names its key.
 
 import importlib
 import importlib.util
+import inspect
 import re
 import sys
 from pathlib import Path
@@ -19,7 +20,7 @@ from planner.planners import SHIPPED as SHIPPED_PLANNERS
 from planner.problem import Problem
 from sim.control.pure_pursuit import PurePursuitController
 from sim.control.samson import ControllerConfig, PathController
-from sim.errors import BadInput
+from sim.errors import BadInput, RunFailed
 
 SHIPPED_CONTROLLERS = {"samson": PathController, "pure_pursuit": PurePursuitController}
 REFERENCE = re.compile(r"^(?P<module>[A-Za-z_][\w.]*):(?P<attr>[A-Za-z_]\w*(\.[A-Za-z_]\w*)*)$")
@@ -66,17 +67,48 @@ def make_planner(config: PlannerConfig, base_dir: Path | None = None) -> Planner
     """The planner that `[planner] kind` names."""
     if config.kind in SHIPPED_PLANNERS:
         return SHIPPED_PLANNERS[config.kind](config)
-    return _user_object(config.kind, base_dir, ("plan",), "planner", SHIPPED_PLANNERS)
+    return _user_object(config.kind, base_dir, "planner", SHIPPED_PLANNERS)
 
 
 def make_controller(config: ControllerConfig, base_dir: Path | None = None) -> Controller:
     """The controller that `[controller] kind` names."""
     if config.kind in SHIPPED_CONTROLLERS:
         return SHIPPED_CONTROLLERS[config.kind](config)
-    return _user_object(config.kind, base_dir, ("reset", "step"), "controller", SHIPPED_CONTROLLERS)
+    return _user_object(config.kind, base_dir, "controller", SHIPPED_CONTROLLERS)
 
 
-def _user_object(reference: str, base_dir: Path | None, methods: tuple[str, ...], what: str, shipped) -> Any:
+# Each plug-in's methods and the arguments the testbed calls them with.
+INTERFACES = {
+    "planner": {"plan": ("problem", "rng")},
+    "controller": {"reset": ("path", "goal"), "step": ("estimate", "t")},
+}
+
+
+class PluginFailed(RunFailed):
+    """A user's planner or controller that raised, or answered what is not a path or a command: exit 1, naming it."""
+
+
+def check_interface(plugin: object, name: str, what: str) -> None:
+    """PluginError unless `plugin` has the methods of a `what` ("planner" or "controller"), each callable with the
+    arguments the testbed passes: checked when it loads, not when the run first calls it."""
+    for method, arguments in INTERFACES[what].items():
+        function = getattr(plugin, method, None)
+        if not callable(function):
+            raise PluginError(f"{name!r} is not a {what}: it has no {method}() method")
+        try:
+            inspect.signature(function).bind(*arguments)
+        except TypeError:
+            raise PluginError(f"{name!r} is not a {what}: {method}() must take ({', '.join(arguments)})") from None
+        except ValueError:  # no signature to read (a builtin): it is called as it is
+            pass
+
+
+def failed(what: str, name: str, error: BaseException) -> PluginFailed:
+    """The error that names a plug-in and what it raised."""
+    return PluginFailed(f"{what} {name!r} raised {type(error).__name__}: {error}")
+
+
+def _user_object(reference: str, base_dir: Path | None, what: str, shipped) -> Any:
     match = REFERENCE.match(reference)
     if match is None:
         raise PluginError(f"{reference!r} is neither a shipped {what} ({', '.join(shipped)}) nor 'module:attr'")
@@ -89,11 +121,9 @@ def _user_object(reference: str, base_dir: Path | None, methods: tuple[str, ...]
     if isinstance(target, type):
         try:
             target = target()
-        except Exception as error:  # a user's constructor may raise anything
-            raise PluginError(f"{reference!r}: {what} class could not be made with no arguments ({error})") from None
-    missing = [m for m in methods if not callable(getattr(target, m, None))]
-    if missing:
-        raise PluginError(f"{reference!r} is not a {what}: it has no {', '.join(missing)}() method")
+        except (Exception, SystemExit) as error:  # a user's constructor may raise anything, exit included
+            raise PluginError(f"{reference!r}: {what} class could not be made with no arguments ({error!r})") from None
+    check_interface(target, reference, what)
     return target
 
 
@@ -109,7 +139,7 @@ def _import(name: str, base_dir: Path | None):
             module = importlib.util.module_from_spec(spec)
             try:
                 spec.loader.exec_module(module)
-            except Exception as error:  # a user's module may raise anything while it loads
+            except (Exception, SystemExit) as error:  # a user's module may raise anything while it loads
                 raise PluginError(f"{path}: importing it failed ({type(error).__name__}: {error})") from None
             sys.modules[key] = module
             return module
@@ -117,5 +147,5 @@ def _import(name: str, base_dir: Path | None):
         return importlib.import_module(name)
     except ImportError as error:
         raise PluginError(f"cannot import module {name!r} ({error})") from None
-    except Exception as error:  # a user's module may raise anything while it loads
+    except (Exception, SystemExit) as error:  # a user's module may raise anything while it loads
         raise PluginError(f"importing module {name!r} failed ({type(error).__name__}: {error})") from None

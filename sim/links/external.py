@@ -25,6 +25,7 @@ malformed and dropped.
 import math
 import select
 import socket
+import sys
 import time
 from dataclasses import dataclass
 
@@ -33,7 +34,7 @@ from pythonosc.osc_message import OscMessage, ParseError
 from pythonosc.osc_message_builder import OscMessageBuilder
 
 from sim.errors import RunFailed
-from sim.links.tuio import AddressError, parse_address
+from sim.links.tuio import AddressError, parse_address, warn_beyond_loopback
 
 HELLO, WHEELS, TICK, END = "/diffbot/hello", "/diffbot/wheels", "/diffbot/tick", "/diffbot/end"
 RESEND_S = 0.02
@@ -45,12 +46,14 @@ class ControllerSilent(RunFailed):
 
 @dataclass
 class ControlStats:
-    """What the link carried: commands applied, ticks re-sent, messages dropped as malformed, watchdog stops."""
+    """What the link carried: commands applied, ticks re-sent, messages dropped as malformed, watchdog stops, and
+    datagrams from other senders dropped."""
 
     commands: int = 0
     resent: int = 0
     malformed: int = 0
     stale_stops: int = 0
+    foreign: int = 0  # datagrams from anyone but the controller that said hello first
 
 
 class ExternalController:
@@ -75,6 +78,7 @@ class ExternalController:
             self.socket.close()
             raise AddressError(f"--control {address}: cannot listen there ({error.strerror or error})") from None
         self.socket.setblocking(False)
+        warn_beyond_loopback(host, address, "--control")
         self.realtime, self.timeout_s, self.stale_s = realtime, timeout_s, stale_s
         self.peer: tuple[str, int] | None = None
         self.stats = ControlStats()
@@ -164,6 +168,16 @@ class ExternalController:
                 return got
 
     def _handle(self, data: bytes, sender: tuple[str, int], want: int | None) -> bool:
+        if self.peer is not None and sender != self.peer:
+            # The controller that said hello first holds the run: anyone else's datagrams are counted and dropped.
+            self.stats.foreign += 1
+            if self.stats.foreign == 1:
+                print(
+                    f"diffbot: --control {self.address}: datagrams from {sender[0]}:{sender[1]}, not the controller "
+                    f"at {self.peer[0]}:{self.peer[1]} that said hello first: dropped (counted as control.foreign)",
+                    file=sys.stderr,
+                )
+            return False
         try:
             message = OscMessage(data)
             address, params = message.address, list(message.params)

@@ -24,8 +24,10 @@ not found sends an empty alive. Positions are the decoded corners' mean in the d
 reacTIVision reports them; a client maps them to the floor with the camera's calibration.
 """
 
+import ipaddress
 import math
 import socket
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -71,6 +73,17 @@ def parse_address(text: str, what: str) -> tuple[str, int]:
     return host, int(port_text)
 
 
+def warn_beyond_loopback(host: str, text: str, what: str) -> None:
+    """One line on stderr when a link's host is not this machine's loopback: other hosts can then reach (or read)
+    the run, and an external controller's socket takes commands from whoever sends them first."""
+    try:
+        address = ipaddress.ip_address(socket.gethostbyname(host))
+    except (OSError, ValueError):
+        return
+    if not address.is_loopback:
+        print(f"diffbot: warning: {what} {text} is beyond this machine's loopback (127.0.0.1)", file=sys.stderr)
+
+
 @dataclass
 class _Session:
     """A tag's state in view: what its last set message said."""
@@ -92,6 +105,7 @@ class TuioStream:
         self.address = address
         self.size = np.array([width, height], dtype=float)
         self.source = f"{source}@127.0.0.1"
+        warn_beyond_loopback(address[0], f"{address[0]}:{address[1]}", "--tuio")
         self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.socket.bind(("127.0.0.1", 0))

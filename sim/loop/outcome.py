@@ -21,10 +21,12 @@ class Outcome:
     """What a closed-loop run measured, against MuJoCo's ground truth.
 
     status: "goal reached", "collision", "timeout" (the controller never finished in time), "off goal"
-    (it finished outside the goal's tolerance) or "never decoded" (the tag was never seen, so nothing moved).
+    (it finished outside the goal's tolerance), "never decoded" (the tag was never seen, so nothing moved) or
+    "controller failed" (it raised, fell silent, or commanded what no wheel can do: `failure` says which).
     """
 
     status: str
+    failure: str | None  # what ended the run when its controller failed (status "controller failed")
     planner: str  # its `kind`, or the class of the object passed in
     controller: str
     reached_goal: bool

@@ -13,9 +13,9 @@ import numpy as np
 from planner import PlannerConfig
 from planner.geometry import segment_penetration
 from planner.path import densify
-from planner.problem import Problem, make_problem
+from planner.problem import NoPathError, Problem, make_problem
 from planner.pso_planner import Plan
-from sim.control.plugins import make_planner, plugin_name
+from sim.control.plugins import failed, make_planner, plugin_name
 from sim.errors import RunFailed
 from sim.scenario.model import Scenario
 from sim.scenario.validate import check_clearance
@@ -69,7 +69,12 @@ def make_plan(planner, problem: Problem, rng: np.random.Generator, spacing: floa
         plan = solve(problem, rng)
         check_path(problem, plan.path, name)
         return plan
-    raw = planner.plan(problem, rng)
+    try:
+        raw = planner.plan(problem, rng)
+    except NoPathError:
+        raise
+    except (Exception, SystemExit) as error:  # a user's planner may raise anything, exit included
+        raise failed("planner", name, error) from None
     elapsed = time.perf_counter() - started
     return Plan.of_path(problem, densify(check_path(problem, raw, name), spacing), elapsed)
 

@@ -26,9 +26,20 @@ from sim.control.estimator import ESTIMATORS, ResetEstimator
 from sim.control.frame_velocity import PoseTracker
 from sim.control.odometry import Encoders
 from sim.control.path import PathGeometry, path_errors, path_geometry
-from sim.control.plugins import Controller, FrameSink, Planner, make_controller, make_planner, plugin_name
+from sim.control.plugins import (
+    Controller,
+    FrameSink,
+    Planner,
+    PluginError,
+    PluginFailed,
+    check_interface,
+    failed,
+    make_controller,
+    make_planner,
+    plugin_name,
+)
 from sim.control.wheel_pi import WheelSpeedPI
-from sim.links.external import ExternalController
+from sim.links.external import ControllerSilent, ExternalController
 from sim.loop.capture import CameraChain, FrameJob, FrameResult
 from sim.loop.decoder import decoder_camera
 from sim.loop.outcome import Outcome, Timing
@@ -100,6 +111,11 @@ class Simulation:
         self.controller_name = plugin_name(controller, scenario.controller.kind)
         self.planner = planner or make_planner(scenario.planner, scenario.base_dir)
         self.controller = controller or make_controller(scenario.controller, scenario.base_dir)
+        # Objects passed in are held to the protocols as a scenario's `module:attr` is when it loads.
+        if planner is not None and not callable(getattr(planner, "solve", None)):
+            check_interface(planner, self.planner_name, "planner")
+        if controller is not None:
+            check_interface(controller, self.controller_name, "controller")
         self.log = log or NullLog()
         self.frame_sinks = tuple(frame_sinks)
         self.realtime = realtime
@@ -165,7 +181,14 @@ class Simulation:
         self.in_flight.clear()  # poses of a run stopped early that never arrived
         self.wheel_loops = [WheelSpeedPI(s.wheel_control, m) for m in self.motors]  # (left, right)
         self.scoring_path = path_geometry(self.plan.path)
-        self.controller.reset(self.plan.path.copy(), np.array([s.goal.x, s.goal.y, s.goal.theta]))
+        try:
+            self.controller.reset(self.plan.path.copy(), np.array([s.goal.x, s.goal.y, s.goal.theta]))
+        except ControllerSilent:
+            raise
+        except (Exception, SystemExit) as error:  # a user's controller may raise anything, exit included
+            raise failed("controller", self.controller_name, error) from None
+        if not hasattr(self.controller, "done"):
+            raise PluginError(f"{self.controller_name!r} is not a controller: it has no `done` after reset()")
         self.timeout = s.sim.timeout_base_s + s.sim.timeout_per_m_s * self.plan.length
         self.state = _RunState()
         return self.plan
@@ -192,7 +215,11 @@ class Simulation:
                 self._mark_due()
             if k == 0:
                 self._deliver()
-                self._control()
+                try:
+                    self._control()
+                except (PluginFailed, ControllerSilent) as error:  # the run ends, and says so in its summary
+                    st.status, st.failure = "controller failed", str(error)
+                    break
                 if self.controller.done and self._stopped():
                     st.status = self._judge()
                     break
@@ -223,6 +250,7 @@ class Simulation:
             st.closed = True
         return Outcome(
             status=st.status or "interrupted",
+            failure=st.failure,
             planner=self.planner_name,
             controller=self.controller_name,
             reached_goal=st.status == "goal reached",
@@ -432,8 +460,7 @@ class Simulation:
         t0 = time.perf_counter()
         estimate = self.estimator.odometry(d.time, self._encoders())
         if estimate is not None:
-            command = self.controller.step(estimate.copy(), d.time)
-            st.setpoints = self.limit_wheels(*command) if self.wheel_commands else self.wheel_setpoints(*command)
+            st.setpoints = self._command(estimate, d.time)
             self.log.fused(st.step, d.time, estimate, position_spread(self.estimator.covariance))
         truth = true_pose(d, self.ids)
         st.times.append(d.time)
@@ -445,6 +472,27 @@ class Simulation:
             st.cross_track.append(e_y)
             self.log.errors_tracking(st.step, d.time, e_y, math.degrees(e_theta))
         st.timing.control_s += time.perf_counter() - t0
+
+    def _command(self, estimate: np.ndarray, t: float) -> tuple[float, float]:
+        """The controller's command for this period as (left, right) wheel setpoints (rad/s); PluginFailed, naming
+        it, for a controller that raises or answers anything but two finite numbers within reach of the wheels."""
+        name = self.controller_name
+        try:
+            command = self.controller.step(estimate.copy(), t)
+        except (PluginFailed, ControllerSilent):
+            raise
+        except (Exception, SystemExit) as error:  # a user's controller may raise anything, exit included
+            raise failed("controller", name, error) from None
+        try:
+            first, second = (float(value) for value in command)
+        except (TypeError, ValueError):
+            raise PluginFailed(f"controller {name!r} returned {_shown(command)}, not two numbers (v, omega)") from None
+        if not (math.isfinite(first) and math.isfinite(second)):
+            raise PluginFailed(f"controller {name!r} returned ({first}, {second}) at {t:.2f} s sim: not finite")
+        setpoints = self.limit_wheels(first, second) if self.wheel_commands else self.wheel_setpoints(first, second)
+        if not all(math.isfinite(value) for value in setpoints):
+            raise PluginFailed(f"controller {name!r} returned ({first:g}, {second:g}) at {t:.2f} s sim: no wheel speed")
+        return setpoints
 
     def _stopped(self) -> bool:
         velocity = true_velocity(self.data, self.ids)
@@ -504,6 +552,7 @@ class _RunState:
     """What changes over one run of the loop."""
 
     status: str | None = None
+    failure: str | None = None  # what ended a run whose controller failed
     setpoints: tuple[float, float] = (0.0, 0.0)
     next_frame: float = 0.0
     next_record: float = 0.0
@@ -522,3 +571,9 @@ class _RunState:
     voltages: list = field(default_factory=list)
     timing: Timing = field(default_factory=Timing)
     last_frame: np.ndarray | None = None
+
+
+def _shown(value: object) -> str:
+    """A value as a message shows it: its repr, cut short."""
+    text = repr(value)
+    return text if len(text) <= 60 else f"{text[:57]}..."

@@ -30,6 +30,7 @@ def summarise(scenario: Scenario, seed: int, plan: Plan, outcome: Outcome, rrd: 
         "scenario": scenario.name,
         "seed": seed,
         "status": outcome.status,
+        **({} if outcome.failure is None else {"failure": outcome.failure}),
         "reached_goal": outcome.reached_goal,
         "collision": outcome.collision,
         "sim_time_s": round(outcome.sim_time_s, 4),
@@ -136,6 +137,8 @@ def failure_line(summary: dict) -> str:
     if status == "never decoded":
         frames = summary["pose_estimate"]["frames"]
         return f"the camera never decoded the robot's tag in {frames} frames, so the robot never moved"
+    if status == "controller failed":
+        return f"{summary['failure']} (the run ended at {summary['sim_time_s']:.2f} s sim, {where})"
     if status == "off goal":
         return (
             f"the controller stopped {where}, outside the tolerance "
