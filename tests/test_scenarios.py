@@ -136,9 +136,14 @@ def test_every_shipped_scenario_copes_with_every_imperfection_at_once(name):
     _meets_the_realistic_figures(run(load_scenario(name, EVERYTHING), seed=0).summary)
 
 
-def test_every_random_start_is_found_without_a_prediction_through_every_imperfection():
-    """The full-frame search, on the first frame of each of the planner benchmark's 18 random scenarios with the
-    whole camera chain (random scenarios 3 and 9 once defeated it: a tag by the fold's black corner)."""
+# The random scenarios that once defeated the full-frame search (a tag by the fold's black corner), and two more.
+HARD_STARTS = (3, 9, 0, 14)
+
+
+@pytest.mark.parametrize("which", [HARD_STARTS, pytest.param(None, marks=pytest.mark.slow)], ids=["hard", "all"])
+def test_every_random_start_is_found_without_a_prediction_through_every_imperfection(which):
+    """The full-frame search, on the first frame of the planner benchmark's random scenarios (all 18 with `-m slow`)
+    with the whole camera chain."""
     import dataclasses
 
     from sim.camera.detector import TagDetector
@@ -150,7 +155,8 @@ def test_every_random_start_is_found_without_a_prediction_through_every_imperfec
     from sim.scenario.parse import load_scenario
 
     chain = load_scenario("paper", EVERYTHING).camera
-    for scenario in benchmark_scenarios(default_robot()):
+    scenarios = benchmark_scenarios(default_robot())
+    for scenario in scenarios if which is None else [scenarios[i] for i in which]:
         simulation = Simulation(dataclasses.replace(scenario, camera=chain))
         try:
             noise = SensorNoise(chain.noise_std, chain.height, chain.width, np.random.default_rng(0))

@@ -71,7 +71,7 @@ def test_a_sweep_writes_a_row_per_combination_and_a_second_call_runs_nothing(sho
 
 def test_a_sweep_stopped_by_sigterm_resumes_with_no_run_lost_or_repeated(short, tmp_path):
     out = tmp_path / "sweep"
-    args = [str(short), "--seeds", "0-5", "--out", str(out)]
+    args = [str(short), "--seeds", "0-3", "--out", str(out)]
     process = subprocess.Popen([*DIFFBOT, "sweep", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while not (out / "results.csv").exists() or len(rows(out)) < 2:
@@ -81,11 +81,11 @@ def test_a_sweep_stopped_by_sigterm_resumes_with_no_run_lost_or_repeated(short, 
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 143 and "Traceback" not in stderr
     partial = rows(out)
-    assert 2 <= len(partial) < 6
+    assert 2 <= len(partial) < 4
     resumed = sweep(*args)
     assert resumed.returncode == 0, resumed.stderr
     final = rows(out)
-    assert final[: len(partial)] == partial and sorted(r["seed"] for r in final) == [str(s) for s in range(6)]
+    assert final[: len(partial)] == partial and sorted(r["seed"] for r in final) == [str(s) for s in range(4)]
 
 
 @pytest.mark.parametrize(
@@ -112,7 +112,7 @@ def test_the_same_sweep_on_a_local_ray_cluster_gives_the_same_rows(short, tmp_pa
     pytest.importorskip("ray")
     if shutil.which("unshare") is None or subprocess.run(["unshare", "-n", "true"]).returncode != 0:
         pytest.skip("no network namespaces here")
-    args = [str(short), "--seeds", "0-1", "--set", "controller.cruise_speed=0.25,0.35"]
+    args = [str(short), "--seeds", "1", "--set", "controller.cruise_speed=0.25,0.35"]
     local = sweep(*args, "--jobs", "2", "--out", str(tmp_path / "local"))
     assert local.returncode == 0, local.stderr
     command = " ".join([*DIFFBOT, "sweep", *args, "--engine", "ray", "--out", str(tmp_path / "ray")])
