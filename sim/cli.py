@@ -40,23 +40,29 @@ class Interrupted(KeyboardInterrupt):
 _SIGNALLED: list[type[KeyboardInterrupt]] = []
 
 
+def _ignored(signum, frame) -> None:
+    """A signal noted and let go. Not SIG_IGN: an ignored signal stays ignored in every process started after it
+    (a sweep's next run, which its stop could then not end), a handler does not survive exec."""
+
+
 def _on_sigterm(signum, frame) -> None:
     # A second SIGTERM while the first unwinds would cut the recording's write short: ignore it.
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _ignored)
     _SIGNALLED.append(Terminated)
     raise Terminated()
 
 
 def _on_sigint(signum, frame) -> None:
     # As for SIGTERM: one Ctrl-C unwinds, a second while it does is ignored.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, _ignored)
     _SIGNALLED.append(Interrupted)
     raise Interrupted()
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:
-        raise CliError(f"{self.prog}: {message}", EXIT_BAD_INPUT)
+        command = self.prog.removeprefix("diffbot").strip()  # the CLI's line already begins "diffbot: "
+        raise CliError(f"{command}: {message}" if command else message, EXIT_BAD_INPUT)
 
 
 def seed_value(text: str) -> int:

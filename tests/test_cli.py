@@ -169,3 +169,11 @@ def test_a_simulator_that_cannot_load_is_one_line_and_exit_1(tmp_path):
     assert result.returncode == 1 and "Traceback" not in result.stderr
     assert "cannot load the simulator" in result.stderr and "MUJOCO_GL" in result.stderr.strip().splitlines()[-1]
     assert not (tmp_path / "out").exists()
+
+
+def test_an_option_a_command_does_not_take_is_named_once(capsys):
+    """`diffbot plan --set`: the line names the option, and says "diffbot:" once."""
+    from sim.cli import main
+
+    assert main(["plan", "paper", "--set", "camera.fps=60"]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == ["diffbot: unrecognized arguments: --set camera.fps=60"]

@@ -42,6 +42,8 @@ def test_an_unmet_expectation_fails_the_suite_naming_it_and_its_value(tmp_path):
     )
     assert result.returncode == 1
     assert "FAIL" in result.stdout and "final_position_m 0.00" in result.stdout and "> max 1e-05" in result.stdout
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith("diffbot: 2 of 2 runs did not meet their [expect] table") and "final_position_m" in last
     failures = ET.parse(junit).getroot().findall(".//failure")
     assert len(failures) == 2 and all("final_position_m" in f.get("message") for f in failures)
 

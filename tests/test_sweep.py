@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import cv2
 import pytest
@@ -145,6 +146,40 @@ def test_a_run_that_hangs_or_crashes_is_one_error_row_not_the_sweeps_end(tmp_pat
     assert by_kind["bad:Hang"]["status"] == "error" and "time limit" in by_kind["bad:Hang"]["reason"]
     assert by_kind["bad:Crash"]["status"] == "error" and "139" in by_kind["bad:Crash"]["reason"]
     assert by_kind["samson"]["status"] == "ok"
+    assert result.stderr.strip().splitlines()[-1].startswith("diffbot: 2 of 3 runs could not run; the first, ")
+
+
+def test_a_sweep_killed_as_it_begins_leaves_a_results_file_it_resumes_from(short, tmp_path):
+    """SIGKILL the moment results.csv appears (empty, or with its header): the same command then runs everything."""
+    out, args = tmp_path / "sweep", [str(short), "--seeds", "0", "--out", str(tmp_path / "sweep")]
+    process = subprocess.Popen([*DIFFBOT, "sweep", *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    while not (out / "results.csv").exists() and process.poll() is None:
+        time.sleep(0.001)
+    process.kill()
+    process.wait()
+    text = (out / "results.csv").read_text()
+    assert text == "" or text.startswith("id,scenario,seed,status,")
+    resumed = sweep(*args)
+    assert resumed.returncode == 0, resumed.stderr
+    assert [r["seed"] for r in rows(out)] == ["0"]
+
+
+def test_sweep_inputs_that_every_run_would_refuse_are_refused_up_front(tmp_path):
+    """Seeds numpy cannot take, a --set value given twice, a sweep of absurd size: bad input, before anything runs."""
+    from sim.errors import BadInput
+    from sim.experiments.suite import check_writable, seed_range
+    from sim.experiments.sweep import plan_sweep
+
+    with pytest.raises(BadInput, match="2\\*\\*63"):
+        seed_range(f"{2**63}-{2**63 + 1}")
+    with pytest.raises(BadInput, match="camera.fps: the value 30 is given twice"):
+        plan_sweep(["open"], [0], [("camera.fps", [30, 60, 30])], tmp_path, "summary", 60.0)
+    with pytest.raises(BadInput, match="would make 1000000 runs"):
+        plan_sweep(["open"], [0], [("camera.fps", list(range(1, 1001))), ("camera.noise_std", list(range(1000)))],
+                   tmp_path, "summary", 60.0)  # fmt: skip
+    with pytest.raises(BadInput, match="--junit /proc/suite.xml: cannot write a file there"):
+        check_writable(Path("/proc/suite.xml"))
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize(

@@ -71,7 +71,7 @@ def run_one(spec: RunSpec, children: "Children | None" = None) -> RunRecord:
         command(spec), stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, env=env
     )
     if children is not None and not children.add(process):
-        process.terminate()
+        process.kill()  # started as the sweep stops: it has done nothing worth closing
     try:
         _, stderr = process.communicate(timeout=spec.time_limit_s)
     except subprocess.TimeoutExpired:

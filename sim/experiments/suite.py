@@ -4,7 +4,7 @@ A scenario without an [expect] table is held to reaching its goal without a coll
 meets its expectations, 1 when any does not (or could not run), 2 for bad input before any run starts.
 """
 
-import os
+import sys
 import tempfile
 import time
 import xml.etree.ElementTree as ET
@@ -32,6 +32,10 @@ class Verdict:
         return not self.failures
 
 
+MAX_SEEDS = 10_000
+MAX_SEED = 2**63 - 1
+
+
 def seed_range(text: str) -> list[int]:
     """`A-B` (inclusive) or `A`: the seeds; BadInput for an empty or malformed range."""
     first, sep, last = text.partition("-")
@@ -41,8 +45,10 @@ def seed_range(text: str) -> list[int]:
         raise BadInput(f"--seeds {text!r}: must be A-B or A, whole numbers >= 0") from None
     if lo < 0 or hi < lo:
         raise BadInput(f"--seeds {text!r}: the range is empty")
-    if hi - lo >= 10_000:
-        raise BadInput(f"--seeds {text!r}: at most 10000 seeds")
+    if hi - lo >= MAX_SEEDS:
+        raise BadInput(f"--seeds {text!r}: at most {MAX_SEEDS} seeds")
+    if hi > MAX_SEED:
+        raise BadInput(f"--seeds {text!r}: seeds run from 0 to 2**63 - 1 (numpy's generators take no more)")
     return list(range(lo, hi + 1))
 
 
@@ -102,7 +108,15 @@ def run_suite(paths: list[str], seeds: list[int], jobs: int, junit: str | None, 
     print(f"{passed} passed, {len(verdicts) - passed} failed in {time.perf_counter() - started:.1f} s")
     if junit:
         write_junit(verdicts, Path(junit), time.perf_counter() - started)
-    return 0 if passed == len(verdicts) else 1
+    if passed == len(verdicts):
+        return 0
+    first = next(v for v in verdicts if not v.passed)
+    print(
+        f"diffbot: {len(verdicts) - passed} of {len(verdicts)} runs did not meet their [expect] table; the first, "
+        f"{first.scenario.name} seed {first.record.spec.seed}: {first.failures[0]}",
+        file=sys.stderr,
+    )
+    return 1
 
 
 def verdict_table(verdicts: list[Verdict]) -> str:
@@ -116,11 +130,19 @@ def verdict_table(verdicts: list[Verdict]) -> str:
     return "\n".join(lines)
 
 
-def check_writable(path: Path) -> None:
-    """--junit must name a file that can be written, checked before the runs rather than after them."""
-    folder = path.parent
-    if path.is_dir() or not folder.is_dir() or not os.access(folder, os.W_OK):
-        raise BadInput(f"--junit {path}: cannot write a file there")
+def check_writable(path: Path, option: str = "--junit") -> None:
+    """An output file must be writable, found before the runs rather than after them: opened for appending (and
+    removed again if it was not there), which /proc, a read-only mount or a folder in the way all refuse."""
+    existed = path.exists()
+    try:
+        if path.is_dir():
+            raise IsADirectoryError(21, "a folder is in the way")
+        with open(path, "ab"):
+            pass
+    except OSError as error:
+        raise BadInput(f"{option} {path}: cannot write a file there ({error.strerror or error})") from None
+    if not existed:
+        path.unlink(missing_ok=True)
 
 
 def write_junit(verdicts: list[Verdict], path: Path, seconds: float) -> None:

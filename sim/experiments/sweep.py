@@ -33,6 +33,8 @@ from sim.scenario.parse import load_scenario, resolve_path
 
 RESULTS, AGGREGATE, PLOT = "results.csv", "aggregate.csv", "aggregate.png"
 SWEEP_LOCK = ".diffbot-sweep.lock"
+# A sweep of more runs than this is a mistake of its --set lists (each combination is checked before any runs).
+MAX_RUNS = 20_000
 FIGURES = ("reached_goal", "collision", "final_position_m", "final_heading_deg", "cross_track_rms_m",
            "fused_position_rms_m", "detected", "frames", "sim_time_s", "wall_time_s", "real_time_factor")  # fmt: skip
 AGGREGATED = ("final_position_m", "cross_track_rms_m", "real_time_factor")
@@ -54,6 +56,13 @@ def plan_sweep(
     keys = [key for key, _ in sets]
     if len(set(keys)) != len(keys):
         raise BadInput(f"--set: a key given twice ({', '.join(k for k in keys if keys.count(k) > 1)})")
+    for key, values in sets:
+        repeated = [v for i, v in enumerate(values) if v in values[:i]]
+        if repeated:
+            raise BadInput(f"--set {key}: the value {repeated[0]!r} is given twice")
+    runs = math.prod(len(values) for _, values in sets) * len(seeds) * len(scenarios)
+    if runs > MAX_RUNS:
+        raise BadInput(f"the sweep would make {runs} runs (scenarios x seeds x --set values): at most {MAX_RUNS}")
     combos = list(itertools.product(*[values for _, values in sets]))
     specs, names = [], {}
     for scenario in scenarios:
@@ -68,7 +77,7 @@ def plan_sweep(
                                  out=str(out / "runs" / run_id), record=record, time_limit_s=limit))  # fmt: skip
     ids = [spec.id for spec in specs]
     if len(set(ids)) != len(ids):
-        raise ScenarioError("two scenarios of the sweep share a name: their runs could not be told apart")
+        raise ScenarioError("two scenarios of the sweep share a name: their runs could not be told apart (rename one)")
     return Sweep(keys=keys, specs=specs, scenario_names=names)
 
 
@@ -100,8 +109,9 @@ def columns(sweep: Sweep) -> list[str]:
 
 
 def done_ids(path: Path, header: list[str]) -> set[str]:
-    """Ids already in results.csv; a file with other columns is another sweep's (bad input)."""
-    if not path.exists():
+    """Ids already in results.csv; a file with other columns is another sweep's (bad input). An empty file (a sweep
+    killed as it began) holds nothing yet."""
+    if not path.exists() or path.stat().st_size == 0:
         return set()
     with open(path, newline="") as handle:
         reader = csv.DictReader(handle)
@@ -117,11 +127,13 @@ def execute(sweep: Sweep, out: Path, jobs: int, engine: str, address: str | None
         results = out / RESULTS
         done = done_ids(results, header)
         todo = [spec for spec in sweep.specs if spec.id not in done]
-        new_file = not results.exists()
+        new_file = not results.exists() or results.stat().st_size == 0
         with open(results, "a", newline="") as handle:
             writer = csv.DictWriter(handle, fieldnames=header)
-            if new_file:
+            if new_file:  # on disk before any run starts: a sweep killed now leaves a file it can resume from
                 writer.writeheader()
+                handle.flush()
+                os.fsync(handle.fileno())
             report = Progress(len(sweep.specs), len(done), progress)
 
             def finished(record: RunRecord) -> None:
@@ -135,7 +147,12 @@ def execute(sweep: Sweep, out: Path, jobs: int, engine: str, address: str | None
             report.close()
         rows = read_rows(results)
     print(aggregate(rows, sweep.keys, out))
-    return 1 if any(r["status"] == "error" for r in rows) else 0
+    errors = [r for r in rows if r["status"] == "error"]
+    if errors:
+        print(f"diffbot: {len(errors)} of {len(rows)} runs could not run; the first, {errors[0]['id']}: "
+              f"{errors[0]['reason']}", file=sys.stderr)  # fmt: skip
+        return 1
+    return 0
 
 
 def run_local(todo: list[RunSpec], jobs: int, address: str | None, finished) -> None:
