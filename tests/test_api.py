@@ -258,3 +258,18 @@ def test_reached_goal_is_judged_on_the_truth_not_on_the_controller():
 
     result = sim.run(short_scenario(), seed=1, controller=Quitter())
     assert result.outcome.status == "off goal" and not result.summary["reached_goal"]
+
+
+class Dense:
+    """A valid straight path of 50,000 points 14 um apart: the path search must go by distance, not by count."""
+
+    def plan(self, problem, rng):
+        return np.linspace(problem.start[:2], problem.goal[:2], 50_000)
+
+
+def test_a_path_of_points_microns_apart_is_followed_to_the_goal():
+    scenario = parse_scenario(scenario_dict(goal={"x": 1.72, "y": 1.5, "theta_deg": 0.0}), "dense.toml")
+    result = sim.run(scenario, seed=0, planner=Dense())
+    assert result.summary["reached_goal"], result.summary["status"]
+    assert result.summary["tracking"]["cross_track_max_m"] < 0.005
+    assert np.abs(result.driven[:, 1] - 1.5).max() < 0.005  # it never left the line

@@ -166,3 +166,11 @@ def test_the_position_spread_is_the_root_of_the_position_blocks_larger_eigenvalu
         assert position_spread(covariance) == pytest.approx(expected, rel=1e-12)
     assert position_spread(np.diag([4e-6, 1e-6, 1.0])) == pytest.approx(2e-3, rel=1e-12)
     assert position_spread(None) is None
+
+
+def test_a_controller_set_to_cruise_slowly_is_given_the_time_it_needs():
+    """0.72 m at 0.02 m/s (in range) takes 36 s and more; the run is allowed twice that, not the 19 s of the
+    configured 6 s a metre, and reaches its goal."""
+    goal = {"x": 1.72, "y": 1.5, "theta_deg": 0.0}
+    summary = run(parse_scenario(scenario_dict(goal=goal, controller={"cruise_speed": 0.02}), "slow.toml")).summary
+    assert summary["reached_goal"] and summary["sim_time_s"] > 15.0 + 6.0 * 0.72, summary["status"]

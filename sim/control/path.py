@@ -56,12 +56,20 @@ def path_geometry(points: np.ndarray) -> PathGeometry:
     return PathGeometry(points=points, s=s, heading=heading, curvature=curvature)
 
 
+# How far along the path, either way of the last nearest point, the next one is looked for (m): a control period's
+# travel many times over, and less than any loop of a path back past itself.
+SEARCH_BEHIND_M, SEARCH_AHEAD_M = 0.5, 2.0
+
+
 def path_errors(path: PathGeometry, pose: np.ndarray, hint: int) -> tuple[int, float, float, float, float]:
     """(segment index, arc length s, cross-track e_y, heading error, curvature) of the pose's nearest path point.
 
-    Searches a window ahead of and behind `hint` so the robot never jumps to a far part of the path.
+    Searches the stretch from SEARCH_BEHIND_M behind `hint`'s point to SEARCH_AHEAD_M ahead of it, by arc length
+    (a path's points may lie 2 cm or 4 um apart), so the robot never jumps to a far part of the path.
     """
-    lo, hi = max(hint - 25, 0), min(hint + 100, len(path.points) - 1)
+    here = path.s[hint]
+    lo = max(int(np.searchsorted(path.s, here - SEARCH_BEHIND_M)) - 1, 0)
+    hi = min(max(int(np.searchsorted(path.s, here + SEARCH_AHEAD_M, side="right")), lo + 1), len(path.points) - 1)
     x, y = float(pose[0]), float(pose[1])
     x0, y0, dx, dy, inverse = (column[lo:hi] for column in path.segments)
     ex, ey = x - x0, y - y0

@@ -38,6 +38,7 @@ from sim.control.plugins import (
     make_planner,
     plugin_name,
 )
+from sim.control.samson import ControllerConfig
 from sim.control.wheel_pi import WheelSpeedPI
 from sim.links.external import ControllerSilent, ExternalController
 from sim.loop.capture import CameraChain, FrameJob, FrameResult
@@ -49,6 +50,7 @@ from sim.outputs.recording import NullLog, RunLog
 from sim.scenario.model import Scenario
 from sim.scenario.validate import check_world
 from sim.world.build import TOUCH_SENSOR, build_model
+from sim.world.config import SimConfig
 from sim.world.kinematics import wheel_speeds
 from sim.world.motor import motor_params
 from sim.world.robot import RobotIds, resolve_ids, robot_params
@@ -82,6 +84,17 @@ def position_spread(covariance: np.ndarray | None) -> float | None:
 def control_steps(rate_hz: float, timestep: float) -> int:
     """Physics steps per control period; the scenario's validation has made it a whole number."""
     return max(1, round(1.0 / (rate_hz * timestep)))
+
+
+# However slow the controller is set to cruise, the run allows this many times the path's length at that speed.
+CRUISE_TIME_FACTOR = 2.0
+
+
+def run_timeout(sim: SimConfig, controller: ControllerConfig, length: float) -> float:
+    """Sim seconds the run may take: the base, and per metre of path the configured share or, for a controller set
+    to cruise slowly, twice the time at its cruise speed, whichever is longer."""
+    per_m = max(sim.timeout_per_m_s, CRUISE_TIME_FACTOR / controller.cruise_speed)
+    return sim.timeout_base_s + per_m * length
 
 
 class Simulation:
@@ -189,7 +202,7 @@ class Simulation:
             raise failed("controller", self.controller_name, error) from None
         if not hasattr(self.controller, "done"):
             raise PluginError(f"{self.controller_name!r} is not a controller: it has no `done` after reset()")
-        self.timeout = s.sim.timeout_base_s + s.sim.timeout_per_m_s * self.plan.length
+        self.timeout = run_timeout(s.sim, s.controller, self.plan.length)
         self.state = _RunState()
         return self.plan
 
