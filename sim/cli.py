@@ -121,6 +121,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     values = overrides(args.set)
     if args.tuio is not None:
+        from sim.links.tuio import parse_address
+
+        parse_address(args.tuio, "--tuio")  # named as the option it came from, not as the scenario's key
         values["tuio.address"] = args.tuio
     scenario = sim.load_scenario(args.scenario, values)
     # The progress bar redraws one line: only on a terminal, never into a CI log.

@@ -17,7 +17,7 @@ from sim.camera.detector import DetectorConfig, TagDetector
 from sim.camera.lens import distort, fold_radius, undistort
 from sim.loop.decoder import decoder_camera
 from sim.scenario.model import ScenarioError
-from sim.scenario.parse import load_scenario, parse_scenario
+from sim.scenario.parse import SCENARIOS_DIR, load_scenario, parse_scenario
 from sim.world.build import board_scene
 
 BARREL = [-0.2, 0.0, 0.0, 0.0, 0.0]
@@ -152,3 +152,66 @@ def test_diffbot_calibrate_writes_the_yaml_and_prints_the_contracts_json(tmp_pat
     assert abs(report["distortion"][0] - report["truth"]["distortion"][0]) < 0.01
     assert np.allclose(read_calibration(out).K, report["camera_matrix"], atol=1e-3)
     assert not list(tmp_path.glob(".*partial*"))
+
+
+GOOD_YAML = """%YAML:1.0
+---
+image_width: 640
+image_height: 480
+camera_matrix: !!opencv-matrix
+   rows: 3
+   cols: 3
+   dt: d
+   data: [ 500., 0., 319.5, 0., 500., 239.5, 0., 0., 1. ]
+distortion_coefficients: !!opencv-matrix
+   rows: 1
+   cols: 5
+   dt: d
+   data: [ 0., 0., 0., 0., 0. ]
+rotation: !!opencv-matrix
+   rows: 3
+   cols: 3
+   dt: d
+   data: [ 1., 0., 0., 0., -1., 0., 0., 0., -1. ]
+camera_position: !!opencv-matrix
+   rows: 3
+   cols: 1
+   dt: d
+   data: [ 2., 1.5, 3. ]
+"""
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "named"),
+    [
+        ("rows: 3\n   cols: 3\n   dt: d\n   data: [ 500., 0., 319.5, 0., 500., 239.5, 0., 0., 1. ]",
+         "rows: 2\n   cols: 2\n   dt: d\n   data: [ 500., 0., 0., 500. ]", "camera_matrix must be 3 x 3 values, not 4"),
+        ("camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 500., 0., 319.5, 0., 500., 239.5, 0., 0., 1. ]",
+         "camera_matrix:\n   rows: 3\n   cols: 3\n   data: [ 500., 0., 319.5, 0., 500. ]", "camera_matrix must be 3 x 3 values, not 5"),
+        ("image_width: 640", "image_width: .Inf", "image_width must lie in"),
+        ("data: [ 500., 0., 319.5, 0., 500.,", "data: [ 1e-300, 0., 319.5, 0., 500.,", "camera_matrix fx must lie in"),
+        ("data: [ 500., 0., 319.5, 0., 500.,", "data: [ 1e300, 0., 319.5, 0., 500.,", "camera_matrix fx must lie in"),
+        ("data: [ 0., 0., 0., 0., 0. ]", "data: [ 50., 0., 0., 0., 0. ]", "distortion_coefficients[0] must lie in"),
+        ("data: [ 2., 1.5, 3. ]", "data: [ .NaN, 1.5, 3. ]", "camera_position x must lie in"),
+    ],
+)  # fmt: skip
+def test_every_key_of_a_calibration_file_is_checked_as_a_scenarios_own(tmp_path, capsys, old, new, named):
+    """Shapes and ranges, each a one-line bad input naming the key (these were internal errors, or accepted)."""
+    from sim.cli import main
+
+    assert old in GOOD_YAML
+    (tmp_path / "cam.yaml").write_text(GOOD_YAML.replace(old, new))
+    scenario = tmp_path / "s.toml"
+    scenario.write_text((SCENARIOS_DIR / "open.toml").read_text() + '\n[camera]\ncalibration = "cam.yaml"\n')
+    assert main(["plan", str(scenario)]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "camera.calibration" in line and named in line and "internal error" not in line, line
+
+
+def test_the_good_file_those_cases_break_is_good(tmp_path, capsys):
+    from sim.cli import main
+
+    (tmp_path / "cam.yaml").write_text(GOOD_YAML)
+    scenario = tmp_path / "s.toml"
+    scenario.write_text((SCENARIOS_DIR / "open.toml").read_text() + '\n[camera]\ncalibration = "cam.yaml"\n')
+    assert main(["plan", str(scenario)]) == 0, capsys.readouterr().err

@@ -177,3 +177,11 @@ def test_an_option_a_command_does_not_take_is_named_once(capsys):
 
     assert main(["plan", "paper", "--set", "camera.fps=60"]) == 2
     assert capsys.readouterr().err.strip().splitlines() == ["diffbot: unrecognized arguments: --set camera.fps=60"]
+
+
+def test_a_bad_tuio_option_is_named_as_the_option(capsys):
+    from sim.cli import main
+
+    assert main(["run", "paper", "--tuio", "nonsense", "--out", "unused"]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("diffbot: --tuio 'nonsense': must be HOST:PORT") and ".toml" not in line

@@ -8,16 +8,21 @@ camera in OpenCV's axes: x right, y down, z forward) and `camera_position` (3 x 
 `cols` and a `data` list, the layout of ROS's camera_info files, so a real camera's file can be used as it is.
 """
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from sim.camera.config import DISTORTION_LIMITS
 from sim.camera.pinhole import PinholeModel
 from sim.errors import BadInput
 
 MAX_FILE_BYTES = 1 << 20
+# Focal lengths (px) a camera file may give: a 180 deg fish-eye over 64 px has about 20, a telescope's far more.
+FOCAL_MIN_PX, FOCAL_MAX_PX = 1.0, 1e6
+POSITION_MAX_M = 1000.0  # a camera this far from the arena's corner sees nothing of it
 
 
 class CalibrationError(BadInput):
@@ -88,14 +93,14 @@ def read_calibration(path: Path) -> CameraCalibration:
     if storage is None or not storage.isOpened():
         raise CalibrationError(f"{shown} is not an OpenCV YAML file (it must start with %YAML:1.0)")
     try:
-        K = _matrix(storage, "camera_matrix", shown, required=True).reshape(3, 3)
+        K = _shaped(_matrix(storage, "camera_matrix", shown, required=True), (3, 3), "camera_matrix", shown)
         coefficients = _matrix(storage, "distortion_coefficients", shown, required=True).ravel()
         width, height = _integer(storage, "image_width", shown), _integer(storage, "image_height", shown)
         rotation = _matrix(storage, "rotation", shown)
         position = _matrix(storage, "camera_position", shown)
         rms, views = (storage.getNode(key) for key in ("reprojection_rms_px", "views"))
-        rms = None if rms.empty() else float(rms.real())
-        views = None if views.empty() else int(views.real())
+        rms = None if rms.empty() else _ranged(rms.real(), 0.0, 100.0, "reprojection_rms_px", shown, "px")
+        views = None if views.empty() else int(_ranged(views.real(), 0, 100_000, "views", shown, "views"))
     except (cv2.error, SystemError) as error:
         raise CalibrationError(
             f"{shown}: not readable as OpenCV YAML ({str(error).strip().splitlines()[-1]})"
@@ -109,12 +114,22 @@ def read_calibration(path: Path) -> CameraCalibration:
         raise CalibrationError(f"{shown}: camera_matrix and distortion_coefficients must be finite")
     if K[0, 0] <= 0 or K[1, 1] <= 0 or K[0, 1] != 0 or K[1, 0] != 0 or K[2].tolist() != [0, 0, 1]:
         raise CalibrationError(f"{shown}: camera_matrix must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
+    # The ranges a real camera's file keeps: a focal length from a fish-eye's to a telescope's, the principal point
+    # on the image, the lens within the scenario's own camera.distortion limits.
+    for name, value, hi in (("fx", K[0, 0], FOCAL_MAX_PX), ("fy", K[1, 1], FOCAL_MAX_PX), ("cx", K[0, 2], width),
+                            ("cy", K[1, 2], height)):  # fmt: skip
+        _ranged(value, FOCAL_MIN_PX if name[0] == "f" else 0.0, hi, f"camera_matrix {name}", shown, "px")
+    for i, (value, limit) in enumerate(zip(coefficients, DISTORTION_LIMITS)):
+        _ranged(value, -limit, limit, f"distortion_coefficients[{i}]", shown, "as camera.distortion")
     if (rotation is None) != (position is None):
         raise CalibrationError(f"{shown}: rotation and camera_position come together or not at all")
     if rotation is not None:
-        rotation, position = rotation.reshape(3, 3), position.ravel()
-        if position.size != 3 or not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6):
-            raise CalibrationError(f"{shown}: rotation must be a 3 x 3 rotation and camera_position 3 values")
+        rotation = _shaped(rotation, (3, 3), "rotation", shown)
+        position = _shaped(position, (3,), "camera_position", shown)
+        if not np.isfinite(rotation).all() or not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6):
+            raise CalibrationError(f"{shown}: rotation must be a 3 x 3 rotation (world to camera)")
+        for axis, value in zip("xyz", position):
+            _ranged(value, -POSITION_MAX_M, POSITION_MAX_M, f"camera_position {axis}", shown, "m")
     return CameraCalibration(
         K=K, distortion=coefficients, width=width, height=height, rotation=rotation, position=position,
         reprojection_rms_px=rms, views=views,
@@ -141,10 +156,26 @@ def _integer(storage: cv2.FileStorage, key: str, shown: str) -> int:
     node = storage.getNode(key)
     if node.empty() or not node.isReal() and not node.isInt():
         raise CalibrationError(f"{shown}: {key} is missing or not a number")
-    value = node.real()
-    if value != int(value) or not 1 <= value <= 1 << 16:
-        raise CalibrationError(f"{shown}: {key} must be a whole number of pixels")
+    value = _ranged(node.real(), 1, 1 << 16, key, shown, "px")
+    if not value.is_integer():
+        raise CalibrationError(f"{shown}: {key} must be a whole number of pixels, not {value:g}")
     return int(value)
+
+
+def _shaped(values: np.ndarray, shape: tuple[int, ...], key: str, shown: str) -> np.ndarray:
+    """values as an array of `shape`; CalibrationError naming the key when they are not that many."""
+    if values.size != math.prod(shape):
+        wanted = " x ".join(map(str, shape))
+        raise CalibrationError(f"{shown}: {key} must be {wanted} values, not {values.size}")
+    return values.reshape(shape)
+
+
+def _ranged(value: float, lo: float, hi: float, key: str, shown: str, unit: str) -> float:
+    """A finite number in [lo, hi]; CalibrationError naming the key otherwise."""
+    value = float(value)
+    if not math.isfinite(value) or not lo <= value <= hi:
+        raise CalibrationError(f"{shown}: {key} must lie in [{lo:g}, {hi:g}] ({unit}), not {value:g}")
+    return value
 
 
 def calibration_json(calibration: CameraCalibration, truth: PinholeModel, file: str) -> dict:

@@ -29,7 +29,13 @@ class CameraConfig:
     raw_images: bool = False
     noise_std: float = bounded(0.0, 0.0, 64.0, "grey levels; at 64 the image is mostly noise")
     latency_s: float = bounded(0.0, 0.0, 1.0, "s from exposure to the pose reaching the estimator")
-    dropout: float = bounded(0.0, 0.0, 1.0, "probability that a frame is lost", open_hi=True)
+    dropout: float = bounded(
+        0.0,
+        0.0,
+        1.0,
+        "probability that a frame is lost; with bursts of mean length b (dropout_burst_frames) at most b / (b + 1)",
+        open_hi=True,
+    )
     dropout_burst_frames: float = bounded(1.0, 1.0, 1000.0, "mean length of a run of lost frames")
     # An occlusion: from occlusion_start_s (sim time) for occlusion_s every frame is lost (someone walks under).
     occlusion_start_s: float = bounded(0.0, 0.0, 3600.0, "s of sim time")
