@@ -18,16 +18,28 @@ CHAIN = {"latency_s": 0.06, "exposure_s": 0.02, "dropout": 0.1, "dropout_burst_f
 
 
 def capture_processes() -> set[int]:
-    """The pids of every capture process (`sim.loop.transport.serve`) on the machine."""
-    found = set()
+    """The pids of the capture processes (`sim.loop.transport.serve`) this test process started, or its runs did:
+    those that descend from it (another test session's, on the same machine, are not this one's)."""
+    parents, serving = {}, set()
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
+                stat = (entry / "stat").read_text()
+                parents[int(entry.name)] = int(stat.rsplit(")", 1)[1].split()[1])
                 if b"sim.loop.transport.serve()" in (entry / "cmdline").read_bytes():
-                    found.add(int(entry.name))
-            except OSError:
+                    serving.add(int(entry.name))
+            except (OSError, ValueError, IndexError):
                 pass
-    return found
+    me = os.getpid()
+
+    def descends(pid: int) -> bool:
+        while pid > 1:
+            pid = parents.get(pid, 0)
+            if pid == me:
+                return True
+        return False
+
+    return {pid for pid in serving if descends(pid)}
 
 
 def test_a_run_captured_in_a_process_gives_the_numbers_of_one_captured_inline(monkeypatch):

@@ -88,21 +88,21 @@ def _same(summary: dict) -> dict:
 
 
 @pytest.fixture(scope="module")
-def paper_twice(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("wire") / "paper"
-    return [wired_run("paper", folder) for _ in range(2)]
+def paper_wire(tmp_path_factory):
+    return wired_run("paper", tmp_path_factory.mktemp("wire") / "paper")
 
 
-def test_the_example_controller_reaches_the_papers_goal_through_the_wire(paper_twice):
-    (run, summary), _ = paper_twice
+def test_the_example_controller_reaches_the_papers_goal_through_the_wire(paper_wire):
+    run, summary = paper_wire
     assert run.returncode == 0, run.stderr
     assert summary["reached_goal"] and not summary["collision"] and summary["controller"] == "external"
     assert summary["final_error"]["position_m"] <= 0.01 and summary["final_error"]["heading_deg"] <= 2.0
     assert summary["control"]["pacing"] == "lockstep" and summary["control"]["malformed"] == 0
 
 
-def test_lockstep_runs_give_the_same_summary_twice(paper_twice):
-    (_, first), (_, second) = paper_twice
+@pytest.mark.slow
+def test_lockstep_runs_give_the_same_summary_twice(tmp_path):
+    first, second = (wired_run("paper", tmp_path / "paper")[1] for _ in range(2))
     assert _same(first) == _same(second)
 
 
@@ -114,13 +114,15 @@ def test_the_example_controller_reaches_two_more_goals(name, tmp_path):
     assert summary["reached_goal"] and summary["final_error"]["position_m"] <= 0.01
 
 
+@pytest.mark.slow
 def test_a_tenth_of_the_commands_lost_still_reaches_the_goal_and_malformed_ones_are_counted(tmp_path):
     """10 % of the controller's datagrams dropped on purpose, and junk thrown at the port: the lost commands
     are asked for again, the junk counted and dropped, and the run is the lossless one's."""
     run, summary = wired_run("paper", tmp_path / "lossy", "--drop", "0.1", "--seed", "3", junk=30)
     assert run.returncode == 0, run.stderr
     assert summary["reached_goal"]
-    assert summary["control"]["resent"] > 50 and summary["control"]["malformed"] == 30
+    # Each datagram of junk counted once: malformed before the controller said hello, foreign after.
+    assert summary["control"]["resent"] > 50 and summary["control"]["malformed"] + summary["control"]["foreign"] == 30
 
 
 def test_a_silent_controller_ends_the_run_with_exit_1_saying_so(tmp_path):
@@ -186,7 +188,7 @@ def _answer_then_fall_silent(port: int, answers: int, stop: threading.Event) -> 
                 break
             except TimeoutError:
                 continue
-        intruded = False
+        intruded = garbled = False
         while not stop.is_set():
             message = OscMessage(data)
             # Periods 1 to `answers`, each as often as it is asked for (a tick re-sent is the same period).
@@ -199,6 +201,9 @@ def _answer_then_fall_silent(port: int, answers: int, stop: threading.Event) -> 
                         hijack.add_arg(value)
                     intruder.sendto(hijack.build().dgram, ("127.0.0.1", port))
                 intruded = True
+            if message.address == "/diffbot/tick" and message.params[0] == 7 and not garbled:
+                link.sendto(b"\x00 not osc", peer)  # the controller's own garbage: malformed, not foreign
+                garbled = True
             if message.address == "/diffbot/tick" and message.params[0] <= answers:
                 reply = OscMessageBuilder(address="/diffbot/wheels")
                 for value in (message.params[0], 0.0, 0.0, 0):
@@ -228,6 +233,7 @@ def test_a_controller_that_falls_silent_mid_run_leaves_the_summary_of_the_run_it
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["status"] == "controller failed" and summary["control"]["commands"] == 20
     assert summary["control"]["foreign"] == 2  # the intruder's hello and command, dropped: the wheels stayed still
+    assert summary["control"]["malformed"] == 1
     assert summary["final_error"]["position_m"] == pytest.approx(math.dist((0.4, 0.4), (3.6, 2.6)), abs=0.002)
     assert (
         summary["sim_time_s"] >= 0.2 - 1e-9

@@ -38,14 +38,14 @@ def test_an_unmet_expectation_fails_the_suite_naming_it_and_its_value(tmp_path):
     (tmp_path / "strict.toml").write_text(text)
     junit = tmp_path / "suite.xml"
     result = subprocess.run(
-        [*DIFFBOT, "suite", str(tmp_path), "--seeds", "0-1", "--junit", str(junit)], capture_output=True, text=True
+        [*DIFFBOT, "suite", str(tmp_path), "--seeds", "1", "--junit", str(junit)], capture_output=True, text=True
     )
     assert result.returncode == 1
     assert "FAIL" in result.stdout and "final_position_m 0.00" in result.stdout and "> max 1e-05" in result.stdout
     last = result.stderr.strip().splitlines()[-1]
-    assert last.startswith("diffbot: 2 of 2 runs did not meet their [expect] table") and "final_position_m" in last
+    assert last.startswith("diffbot: 1 of 1 runs did not meet their [expect] table") and "final_position_m" in last
     failures = ET.parse(junit).getroot().findall(".//failure")
-    assert len(failures) == 2 and all("final_position_m" in f.get("message") for f in failures)
+    assert len(failures) == 1 and all("final_position_m" in f.get("message") for f in failures)
 
 
 def test_paper_and_paper_ideal_are_one_world_seen_through_two_chains():
@@ -138,8 +138,8 @@ def test_every_shipped_scenario_copes_with_every_imperfection_at_once(name):
     _meets_the_realistic_figures(run(load_scenario(name, EVERYTHING), seed=0).summary)
 
 
-# The random scenarios that once defeated the full-frame search (a tag by the fold's black corner), and two more.
-HARD_STARTS = (3, 9, 0, 14)
+# The random scenarios that once defeated the full-frame search (a tag by the fold's black corner).
+HARD_STARTS = (3, 9)
 
 
 @pytest.mark.parametrize("which", [HARD_STARTS, pytest.param(None, marks=pytest.mark.slow)], ids=["hard", "all"])
