@@ -7,6 +7,7 @@ Only the standard library is imported before main() runs, so Ctrl-C at any momen
 """
 
 import argparse
+import importlib
 import json
 import os
 import signal
@@ -315,8 +316,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the console script; the last stderr line of a failure says what went wrong."""
+def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
+    """Entry point of the console script; the last stderr line of a failure says what went wrong. exiting: the
+    process ends when this returns (the console script), so a late Ctrl-C is left to end it by the signal."""
     signal.signal(signal.SIGTERM, _on_sigterm)
     sigint = signal.getsignal(signal.SIGINT)
     if sigint is signal.default_int_handler:  # an ignored SIGINT (a shell's background job) stays ignored
@@ -332,10 +334,25 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         return _fail("interrupted", EXIT_INTERRUPTED)
     finally:
-        # Once the outputs are whole, a late signal ends the process as the default would, not mid-teardown.
+        # Once the outputs are whole, a late signal ends the process as the default would, not mid-teardown. A Ctrl-C
+        # already caught (and let go) may still be pending here: under Python's own handler it would surface as a
+        # KeyboardInterrupt, so a process that is ending goes straight to the default, which skips it.
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        signal.signal(signal.SIGINT, sigint)
+        ending = exiting and sigint is signal.default_int_handler
+        signal.signal(signal.SIGINT, signal.SIG_DFL if ending else sigint)
         _SIGNALLED.clear()
+
+
+# The module each command runs on, loaded under main's handlers before the command starts (the core alone for
+# the rest).
+COMMAND_MODULES = {
+    "cmd_run": "sim.loop.experiment",
+    "cmd_plan": "sim.loop.planning",
+    "cmd_suite": "sim.experiments.suite",
+    "cmd_sweep": "sim.experiments.sweep",
+    "cmd_calibrate": "sim.camera.board",
+    "cmd_bench": "sim.experiments.bench",
+}
 
 
 def _guarded(handler: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
@@ -343,7 +360,7 @@ def _guarded(handler: Callable[[argparse.Namespace], int], args: argparse.Namesp
     # Imported here, under main's handlers: these pull in numpy and MuJoCo, which take a while. A signal inside a
     # module's initialisation can come back as another error (an extension's "initialization failed").
     try:
-        import sim.world  # noqa: F401  (the simulator's core: numpy, MuJoCo and its GL, OpenCV)
+        importlib.import_module(COMMAND_MODULES.get(handler.__name__, "sim.world"))  # numpy, MuJoCo, OpenCV, ...
         from planner.problem import NoPathError
         from sim.errors import BadInput, RunFailed
     except Exception as error:
@@ -351,6 +368,8 @@ def _guarded(handler: Callable[[argparse.Namespace], int], args: argparse.Namesp
             raise _SIGNALLED[0]() from None
         # The simulator could not load: most often the environment (an unknown MUJOCO_GL, a missing library).
         raise CliError(f"cannot load the simulator ({type(error).__name__}: {error})", EXIT_FAILED) from None
+    if _SIGNALLED:  # the signal's exception was raised inside an import's callback, which swallows it
+        raise _SIGNALLED[0]()
 
     try:
         return handler(args)
@@ -385,10 +404,7 @@ def console() -> int:
     """The `diffbot` command: main(), then the process's end. Its outputs are whole by then, and the interpreter's
     teardown (MuJoCo's EGL display, the recording's sinks) runs exit handlers, where Python's Ctrl-C would surface as
     a KeyboardInterrupt traceback: a late Ctrl-C ends the process by the signal instead, as a late SIGTERM does."""
-    code = main()
-    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # an ignored SIGINT stays ignored
-        signal.signal(signal.SIGINT, signal.SIG_DFL)
-    return code
+    return main(exiting=True)
 
 
 if __name__ == "__main__":
