@@ -128,24 +128,26 @@ def test_the_same_sweep_on_a_local_ray_cluster_gives_the_same_rows(short, tmp_pa
 
 def test_a_run_that_hangs_or_crashes_is_one_error_row_not_the_sweeps_end(tmp_path):
     """A controller that hangs (killed at --time-limit) and one that kills its process: two error rows with their
-    reasons, and the good run beside them still ok."""
+    reasons; beside them a run that ends at once, stopped off its goal, is a `failed` row, not an error (it takes
+    its process's start-up alone, well inside the limit however busy the machine)."""
     (tmp_path / "bad.py").write_text(
         "import os, time\n"
         "class Hang:\n    done = False\n    def reset(self, path, goal):\n        pass\n"
         "    def step(self, estimate, t):\n        time.sleep(3600)\n"
         "class Crash(Hang):\n    def step(self, estimate, t):\n        os._exit(139)\n"
+        "class Quits(Hang):\n    done = True\n    def step(self, estimate, t):\n        return 0.0, 0.0\n"
     )
     scenario = tmp_path / "s.toml"
     scenario.write_text(SHORT_TOML)
     out = tmp_path / "sweep"
-    values = '"bad:Hang","bad:Crash","samson"'
+    values = '"bad:Hang","bad:Crash","bad:Quits"'
     result = sweep(str(scenario), "--set", f"controller.kind={values}", "--jobs", "2", "--time-limit", "8",
                    "--out", str(out))  # fmt: skip
     assert result.returncode == 1, result.stderr
     by_kind = {r["controller.kind"]: r for r in rows(out)}
     assert by_kind["bad:Hang"]["status"] == "error" and "time limit" in by_kind["bad:Hang"]["reason"]
     assert by_kind["bad:Crash"]["status"] == "error" and "139" in by_kind["bad:Crash"]["reason"]
-    assert by_kind["samson"]["status"] == "ok"
+    assert by_kind["bad:Quits"]["status"] == "failed" and by_kind["bad:Quits"]["reached_goal"] == "False"
     assert result.stderr.strip().splitlines()[-1].startswith("diffbot: 2 of 3 runs could not run; the first, ")
 
 
