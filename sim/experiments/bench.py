@@ -26,6 +26,7 @@ from sim.experiments.random_scenarios import benchmark_scenarios
 from sim.experiments.tables import Table
 from sim.loop.experiment import run
 from sim.loop.planning import default_robot, plan_scenario, problem_for
+from sim.loop.summary import figures
 from sim.scenario.parse import load_scenario
 from sim.world.build import build_model
 from sim.world.robot import resolve_ids
@@ -215,11 +216,11 @@ def bench_loop(quick: bool) -> list[Table]:
 
 
 def _loop_row(label: str, name: str, s: dict, bare: float, at_rest: float) -> list:
-    t, frames = s["timing"], s["pose_estimate"]["frames"]
+    t, frames, f = s["timing"], s["pose_estimate"]["frames"], figures(s)
     return [
-        label, name, "yes" if s["reached_goal"] else "NO", s["sim_time_s"], s["real_time_factor"], bare,
-        s["real_time_factor"] / bare, at_rest, s["real_time_factor"] / at_rest, 1e3 * s["final_error"]["position_m"], s["final_error"]["heading_deg"],
-        1e3 * s["tracking"]["cross_track_rms_m"], 100.0 * s["pose_estimate"]["windows"] / frames,
+        label, name, "yes" if f["reached_goal"] else "NO", f["sim_time_s"], f["real_time_factor"], bare,
+        f["real_time_factor"] / bare, at_rest, f["real_time_factor"] / at_rest, 1e3 * f["final_position_m"], f["final_heading_deg"],
+        1e3 * f["cross_track_rms_m"], 100.0 * s["pose_estimate"]["windows"] / frames,
         1e3 * t["render_s"] / frames, 1e3 * t["detect_s"] / frames, t["physics_s"], t["control_s"], t["log_s"],
     ]  # fmt: skip
 
@@ -247,17 +248,17 @@ def bench_estimators(quick: bool) -> list[Table]:
                 estimator=dataclasses.replace(scenario.estimator, kind=kind),
                 odometry=odometry,
             )
-            outcomes.append(run(variant, seed=0).summary)
+            outcomes.append(figures(run(variant, seed=0).summary))
         rows.append(
             [
                 ", ".join(f"{k} {v:g}" for k, v in camera_settings.items()),
                 kind,
                 f"{sum(s['reached_goal'] for s in outcomes)} / {len(outcomes)}",
-                1e3 * statistics.median(s["final_error"]["position_m"] for s in outcomes),
-                1e3 * max(s["final_error"]["position_m"] for s in outcomes),
-                max(s["final_error"]["heading_deg"] for s in outcomes),
-                1e3 * statistics.median(s["tracking"]["cross_track_rms_m"] for s in outcomes),
-                1e3 * statistics.median(s["pose_estimate"]["fused_position_rms_m"] for s in outcomes),
+                1e3 * statistics.median(s["final_position_m"] for s in outcomes),
+                1e3 * max(s["final_position_m"] for s in outcomes),
+                max(s["final_heading_deg"] for s in outcomes),
+                1e3 * statistics.median(s["cross_track_rms_m"] for s in outcomes),
+                1e3 * statistics.median(s["fused_position_rms_m"] for s in outcomes),
             ]
         )
     header = ["camera", "estimator", "goal", "final mm (median)", "final mm (worst)", "final deg (worst)",
@@ -280,17 +281,17 @@ def bench_controllers(quick: bool) -> list[Table]:
         outcomes = []
         for scenario in scenarios:
             variant = dataclasses.replace(scenario, controller=dataclasses.replace(scenario.controller, kind=kind))
-            outcomes.append(run(variant, seed=0).summary)
+            outcomes.append(figures(run(variant, seed=0).summary))
         reached = [s for s in outcomes if s["reached_goal"]]
         rows.append(
             [
                 kind,
                 f"{len(reached)} / {len(outcomes)}",
-                1e3 * statistics.median(s["tracking"]["cross_track_rms_m"] for s in outcomes),
-                1e3 * max(s["tracking"]["cross_track_max_m"] for s in outcomes),
-                1e3 * statistics.median(s["final_error"]["position_m"] for s in outcomes),
-                max(s["final_error"]["heading_deg"] for s in outcomes),
-                statistics.median(s["sim_time_s"] / s["plan"]["length_m"] for s in outcomes),
+                1e3 * statistics.median(s["cross_track_rms_m"] for s in outcomes),
+                1e3 * max(s["cross_track_max_m"] for s in outcomes),
+                1e3 * statistics.median(s["final_position_m"] for s in outcomes),
+                max(s["final_heading_deg"] for s in outcomes),
+                statistics.median(s["sim_time_s"] / s["plan_length_m"] for s in outcomes),
             ]
         )
     header = [

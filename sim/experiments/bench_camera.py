@@ -17,6 +17,7 @@ import time
 import mujoco
 import numpy as np
 
+from planner.geometry import wrap_angle
 from sim.camera.config import CameraConfig
 from sim.camera.detector import TagDetector
 from sim.camera.noise import SensorNoise
@@ -157,7 +158,7 @@ def _exposure_poses(start: np.ndarray, exposure: float, motion) -> tuple[np.ndar
 def _error(detection, truth: np.ndarray):
     if detection is None:
         return None
-    return math.hypot(*(detection.pose[:2] - truth[:2])), math.remainder(detection.pose[2] - truth[2], 2 * math.pi)
+    return math.hypot(*(detection.pose[:2] - truth[:2])), float(wrap_angle(detection.pose[2] - truth[2]))
 
 
 def _rms(errors: list[float]):

@@ -35,6 +35,7 @@ from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
 from pythonosc.osc_message_builder import OscMessageBuilder
 
 from planner.bounds import BoundsError
+from planner.geometry import wrap_angle
 from sim.errors import BadInput
 
 PROFILE = "/tuio/2Dobj"
@@ -153,7 +154,7 @@ class TuioStream:
         else:
             dt = time - previous.time
             velocity = (position - previous.position) / dt
-            rotation_speed = math.remainder(angle - previous.angle, 2 * math.pi) / (2 * math.pi) / dt
+            rotation_speed = float(wrap_angle(angle - previous.angle)) / (2 * math.pi) / dt
             speed, last_speed = float(np.linalg.norm(velocity)), float(np.linalg.norm(previous.velocity))
             session = _Session(
                 previous.session_id, time, position, angle, velocity, rotation_speed,

@@ -85,6 +85,8 @@ def figures(summary: dict) -> dict:
         "final_position_m": final["position_m"],
         "final_heading_deg": final["heading_deg"],
         "cross_track_rms_m": summary["tracking"]["cross_track_rms_m"],
+        "cross_track_max_m": summary["tracking"]["cross_track_max_m"],
+        "plan_length_m": summary["plan"]["length_m"],
         "fused_position_rms_m": pose["fused_position_rms_m"],
         "detected": pose["detected"],
         "frames": pose["frames"],
