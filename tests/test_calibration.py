@@ -193,6 +193,7 @@ camera_position: !!opencv-matrix
         ("data: [ 500., 0., 319.5, 0., 500.,", "data: [ 1e300, 0., 319.5, 0., 500.,", "camera_matrix fx must lie in"),
         ("data: [ 0., 0., 0., 0., 0. ]", "data: [ 50., 0., 0., 0., 0. ]", "distortion_coefficients[0] must lie in"),
         ("data: [ 2., 1.5, 3. ]", "data: [ .NaN, 1.5, 3. ]", "camera_position x must lie in"),
+        ("data: [ 2., 1.5, 3. ]", "data: [ 2., 1.5, 0.05 ]", "the camera is at or below the tag's plate"),
     ],
 )  # fmt: skip
 def test_every_key_of_a_calibration_file_is_checked_as_a_scenarios_own(tmp_path, capsys, old, new, named):

@@ -206,7 +206,9 @@ def _answer_then_fall_silent(port: int, answers: int, stop: threading.Event) -> 
                 garbled = True
             if message.address == "/diffbot/tick" and message.params[0] <= answers:
                 reply = OscMessageBuilder(address="/diffbot/wheels")
-                for value in (message.params[0], 0.0, 0.0, 0):
+                # Period 3 asks the wheels for 500 rad/s, each its own way: past the motors, so scaled and counted.
+                wheels = (500.0, -500.0) if message.params[0] == 3 else (0.0, 0.0)
+                for value in (message.params[0], *wheels, 0):
                     reply.add_arg(value)
                 link.sendto(reply.build().dgram, peer)
             try:
@@ -233,7 +235,7 @@ def test_a_controller_that_falls_silent_mid_run_leaves_the_summary_of_the_run_it
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["status"] == "controller failed" and summary["control"]["commands"] == 20
     assert summary["control"]["foreign"] == 2  # the intruder's hello and command, dropped: the wheels stayed still
-    assert summary["control"]["malformed"] == 1
+    assert summary["control"]["malformed"] == 1 and summary["control"]["clamped"] == 1
     assert summary["final_error"]["position_m"] == pytest.approx(math.dist((0.4, 0.4), (3.6, 2.6)), abs=0.002)
     assert (
         summary["sim_time_s"] >= 0.2 - 1e-9

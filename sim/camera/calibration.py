@@ -91,7 +91,9 @@ def read_calibration(path: Path) -> CameraCalibration:
     except (cv2.error, SystemError):  # OpenCV's parser raises either on text that is not its YAML
         storage = None
     if storage is None or not storage.isOpened():
-        raise CalibrationError(f"{shown} is not an OpenCV YAML file (it must start with %YAML:1.0)")
+        raise CalibrationError(
+            f"{shown} is not an OpenCV YAML file (it must start with %YAML 1.2, as diffbot calibrate and OpenCV write it, or %YAML:1.0)"
+        )
     try:
         K = _shaped(_matrix(storage, "camera_matrix", shown, required=True), (3, 3), "camera_matrix", shown)
         coefficients = _matrix(storage, "distortion_coefficients", shown, required=True).ravel()

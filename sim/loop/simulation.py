@@ -283,7 +283,9 @@ class Simulation:
             voltages=np.array(st.voltages).reshape(-1, 2),
             timing=st.timing,
             last_frame=st.last_frame,
-            control=self.controller.link_report() if isinstance(self.controller, ExternalController) else None,
+            control={**self.controller.link_report(), "clamped": st.clamped}
+            if isinstance(self.controller, ExternalController)
+            else None,
             calibration={
                 "source": self.decoder_camera.source,
                 "reprojection_rms_px": self.decoder_camera.reprojection_rms_px,
@@ -502,7 +504,12 @@ class Simulation:
             raise PluginFailed(f"controller {name!r} returned {_shown(command)}, not two numbers (v, omega)") from None
         if not (math.isfinite(first) and math.isfinite(second)):
             raise PluginFailed(f"controller {name!r} returned ({first}, {second}) at {t:.2f} s sim: not finite")
-        setpoints = self.limit_wheels(first, second) if self.wheel_commands else self.wheel_setpoints(first, second)
+        if self.wheel_commands:
+            setpoints = self.limit_wheels(first, second)
+            if setpoints != (first, second):  # past what the motors can turn at the supply: scaled down, and counted
+                self.state.clamped += 1
+        else:
+            setpoints = self.wheel_setpoints(first, second)
         if not all(math.isfinite(value) for value in setpoints):
             raise PluginFailed(f"controller {name!r} returned ({first:g}, {second:g}) at {t:.2f} s sim: no wheel speed")
         return setpoints
@@ -566,6 +573,7 @@ class _RunState:
 
     status: str | None = None
     failure: str | None = None  # what ended a run whose controller failed
+    clamped: int = 0  # wheel commands past the motors' reach, scaled down
     setpoints: tuple[float, float] = (0.0, 0.0)
     next_frame: float = 0.0
     next_record: float = 0.0

@@ -24,6 +24,11 @@ def tag_cell_px(scenario: Scenario, model: mujoco.MjModel, robot: RobotParams) -
 def check_world(scenario: Scenario, model: mujoco.MjModel, robot: RobotParams) -> None:
     """Refuse a camera that would see the tag's cells narrower than MIN_CELL_PX (ScenarioError, exit 2)."""
     cell_px = tag_cell_px(scenario, model, robot)
+    if cell_px <= 0:
+        raise ScenarioError(
+            f"{scenario.source}: camera: the camera is at or below the tag's plate ({robot.plate_height:.3f} m up): "
+            "raise camera.height_m, or the camera_position of camera.calibration's file"
+        )
     if cell_px < MIN_CELL_PX:
         raise ScenarioError(
             f"{scenario.source}: camera: the tag's cells would be {cell_px:.2f} px wide over this arena; decoding "
