@@ -146,8 +146,152 @@ def odd_files(folder: Path) -> list[str]:
     return [str(p) for p in sorted(folder.iterdir())] + ["/dev/zero", "/dev/null", "/dev/urandom", "x" * 5000, ""]
 
 
+# A user's plug-ins that misbehave every way a plug-in can, for scenarios that name them (`kind = "mine:..."`).
+PLUGINS = """
+import math, sys
+import numpy as np
+
+class Straight:
+    def plan(self, problem, rng):
+        return np.array([problem.start[:2], problem.goal[:2]])
+
+class PlanRaises:
+    def plan(self, problem, rng):
+        raise ZeroDivisionError("planned badly")
+
+class PlanExits:
+    def plan(self, problem, rng):
+        sys.exit(0)
+
+class PlanNothing:
+    def plan(self, problem, rng):
+        return "a path"
+
+class PlanNaN:
+    def plan(self, problem, rng):
+        return np.full((3, 2), math.nan)
+
+class PlanArity:
+    def plan(self, problem):
+        return None
+
+class Drive:
+    done = False
+    def reset(self, path, goal):
+        self.k = 0
+    def step(self, estimate, t):
+        self.k += 1
+        return self.command() if self.k > 3 else (0.1, 0.0)
+
+class StepRaises(Drive):
+    def command(self):
+        raise KeyError("lost")
+
+class StepExits(Drive):
+    def command(self):
+        raise SystemExit(0)
+
+class StepNone(Drive):
+    def command(self):
+        return None
+
+class StepInf(Drive):
+    def command(self):
+        return math.inf, 0.0
+
+class StepHuge(Drive):
+    def command(self):
+        return 1e308, -1e308
+
+class ResetRaises(Drive):
+    def reset(self, path, goal):
+        raise RuntimeError("no reset")
+
+class NoStep:
+    done = False
+    def reset(self, path, goal):
+        pass
+
+class ExplodesOnImport:
+    def __init__(self):
+        raise SystemExit(3)
+"""
+PLANNER_KINDS = ["mine:Straight", "mine:PlanRaises", "mine:PlanExits", "mine:PlanNothing", "mine:PlanNaN",
+                 "mine:PlanArity", "mine:Nope", "nosuchmodule:X", "mine:ExplodesOnImport"]  # fmt: skip
+CONTROLLER_KINDS = ["mine:StepRaises", "mine:StepExits", "mine:StepNone", "mine:StepInf", "mine:StepHuge",
+                    "mine:ResetRaises", "mine:NoStep", "mine:ExplodesOnImport"]  # fmt: skip
+# A calibration file as a lab keeps one, for scenarios that name it (`camera.calibration`); mutated per case.
+CALIBRATION = """%YAML 1.2
+---
+image_width: 640
+image_height: 480
+camera_matrix: !!opencv-matrix
+   rows: 3
+   cols: 3
+   dt: d
+   data: [ 500., 0., 319.5, 0., 500., 239.5, 0., 0., 1. ]
+distortion_coefficients: !!opencv-matrix
+   rows: 1
+   cols: 5
+   dt: d
+   data: [ -0.1, 0.01, 0., 0., 0. ]
+rotation: !!opencv-matrix
+   rows: 3
+   cols: 3
+   dt: d
+   data: [ 1., 0., 0., 0., -1., 0., 0., 0., -1. ]
+camera_position: !!opencv-matrix
+   rows: 3
+   cols: 1
+   dt: d
+   data: [ 2., 1.5, 3. ]
+reprojection_rms_px: 0.1
+views: 24
+"""
+YAML_EXTREMES = ["0.", "-1.", "1e-300", "1e300", ".Inf", "-.Inf", ".NaN", "abc", "[ 1., 2. ]", ""]
+
+
+def mutated_calibration(rng: np.random.Generator) -> str:
+    """The calibration file with one to three of its numbers, lines or matrix sizes broken."""
+    lines = CALIBRATION.splitlines()
+    for _ in range(int(rng.integers(1, 4))):
+        i = int(rng.integers(2, len(lines)))
+        kind = int(rng.integers(3))
+        if kind == 0:
+            del lines[i]
+        else:
+            head, sep, tail = lines[i].partition(":")
+            numbers = tail.replace("[", " ").replace("]", " ").replace(",", " ").split()
+            if sep and numbers:
+                old = numbers[int(rng.integers(len(numbers)))]
+                lines[i] = head + sep + tail.replace(old, YAML_EXTREMES[int(rng.integers(len(YAML_EXTREMES)))], 1)
+    return "\n".join(lines) + "\n"
+
+
+def with_plugin_or_calibration(doc: dict, folder: Path, i: int, rng: np.random.Generator) -> dict:
+    """A valid document that names a misbehaving plug-in, or a mutated calibration file, beside the case."""
+    doc = copy.deepcopy(doc)
+    (folder / "mine.py").write_text(PLUGINS)
+    kind = int(rng.integers(3))
+    if kind == 0:
+        doc["planner"] = {**doc.get("planner", {}), "kind": PLANNER_KINDS[int(rng.integers(len(PLANNER_KINDS)))]}
+    elif kind == 1:
+        doc["planner"] = {**doc.get("planner", {}), "kind": "mine:Straight"}
+        doc["obstacles"] = []
+        doc["controller"] = {
+            **doc.get("controller", {}),
+            "kind": CONTROLLER_KINDS[int(rng.integers(len(CONTROLLER_KINDS)))],
+        }
+    else:
+        (folder / f"cam_{i:03d}.yaml").write_text(mutated_calibration(rng))
+        camera = {k: v for k, v in doc.get("camera", {}).items() if k in ("fps", "noise_std")}
+        doc["camera"] = {**camera, "calibration": f"cam_{i:03d}.yaml"}
+    return doc
+
+
 def cases(count: int, folder: Path, seed: int = 0) -> list[str]:
-    """count scenario paths to feed the CLI: mostly mutated documents, some garbage, then every odd file kind."""
+    """count scenario paths to feed the CLI: mostly mutated documents, some naming a misbehaving plug-in or a
+    broken calibration file, some garbage, then every odd file kind."""
     rng = np.random.default_rng(seed)
     docs = seeds()
     folder.mkdir(parents=True, exist_ok=True)
@@ -155,8 +299,11 @@ def cases(count: int, folder: Path, seed: int = 0) -> list[str]:
     for i in range(count):
         doc = docs[int(rng.integers(len(docs)))]
         path = folder / f"case_{i:03d}.toml"
-        if rng.random() < 0.85:
+        draw = rng.random()
+        if draw < 0.65:
             path.write_text(to_toml(mutate(doc, rng)))
+        elif draw < 0.85:
+            path.write_text(to_toml(with_plugin_or_calibration(doc, folder, i, rng)))
         else:
             path.write_bytes(garbage(to_toml(doc), rng))
         paths.append(str(path))

@@ -8,8 +8,10 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import numpy as np
 import pytest
 from fuzz import cases
+from test_faults import SHORT_TOML
 
 from sim.cli import main
 
@@ -87,3 +89,38 @@ def test_fuzzed_scenarios_through_plan(tmp_path):
 def test_fuzzed_scenarios_through_run(tmp_path):
     """40 mutated scenarios and every odd file kind through `run` (`pytest -m slow`)."""
     assert fuzz("run", 40, tmp_path, seed=20) == {}
+
+
+SWEEP_KEYS = ["camera.fps", "camera.latency_s", "planner.pso.particles", "controller.kind", "estimator.kind",
+              "nosuch.key", "camera", "goal.x", "a..b"]  # fmt: skip
+SWEEP_VALUES = ["30", "0.1", "1e308", "nan", '"fused"', '"mine:X"', "true", "[1, 2]", "x", "", "-1", "1" + "0" * 30]
+SWEEP_SEEDS = ["0", "0-1", "3-1", "x", str(2**63), "0-20000", "-1"]
+
+
+def sweep_cases(count: int, folder: Path, seed: int) -> list[list[str]]:
+    """`diffbot sweep` argument lists with random --seeds and --set options over a short scenario, each run held to
+    one second (so valid ones end quickly, as ok, failed or error rows)."""
+    rng = np.random.default_rng(seed)
+    scenario = folder / "s.toml"
+    scenario.write_text(SHORT_TOML)
+    out = []
+    for i in range(count):
+        values = ",".join(SWEEP_VALUES[int(v)] for v in rng.integers(len(SWEEP_VALUES), size=int(rng.integers(1, 3))))
+        args = [str(scenario), "--seeds", SWEEP_SEEDS[int(rng.integers(len(SWEEP_SEEDS)))], "--time-limit", "1",
+                "--out", str(folder / f"out{i}")]  # fmt: skip
+        if rng.random() < 0.8:
+            args += ["--set", f"{SWEEP_KEYS[int(rng.integers(len(SWEEP_KEYS)))]}={values}"]
+        out.append(args)
+    return out
+
+
+@pytest.mark.slow
+def test_fuzzed_sweeps(tmp_path):
+    """30 sweeps of random seeds and --set options (`pytest -m slow`): exit 0, 1 or 2 with a line, never a traceback."""
+    wrong = {}
+    for args in sweep_cases(30, tmp_path, seed=30):
+        result = subprocess.run([*DIFFBOT, "sweep", *args], capture_output=True, text=True, timeout=300)
+        verdict_of = verdict(result.returncode, result.stderr)
+        if verdict_of is not None:
+            wrong[" ".join(args)] = verdict_of
+    assert wrong == {}
