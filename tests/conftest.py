@@ -90,3 +90,31 @@ def short_run(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("short")
     return out, run(short_scenario(), seed=1, out=out).summary
+
+
+# A calibration file as a lab keeps one (OpenCV FileStorage YAML): 640 x 480, a camera 3 m over (2, 1.5) looking down.
+CALIBRATION_YAML = """%YAML:1.0
+---
+image_width: 640
+image_height: 480
+camera_matrix: !!opencv-matrix
+   rows: 3
+   cols: 3
+   dt: d
+   data: [ 500., 0., 319.5, 0., 500., 239.5, 0., 0., 1. ]
+distortion_coefficients: !!opencv-matrix
+   rows: 1
+   cols: 5
+   dt: d
+   data: [ 0., 0., 0., 0., 0. ]
+rotation: !!opencv-matrix
+   rows: 3
+   cols: 3
+   dt: d
+   data: [ 1., 0., 0., 0., -1., 0., 0., 0., -1. ]
+camera_position: !!opencv-matrix
+   rows: 3
+   cols: 1
+   dt: d
+   data: [ 2., 1.5, 3. ]
+"""

@@ -11,6 +11,7 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
+from conftest import CALIBRATION_YAML
 
 from sim.scenario.parse import SCENARIOS_DIR
 
@@ -220,40 +221,13 @@ PLANNER_KINDS = ["mine:Straight", "mine:PlanRaises", "mine:PlanExits", "mine:Pla
                  "mine:PlanArity", "mine:Nope", "nosuchmodule:X", "mine:ExplodesOnImport"]  # fmt: skip
 CONTROLLER_KINDS = ["mine:StepRaises", "mine:StepExits", "mine:StepNone", "mine:StepInf", "mine:StepHuge",
                     "mine:ResetRaises", "mine:NoStep", "mine:ExplodesOnImport"]  # fmt: skip
-# A calibration file as a lab keeps one, for scenarios that name it (`camera.calibration`); mutated per case.
-CALIBRATION = """%YAML 1.2
----
-image_width: 640
-image_height: 480
-camera_matrix: !!opencv-matrix
-   rows: 3
-   cols: 3
-   dt: d
-   data: [ 500., 0., 319.5, 0., 500., 239.5, 0., 0., 1. ]
-distortion_coefficients: !!opencv-matrix
-   rows: 1
-   cols: 5
-   dt: d
-   data: [ -0.1, 0.01, 0., 0., 0. ]
-rotation: !!opencv-matrix
-   rows: 3
-   cols: 3
-   dt: d
-   data: [ 1., 0., 0., 0., -1., 0., 0., 0., -1. ]
-camera_position: !!opencv-matrix
-   rows: 3
-   cols: 1
-   dt: d
-   data: [ 2., 1.5, 3. ]
-reprojection_rms_px: 0.1
-views: 24
-"""
+# Scenarios that name a calibration file get a mutated copy of conftest's.
 YAML_EXTREMES = ["0.", "-1.", "1e-300", "1e300", ".Inf", "-.Inf", ".NaN", "abc", "[ 1., 2. ]", ""]
 
 
 def mutated_calibration(rng: np.random.Generator) -> str:
     """The calibration file with one to three of its numbers, lines or matrix sizes broken."""
-    lines = CALIBRATION.splitlines()
+    lines = CALIBRATION_YAML.splitlines()
     for _ in range(int(rng.integers(1, 4))):
         i = int(rng.integers(2, len(lines)))
         kind = int(rng.integers(3))

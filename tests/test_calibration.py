@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import scenario_dict
+from conftest import CALIBRATION_YAML, scenario_dict
 from test_camera import Rig, poses
 
 from sim.camera.board import calibrate_camera
@@ -154,33 +154,6 @@ def test_diffbot_calibrate_writes_the_yaml_and_prints_the_contracts_json(tmp_pat
     assert not list(tmp_path.glob(".*partial*"))
 
 
-GOOD_YAML = """%YAML:1.0
----
-image_width: 640
-image_height: 480
-camera_matrix: !!opencv-matrix
-   rows: 3
-   cols: 3
-   dt: d
-   data: [ 500., 0., 319.5, 0., 500., 239.5, 0., 0., 1. ]
-distortion_coefficients: !!opencv-matrix
-   rows: 1
-   cols: 5
-   dt: d
-   data: [ 0., 0., 0., 0., 0. ]
-rotation: !!opencv-matrix
-   rows: 3
-   cols: 3
-   dt: d
-   data: [ 1., 0., 0., 0., -1., 0., 0., 0., -1. ]
-camera_position: !!opencv-matrix
-   rows: 3
-   cols: 1
-   dt: d
-   data: [ 2., 1.5, 3. ]
-"""
-
-
 @pytest.mark.parametrize(
     ("old", "new", "named"),
     [
@@ -200,8 +173,8 @@ def test_every_key_of_a_calibration_file_is_checked_as_a_scenarios_own(tmp_path,
     """Shapes and ranges, each a one-line bad input naming the key (these were internal errors, or accepted)."""
     from sim.cli import main
 
-    assert old in GOOD_YAML
-    (tmp_path / "cam.yaml").write_text(GOOD_YAML.replace(old, new))
+    assert old in CALIBRATION_YAML
+    (tmp_path / "cam.yaml").write_text(CALIBRATION_YAML.replace(old, new))
     scenario = tmp_path / "s.toml"
     scenario.write_text((SCENARIOS_DIR / "open.toml").read_text() + '\n[camera]\ncalibration = "cam.yaml"\n')
     assert main(["plan", str(scenario)]) == 2
@@ -212,7 +185,7 @@ def test_every_key_of_a_calibration_file_is_checked_as_a_scenarios_own(tmp_path,
 def test_the_good_file_those_cases_break_is_good(tmp_path, capsys):
     from sim.cli import main
 
-    (tmp_path / "cam.yaml").write_text(GOOD_YAML)
+    (tmp_path / "cam.yaml").write_text(CALIBRATION_YAML)
     scenario = tmp_path / "s.toml"
     scenario.write_text((SCENARIOS_DIR / "open.toml").read_text() + '\n[camera]\ncalibration = "cam.yaml"\n')
     assert main(["plan", str(scenario)]) == 0, capsys.readouterr().err
