@@ -7,13 +7,17 @@ TOUCH_TOLERANCE = 1e-9
 
 
 def segment_point_distance(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Distance from points p (..., 2) to segments a -> b (..., 2), exactly, broadcasting."""
-    ab = b - a
-    length2 = np.sum(ab * ab, axis=-1)
-    t = np.sum((p - a) * ab, axis=-1) / np.where(length2 > 0.0, length2, 1.0)
+    """Distance from points p (..., 2) to segments a -> b (..., 2), exactly, broadcasting.
+
+    Worked out a coordinate at a time: the same arithmetic as on (..., 2) arrays summed over their last axis, bit for
+    bit, at less than half the cost, since no broadcast array carries a last axis of two."""
+    ax, ay, px, py = a[..., 0], a[..., 1], p[..., 0], p[..., 1]
+    abx, aby = b[..., 0] - ax, b[..., 1] - ay
+    length2 = abx * abx + aby * aby
+    t = ((px - ax) * abx + (py - ay) * aby) / np.where(length2 > 0.0, length2, 1.0)
     t = np.clip(t, 0.0, 1.0)
-    offset = p - (a + t[..., None] * ab)
-    return np.sqrt(np.sum(offset * offset, axis=-1))
+    ox, oy = px - (ax + t * abx), py - (ay + t * aby)
+    return np.sqrt(ox * ox + oy * oy)
 
 
 def segment_penetration(a: np.ndarray, b: np.ndarray, circles: np.ndarray) -> np.ndarray:

@@ -73,9 +73,11 @@ def pieces_polyline(pieces: list[Piece] | tuple[Piece, ...], spacing: float) -> 
 
 
 def densify(points: np.ndarray, spacing: float) -> np.ndarray:
-    """The same polyline with extra points so that no two consecutive ones are more than spacing apart."""
-    out = [points[:1]]
-    for a, b in zip(points[:-1], points[1:]):
-        n = max(1, int(np.ceil(np.hypot(*(b - a)) / spacing)))
-        out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
-    return np.concatenate(out)
+    """The same polyline with extra points so that no two consecutive ones are more than spacing apart: each
+    segment a -> b cut into n = ceil(|b - a| / spacing) equal steps, a + (b - a) * k / n for k = 1..n."""
+    steps = np.diff(points, axis=0)
+    counts = np.maximum(1, np.ceil(np.hypot(steps[:, 0], steps[:, 1]) / spacing).astype(int))
+    segment = np.repeat(np.arange(len(steps)), counts)
+    k = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts) + 1
+    fraction = k / np.repeat(counts, counts)
+    return np.concatenate([points[:1], points[segment] + steps[segment] * fraction[:, None]])
