@@ -1,6 +1,7 @@
 """The planner's configuration: the swarm, the path's shape, the clearance."""
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from planner.bounds import BoundsError, bounded, check_bounds
 from planner.pso import PSOConfig
@@ -27,6 +28,10 @@ class PlannerConfig:
     refine_candidates: how many of the best homotopy classes the swarm visited are rebuilt as taut paths.
     restarts: further swarms (continuing the same random stream) while no particle has been feasible yet.
     spacing_m: largest distance between consecutive points of the output path (contract: 2 cm).
+    replan: when the loop plans again in a world that moves: "never", "periodic" (every replan_period_s),
+    "on_change" (when the world as the camera knows it no longer lets the path in force be driven); None: "never"
+    where nothing moves or appears, "on_change" otherwise (the scenario resolves it).
+    replan_budget_s: the planner's wall-clock budget per replan; PSO returns its best valid path when it ends.
     """
 
     kind: str = "pso"
@@ -36,6 +41,9 @@ class PlannerConfig:
     refine_candidates: int = bounded(16, 1, 64, "homotopy classes rebuilt; each costs a few milliseconds")
     restarts: int = bounded(2, 0, 10, "further swarms while none is feasible")
     spacing_m: float = bounded(0.02, 0.002, 0.02, "the contract's 2 cm at most; under 2 mm the path is needlessly long")
+    replan: Literal["never", "periodic", "on_change"] | None = None
+    replan_period_s: float = bounded(0.5, 0.05, 60.0, "s between periodic replans; under 50 ms the planner is all")
+    replan_budget_s: float = bounded(0.05, 0.005, 5.0, "s of wall clock a replan may take")
 
     def __post_init__(self) -> None:
         check_bounds(self)

@@ -14,7 +14,16 @@ from planner.exact import exact_shortest_path
 from planner.path import densify, pieces_polyline
 from planner.problem import NoPathError, Problem
 from planner.pso import pso
-from planner.pso_planner import Plan, initial_swarm, path_cost, plan_path, polylines, swarm_polylines, worst_length
+from planner.pso_planner import (
+    Plan,
+    initial_swarm,
+    path_cost,
+    plan_path,
+    polylines,
+    replan_path,
+    swarm_polylines,
+    worst_length,
+)
 
 
 class PSOPlanner:
@@ -22,12 +31,20 @@ class PSOPlanner:
 
     def __init__(self, config: PlannerConfig) -> None:
         self.config = config
+        self.last: tuple[np.ndarray, np.ndarray] | None = None  # the last plan's path and swarm, to warm a replan
 
     def solve(self, problem: Problem, rng: np.random.Generator) -> Plan:
-        return plan_path(problem, self.config, rng)
+        plan = plan_path(problem, self.config, rng)
+        self.last = plan.path, plan.swarm[-1]
+        return plan
 
     def plan(self, problem: Problem, rng: np.random.Generator) -> np.ndarray:
         return self.solve(problem, rng).path
+
+    def replan(self, problem: Problem, rng: np.random.Generator, budget_s: float) -> Plan:
+        """Plan again from a new start within budget_s, warm from the last plan (planner/pso_planner.py)."""
+        plan, self.last = replan_path(problem, self.config, rng, budget_s, self.last)
+        return plan
 
 
 class PlainPSOPlanner:

@@ -1,5 +1,6 @@
 """Particle swarm optimisation, the paper's eq. 13-14, on batches: cost (n_particles, D) -> (n_particles,)."""
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
@@ -48,9 +49,17 @@ class PSOResult:
 
 
 def pso(
-    cost: Cost, lower: np.ndarray, upper: np.ndarray, initial: np.ndarray, config: PSOConfig, rng: np.random.Generator
+    cost: Cost,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    initial: np.ndarray,
+    config: PSOConfig,
+    rng: np.random.Generator,
+    deadline: float | None = None,
 ) -> PSOResult:
-    """Minimise cost within [lower, upper] from the initial swarm (n, D); eq. 13-14 with v^0 = 0."""
+    """Minimise cost within [lower, upper] from the initial swarm (n, D); eq. 13-14 with v^0 = 0.
+
+    deadline: a time.perf_counter() instant after which no further iteration starts (anytime: the best so far)."""
     x = np.clip(np.array(initial, dtype=float), lower, upper)
     n, dims = x.shape
     v = np.zeros_like(x)
@@ -60,7 +69,11 @@ def pso(
     g = int(np.argmin(f))
     history, positions, costs = [pbest_cost[g]], [x.copy()], [f.copy()]
     neighbourhood = _neighbourhoods(n, config)
+    done = 0
     for _ in range(config.iterations):
+        if deadline is not None and time.perf_counter() >= deadline:
+            break
+        done += 1
         if neighbourhood is None:
             leader = pbest[g]
         else:
@@ -88,7 +101,7 @@ def pso(
         cost_history=np.array(history),
         positions=np.array(positions),
         costs=np.array(costs),
-        evaluations=n * (config.iterations + 1),
+        evaluations=n * (done + 1),
     )
 
 

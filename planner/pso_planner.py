@@ -10,7 +10,7 @@ homotopy classes in it are rebuilt as taut paths (planner/refine.py), and the sh
 """
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -113,11 +113,138 @@ def plan_path(problem: Problem, config: PlannerConfig, rng: np.random.Generator)
     path = _best_refined(problem, runs, config)
     if path is None:
         raise NoPathError(f"PSO found no path keeping {problem.inflation:.3f} m from the obstacles")
+    return _plan_of_runs(problem, path, started, runs)
+
+
+def _plan_of_runs(problem: Problem, path: np.ndarray, started: float, runs: list[PSOResult]) -> Plan:
     return Plan.of_path(
         problem, path, time.perf_counter() - started,
-        iterations=config.pso.iterations * len(runs), evaluations=sum(run.evaluations for run in runs),
+        iterations=sum(len(run.positions) - 1 for run in runs), evaluations=sum(run.evaluations for run in runs),
         cost_history=np.concatenate([run.cost_history for run in runs]), swarm=swarm_polylines(problem, runs[-1]),
     )  # fmt: skip
+
+
+# A replan's swarm stops at this share of its budget; pulling its candidates taut takes the rest.
+REPLAN_PSO_SHARE = 0.4
+# Classes of the swarm's archive a replan rebuilds as taut paths (each costs a few milliseconds), and the share of
+# its swarm that starts from the last swarm's personal bests (the rest from fresh via points, so that a way the
+# world has just opened is seen).
+REPLAN_CANDIDATES, WARM_SHARE = 2, 0.75
+# A warm swarm starts near its answer: this many particles and iterations settle it (the budget may stop it sooner).
+REPLAN_PARTICLES, REPLAN_ITERATIONS = 24, 10
+
+
+def replan_path(
+    problem: Problem,
+    config: PlannerConfig,
+    rng: np.random.Generator,
+    budget_s: float,
+    last: tuple[np.ndarray, np.ndarray] | None,
+) -> tuple[Plan, tuple[np.ndarray, np.ndarray]]:
+    """Plan again from problem.start within budget_s of wall clock, warm: the swarm starts from the last plan's
+    best path and its swarm's personal bests `last` ((n, 2), (m, K + 2, 2)), each cut to what lies ahead of the new
+    start, beside fresh particles. Anytime: candidates are pulled taut in order of promise (the last path's
+    remainder, the swarm's best feasible polyline, the best homotopy classes it visited) while the budget lasts,
+    and the shortest valid one is returned. Returns the plan and what the next replan warms from; raises
+    NoPathError if no candidate is valid. Without `last`, a cold PSO at the same budget."""
+    started = time.perf_counter()
+    k = config.waypoints
+    if last is None:  # cold: a fresh swarm of the plan's own size, iterating while the budget lets it
+        path = None
+        n, iterations = config.pso.particles, config.pso.iterations
+        swarm = initial_swarm(problem, n, k, rng)
+    else:
+        path, bests = last
+        n, iterations = min(config.pso.particles, REPLAN_PARTICLES), min(config.pso.iterations, REPLAN_ITERATIONS)
+        warm = [ahead(problem.start_xy, path[None], k), ahead(problem.start_xy, bests[: int(WARM_SHARE * n) - 1], k)]
+        warm_swarm = np.concatenate(warm).reshape(-1, 2 * k)
+        swarm = np.concatenate([warm_swarm, initial_swarm(problem, n - len(warm_swarm), k, rng)])
+    lower, upper = np.tile(problem.bounds[:2], k), np.tile(problem.bounds[2:], k)
+    deadline = started + REPLAN_PSO_SHARE * budget_s
+    swarm_config = replace(config.pso, particles=n, iterations=iterations, neighbours=min(config.pso.neighbours, n))
+    run = pso(lambda x: path_cost(problem, x), lower, upper, swarm, swarm_config, rng, deadline)
+    best = None
+    for candidate in _replan_candidates(problem, path, run, config):
+        if best is not None and time.perf_counter() - started >= REPLAN_REFINE_UNTIL * budget_s:
+            break
+        if candidate is not None and is_valid(problem, candidate):
+            candidate = refine(problem, candidate, config.spacing_m)
+            if best is None or polyline_length(candidate) < polyline_length(best):
+                best = candidate
+    if best is None:
+        raise NoPathError(f"PSO found no path keeping {problem.inflation:.3f} m from the obstacles")
+    plan = _plan_of_runs(problem, best, started, [run])
+    return plan, (best, polylines(problem, run.personal_best))
+
+
+# Once a replan holds a valid path it starts no candidate past this share of its budget.
+REPLAN_REFINE_UNTIL = 0.4
+
+
+def _replan_candidates(problem: Problem, path: np.ndarray | None, run: PSOResult, config: PlannerConfig):
+    """A replan's candidate paths, most promising first (None for one that cannot be built): the last path's
+    remainder (warm only), the swarm's best feasible polyline, then the taut paths of the best classes in its
+    archive."""
+    if path is not None:
+        yield remaining(problem.start_xy, path)
+    best = polylines(problem, run.personal_best)
+    feasible = run.personal_cost < worst_length(problem, config.waypoints)
+    if feasible.any():
+        yield best[int(np.argmin(np.where(feasible, run.personal_cost, np.inf)))]
+    if len(problem.obstacles):
+        dims = run.positions.shape[-1]
+        archive = polylines(problem, run.positions.reshape(-1, dims))
+        lengths = np.linalg.norm(np.diff(archive, axis=1), axis=2).sum(axis=1)
+        penetration = segment_penetration(archive[:, :-1], archive[:, 1:], problem.inflated).sum(axis=(1, 2))
+        signatures = homotopy_signature(problem, archive)
+        seen: set[bytes] = set()
+        # The classes of the archive's best polylines, best first: as many as REPLAN_CANDIDATES, each once.
+        for row in np.argsort(lengths + PENETRATION_WEIGHT * penetration, kind="stable").tolist():
+            key = signatures[row].tobytes()
+            if key in seen:
+                continue
+            seen.add(key)
+            yield class_path(problem, signatures[row], config.spacing_m)
+            if len(seen) == REPLAN_CANDIDATES:
+                break
+
+
+def remaining(start: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """The part of a path (n, 2) ahead of its point nearest to `start`, from `start`: [start, ..., path's end]."""
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    t = np.clip(np.sum((start - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-18), 0.0, 1.0)
+    nearest = a + t[:, None] * ab
+    k = int(np.argmin(np.hypot(*(nearest - start).T)))
+    return np.vstack([start, nearest[k : k + 1], path[k + 1 :]])
+
+
+def ahead(start: np.ndarray, polylines_: np.ndarray, waypoints: int) -> np.ndarray:
+    """Particles' waypoints (m, waypoints, 2) spread evenly by arc length along what lies ahead of `start` on each
+    polyline (m, k, 2): from `start`, on from the polyline's point nearest to it."""
+    a, b = polylines_[:, :-1], polylines_[:, 1:]
+    ab = b - a
+    t = np.clip(np.sum((start - a) * ab, axis=2) / np.maximum(np.sum(ab * ab, axis=2), 1e-18), 0.0, 1.0)
+    nearest = a + t[..., None] * ab
+    k = np.argmin(np.hypot(*(nearest - start).transpose(2, 0, 1)), axis=1)
+    rows = np.arange(len(polylines_))
+    # Arc length along each polyline, and where its nearest point lies on it: the waypoints spread past that.
+    lengths = np.hypot(*ab.transpose(2, 0, 1))
+    s = np.concatenate([np.zeros((len(rows), 1)), np.cumsum(lengths, axis=1)], axis=1)
+    s_near = s[rows, k] + t[rows, k] * lengths[rows, k]
+    lead = np.hypot(*(nearest[rows, k] - start).T)  # from the start to the polyline
+    total = lead + s[:, -1] - s_near
+    targets = total[:, None] * (np.arange(1, waypoints + 1) / (waypoints + 1))[None, :]
+    out = np.empty((len(rows), waypoints, 2))
+    for row in rows.tolist():  # np.interp is one-dimensional: a row at a time, over its (k + 1) knots
+        knots_s = np.concatenate([[0.0], lead[row] + s[row, k[row] + 1 :] - s_near[row]])
+        knots = np.vstack([start, polylines_[row, k[row] + 1 :]])
+        if lead[row] > 0:
+            knots_s = np.concatenate([[0.0], [lead[row]], knots_s[1:]])
+            knots = np.vstack([start, nearest[row, k[row]], knots[1:]])
+        out[row, :, 0] = np.interp(targets[row], knots_s, knots[:, 0])
+        out[row, :, 1] = np.interp(targets[row], knots_s, knots[:, 1])
+    return out
 
 
 # Ranks classes by their nearest approach to feasibility: a metre of penetration weighs ten of length.
