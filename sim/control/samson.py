@@ -54,6 +54,10 @@ class ControllerConfig:
         check_bounds(self)
 
 
+# A replan's path that leaves the robot's course by more than this is turned onto in place (deg).
+FOLLOW_TURN_DEG = 45.0
+
+
 class PathController:
     """Samson's path-following law in the align / track / turn sequence; stepped at the controller's rate."""
 
@@ -72,6 +76,19 @@ class PathController:
         self.omega = 0.0
         self.cross_track = 0.0
         self.last_t: float | None = None
+
+    def follow(self, path: np.ndarray) -> None:
+        """A new path from where the robot is, mid-run (a replan): tracking goes on at the speed it has, unless the
+        new path leaves at more than FOLLOW_TURN_DEG from the path's heading here, when it turns onto it first."""
+        tracking = self.phase is Phase.TRACK and self.path is not None
+        heading = self.path.heading[min(self.index, len(self.path.heading) - 1)] if tracking else 0.0
+        self.path = path_geometry(np.asarray(path, dtype=float))
+        self.goal = self.path.points[-1]
+        self.index = 0
+        if self.path.length <= 0:
+            self.phase = Phase.TURN
+        elif not tracking or abs(wrap_angle(self.path.heading[0] - heading)) > math.radians(FOLLOW_TURN_DEG):
+            self.phase, self.v = Phase.ALIGN, 0.0
 
     @property
     def done(self) -> bool:

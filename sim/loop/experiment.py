@@ -240,10 +240,14 @@ def _drive(simulation: Simulation, progress: bool) -> Outcome:
 
 def _log_static(rec, scenario: Scenario, simulation: Simulation, plan: Plan) -> None:
     """What does not change over the run: the arena, the obstacles, the plan, the PSO history, the camera."""
-    obstacles = np.array([[o.x, o.y, o.radius] for o in scenario.obstacles]).reshape(-1, 3)
+    obstacles = np.array([[o.x, o.y, o.radius] for o in scenario.obstacles if not o.dynamic]).reshape(-1, 3)
     log_world(rec, scenario.arena_size, obstacles, scenario.sim.obstacle_height)
     log_plan(
-        rec, plan.path, np.array([scenario.start.x, scenario.start.y]), np.array([scenario.goal.x, scenario.goal.y])
+        rec,
+        plan.path,
+        np.array([scenario.start.x, scenario.start.y]),
+        np.array([scenario.goal.x, scenario.goal.y]),
+        static=not scenario.dynamic,
     )
     if plan.swarm is not None and len(plan.cost_history):
         log_pso(rec, plan.cost_history, plan.swarm)

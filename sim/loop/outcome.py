@@ -1,5 +1,6 @@
 """What a closed-loop run measured, and where its wall time went."""
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -48,6 +49,10 @@ class Outcome:
     timing: Timing = field(default_factory=Timing)
     last_frame: np.ndarray | None = None  # the last full frame recorded (RGB); None for a run with no recording
     calibration: dict = field(default_factory=lambda: {"source": "truth", "reprojection_rms_px": None})
+    replans: int = 0  # plans made after the first (a world that moves), those that found no path included
+    replan_times: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (replans,) wall seconds each took
+    safety_stops: int = 0  # times the robot was held: a predicted obstacle, or no path
+    min_clearance: float = math.inf  # smallest true gap (m) between footprint and obstacle; negative on contact
     control: dict | None = None  # an external controller's link: what it carried (sim/external.py)
 
     @property

@@ -79,6 +79,26 @@ def make_plan(planner, problem: Problem, rng: np.random.Generator, spacing: floa
     return Plan.of_path(problem, densify(check_path(problem, raw, name), spacing), elapsed)
 
 
+def replan(planner, problem: Problem, rng: np.random.Generator, budget_s: float, spacing: float, name: str) -> Plan:
+    """Plan again mid-run, checked as the first plan is: a planner with `replan(problem, rng, budget_s)` (the shipped
+    PSO, warm from its last swarm) is given the budget; any other plans afresh, and its time is what it takes."""
+    again = getattr(planner, "replan", None)
+    if callable(again):
+        started = time.perf_counter()
+        try:
+            plan = again(problem, rng, budget_s)
+        except NoPathError:
+            raise
+        except (Exception, SystemExit) as error:  # a user's planner may raise anything, exit included
+            raise failed("planner", name, error) from None
+        path = getattr(plan, "path", plan)  # a Plan, or a bare path
+        checked = check_path(problem, path, name)
+        if isinstance(plan, Plan):
+            return plan
+        return Plan.of_path(problem, densify(checked, spacing), time.perf_counter() - started)
+    return make_plan(planner, problem, rng, spacing, name)
+
+
 def check_path(problem: Problem, path, name: str) -> np.ndarray:
     """The path as a float (n, 2) array if the robot may follow it; else InvalidPathError naming the first fault."""
     fail = f"planner {name!r}: its path"

@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 
 from planner.geometry import wrap_angle
+from planner.problem import NoPathError
 from planner.pso_planner import Plan
 from sim.camera.detector import TagDetector
 from sim.camera.noise import FrameDropout
@@ -44,14 +45,21 @@ from sim.links.external import ControllerSilent, ExternalController
 from sim.loop.capture import CameraChain, FrameJob, FrameResult
 from sim.loop.decoder import decoder_camera
 from sim.loop.outcome import Outcome, Timing
-from sim.loop.planning import make_plan, problem_for
+from sim.loop.planning import InvalidPathError, inflation, make_plan, problem_for, replan
+from sim.loop.replanning import (
+    CHECK_PERIOD_S,
+    MIN_REPLAN_INTERVAL_S,
+    MovingWorld,
+    footprint_clearance,
+)
 from sim.loop.transport import InlineCapture, Ticket, open_capture
 from sim.outputs.recording import NullLog, RunLog
 from sim.scenario.model import Scenario
 from sim.scenario.validate import check_world
-from sim.world.build import TOUCH_SENSOR, build_model
+from sim.world.build import TOUCH_SENSOR, build_model, touch_sensors
 from sim.world.config import SimConfig
 from sim.world.kinematics import wheel_speeds
+from sim.world.motion import ABSENT_Z
 from sim.world.motor import motor_params
 from sim.world.robot import RobotIds, resolve_ids, robot_params
 from sim.world.state import true_pose, true_velocity
@@ -152,7 +160,19 @@ class Simulation:
         self.optics_ideal = Optics(scenario.camera).ideal and scenario.camera.noise_std == 0
         self.motors = [motor_params(self.model, a) for a in self.ids.motors]
         self.max_wheel_speed = WHEEL_SPEED_MARGIN * min(m.no_load_speed(m.supply_voltage) for m in self.motors)
-        self.touch_sensor = int(self.model.sensor(TOUCH_SENSOR).adr[0]) if scenario.obstacles else None
+        fixed = any(not o.dynamic for o in scenario.obstacles)
+        self.touch_sensor = int(self.model.sensor(TOUCH_SENSOR).adr[0]) if fixed else None
+        # A world that moves: its mocap bodies set every physics step, each touch sensor read, replans and the safety
+        # layer at each control step (sim/loop/replanning.py). None where nothing moves: the loop is as it was.
+        self.moving = (
+            MovingWorld(scenario, self.robot, inflation(self.robot, scenario.planner)) if scenario.dynamic else None
+        )
+        self.touch_sensors = touch_sensors(self.model)
+        self.replan_mode = scenario.replan
+        # The obstacles' true centres (n, 2) and radii, for the smallest clearance the robot keeps (min_clearance_m).
+        self.obstacle_centres = np.array([[o.x, o.y] for o in scenario.obstacles], dtype=float).reshape(-1, 2)
+        self.obstacle_radii = np.array([o.radius for o in scenario.obstacles], dtype=float)
+        self.mover_rows = np.flatnonzero([o.dynamic for o in scenario.obstacles])
         self.control_every = control_steps(scenario.controller.rate_hz, self.model.opt.timestep)
         self.timestep = self.model.opt.timestep
         # What every physics step reads and writes, looked up once (MjData's views are made anew on each access).
@@ -180,9 +200,14 @@ class Simulation:
         mujoco.mj_resetData(model, d)
         mujoco.mj_forward(model, d)
         problem = problem_for(s, self.robot)
+        if self.moving is not None:  # planned around the world as known at the start, each mover swept ahead
+            self.data.mocap_pos[:] = self.moving.movers.mocap(0.0)
+            mujoco.mj_forward(model, d)
+            problem = self.moving.problem(0.0, problem.start)
         self.plan = make_plan(
             self.planner, problem, np.random.default_rng(seed), s.planner.spacing_m, self.planner_name
         )
+        self.replan_rng = np.random.default_rng([seed, 3])
         self._settle_all()  # a run stopped early leaves no frame behind in the capture
         self.capture.reset(seed)
         self.dropout = FrameDropout(s.camera.dropout, s.camera.dropout_burst_frames, np.random.default_rng([seed, 2]))
@@ -204,6 +229,10 @@ class Simulation:
             raise PluginError(f"{self.controller_name!r} is not a controller: it has no `done` after reset()")
         self.timeout = run_timeout(s.sim, s.controller, self.plan.length)
         self.state = _RunState()
+        self.path = self.plan.path  # the path in force: the plan's, then each replan's
+        if self.moving is not None:
+            self.state.planned_with = self.moving.planned_velocities(0.0)
+            self.state.next_replan = s.planner.replan_period_s
         return self.plan
 
     @property
@@ -233,11 +262,19 @@ class Simulation:
                 except (PluginFailed, ControllerSilent) as error:  # the run ends, and says so in its summary
                     st.status, st.failure = "controller failed", str(error)
                     break
-                if self.controller.done and self._stopped():
+                if st.status is not None:  # a replan that failed
+                    break
+                if self.controller.done and self._stopped() and st.hold is None:
                     st.status = self._judge()
                     break
+                if self.moving is not None:
+                    st.mover_steps = self._mover_steps()
+            if st.mover_steps is not None:
+                self.data.mocap_pos[:] = st.mover_steps[k]
             if self._physics_step():
                 st.status = "collision"
+                self._clearance(true_pose(d, self.ids))  # the touch itself: the smallest gap is at most zero
+                st.min_clearance = min(st.min_clearance, 0.0)
                 break
         self._deliver()
         if st.status is None and d.time > self.timeout:
@@ -290,6 +327,10 @@ class Simulation:
                 "source": self.decoder_camera.source,
                 "reprojection_rms_px": self.decoder_camera.reprojection_rms_px,
             },
+            replans=st.replans,
+            replan_times=np.array(st.replan_times),
+            safety_stops=st.safety_stops,
+            min_clearance=st.min_clearance,
         )
 
     def close(self) -> None:
@@ -376,6 +417,11 @@ class Simulation:
         record = now + 1e-9 >= st.next_record
         if record:
             st.next_record += 1.0 / min(c.record_fps, c.fps)
+        if record and self.moving is not None and self.recording:
+            where = self.data.mocap_pos
+            there = where[:, 2] > ABSENT_Z / 2
+            self.log.movers(st.step, now, where[there, :2], self.obstacle_radii[self.mover_rows][there],
+                            self.scenario.sim.obstacle_height)  # fmt: skip
         predicted = self.estimator.pose
         at_exposure = self._true_poses_at(np.array([exposed]))[0] if exposure > 0 else None
         job = FrameJob(
@@ -475,9 +521,14 @@ class Simulation:
         t0 = time.perf_counter()
         estimate = self.estimator.odometry(d.time, self._encoders())
         if estimate is not None:
-            st.setpoints = self._command(estimate, d.time)
+            if self.moving is not None:
+                self._guard(estimate, d.time)
+            if st.status is not None:
+                return
+            st.setpoints = (0.0, 0.0) if st.hold is not None else self._command(estimate, d.time)
             self.log.fused(st.step, d.time, estimate, position_spread(self.estimator.covariance))
         truth = true_pose(d, self.ids)
+        self._clearance(truth)
         st.times.append(d.time)
         st.true_poses.append(truth)
         st.estimates.append(estimate if estimate is not None else np.full(3, np.nan))
@@ -514,6 +565,142 @@ class Simulation:
             raise PluginFailed(f"controller {name!r} returned ({first:g}, {second:g}) at {t:.2f} s sim: no wheel speed")
         return setpoints
 
+    def _clearance(self, truth: np.ndarray) -> None:
+        """The smallest gap yet between the robot's footprint and an obstacle there (sampled each control step, and
+        at a collision): a bound from the circumscribed circle first, the footprint only where it could be smaller."""
+        st = self.state
+        centres, radii = self.obstacle_centres, self.obstacle_radii
+        if not len(radii):
+            return
+        if self.moving is not None:
+            centres = centres.copy()
+            where = self.data.mocap_pos
+            centres[self.mover_rows] = where[:, :2]
+            there = np.ones(len(radii), dtype=bool)
+            there[self.mover_rows] = where[:, 2] > ABSENT_Z / 2
+            centres, radii = centres[there], radii[there]
+        bound = np.hypot(centres[:, 0] - truth[0], centres[:, 1] - truth[1]) - radii - self.robot.circumscribed_radius
+        near = bound < st.min_clearance
+        if near.any():
+            gap = footprint_clearance(self.robot.footprint, truth, centres[near], radii[near])
+            st.min_clearance = min(st.min_clearance, gap)
+
+    def _mover_steps(self) -> np.ndarray:
+        """Where each mocap body is at each physics step (control_every, k, 3) of the period starting now: exact at
+        its ends, linear between; exact at every step for a mover that appears in it."""
+        movers, n, t0 = self.moving.movers, self.control_every, self.data.time
+        a, b = movers.mocap(t0), movers.mocap(t0 + n * self.timestep)
+        table = a[None] + (b - a)[None] * (np.arange(n) / n)[:, None, None]
+        appearing = a[:, 2] != b[:, 2]
+        if appearing.any():
+            for j in range(n):
+                table[j, appearing] = movers.mocap(t0 + j * self.timestep)[appearing]
+        return table
+
+    def _guard(self, estimate: np.ndarray, t: float) -> None:
+        """In a world that moves, before the controller's step: replan when the mode says to (from the estimate),
+        and stop the robot when an obstacle is predicted within its reach before it could brake."""
+        st, w, mode = self.state, self.moving, self.replan_mode
+        due = st.hold is not None and mode != "never" and t >= st.next_replan
+        if mode == "periodic":
+            due = due or t >= st.next_replan
+        elif mode == "on_change" and t >= st.next_check:
+            st.next_check = t + CHECK_PERIOD_S
+            st.path_index = path_errors(self.scoring_path, estimate, st.path_index)[0]
+            due = (
+                due
+                or w.velocities_changed(t, st.planned_with)
+                or w.path_blocked(t, estimate[:2], self.path, st.path_index)
+            )
+        if due and t - st.last_replan >= MIN_REPLAN_INTERVAL_S - 1e-9:
+            self._replan(estimate, t)
+            if st.status is not None:
+                return
+        speed = self._commanded_speed()
+        st.path_index, s_now, *_ = path_errors(self.scoring_path, estimate, st.path_index)
+        period = 1.0 / self.scenario.controller.rate_hz
+        if st.hold == "safety":
+            # Only a replan hands the robot back: its new path, driven at cruise, must keep clear of every mover.
+            if st.replanned_since_stop:
+                danger = w.danger(t, self.scoring_path, 0.0, self.scenario.controller.cruise_speed, period)
+                if danger is None or danger[0] >= w.release_gap:
+                    self._release(t, "a replan's path is clear")
+                else:
+                    st.replanned_since_stop = False
+        elif st.hold is None and speed > 0.0:
+            danger = w.danger(t, self.scoring_path, s_now, speed, period)
+            if danger is not None and danger[0] < w.stop_gap:
+                gap, obstacle = danger
+                self._stop(t, "safety", f"safety stop: obstacles[{obstacle}] predicted {gap:.3f} m from the robot")
+
+    def _commanded_speed(self) -> float:
+        """The forward speed (m/s) the last wheel setpoints ask for."""
+        left, right = self.state.setpoints
+        return 0.5 * self.robot.wheel_radius * (left + right)
+
+    def _stop(self, t: float, why: str, text: str) -> None:
+        st = self.state
+        if st.hold is None:
+            st.safety_stops += 1
+            self.log.event("/events/safety", st.step, t, text, warn=True)
+        st.hold = why
+        st.replanned_since_stop = False
+        st.next_replan = min(st.next_replan, t)  # and plan round it at once (when the mode replans at all)
+
+    def _release(self, t: float, why: str) -> None:
+        st = self.state
+        st.hold = None
+        self.log.event("/events/safety", st.step, t, f"moving again: {why}")
+
+    def _replan(self, estimate: np.ndarray, t: float) -> None:
+        """Plan again from the estimate, in the world as known now; hand the new path to the controller. No path now
+        holds the robot, and it tries again a replan period later; a planner's failure ends the run."""
+        st, s = self.state, self.scenario
+        st.last_replan = t
+        st.next_replan = t + (s.planner.replan_period_s if self.replan_mode == "periodic" else MIN_REPLAN_INTERVAL_S)
+        problem = self.moving.problem(t, estimate)
+        started = time.perf_counter()
+        try:
+            plan = replan(
+                self.planner,
+                problem,
+                self.replan_rng,
+                s.planner.replan_budget_s,
+                s.planner.spacing_m,
+                self.planner_name,
+            )
+        except NoPathError:
+            st.replans += 1
+            st.replan_times.append(time.perf_counter() - started)
+            self._stop(t, "no path", "no path now: holding, planning again")
+            self.log.event("/events/replans", st.step, t, "replan: no path now", warn=True)
+            return
+        except (InvalidPathError, PluginFailed) as error:
+            st.status, st.failure = "planner failed", str(error)
+            return
+        elapsed = time.perf_counter() - started
+        st.replans += 1
+        st.replan_times.append(elapsed)
+        self.path = plan.path
+        self.scoring_path = path_geometry(plan.path)
+        st.path_hint = st.path_index = 0
+        st.planned_with = self.moving.planned_velocities(t)
+        follow = getattr(self.controller, "follow", None)
+        try:
+            if callable(follow):
+                follow(plan.path.copy())
+            else:
+                self.controller.reset(plan.path.copy(), np.array([s.goal.x, s.goal.y, s.goal.theta]))
+        except (Exception, SystemExit) as error:  # a user's controller may raise anything, exit included
+            raise failed("controller", self.controller_name, error) from None
+        if st.hold == "no path":
+            self._release(t, "a path opened")
+        st.replanned_since_stop = True
+        self.log.plan_version(st.step, t, plan.path)
+        self.log.event(
+            "/events/replans", st.step, t, f"replan {st.replans}: {1e3 * elapsed:.1f} ms, {plan.length:.3f} m"
+        )
+
     def _stopped(self) -> bool:
         velocity = true_velocity(self.data, self.ids)
         return math.hypot(velocity[0], velocity[1]) < STOPPED_SPEED and abs(velocity[2]) < STOPPED_YAW
@@ -533,6 +720,8 @@ class Simulation:
         mujoco.mj_step(self.model, d)
         t2 = time.perf_counter()
         touching = is_touching(sensors, self.touch_sensor)
+        if self.moving is not None:
+            touching = any(sensors.item(address) > 0 for address in self.touch_sensors)
         if self.recording:
             currents = (self._current(0, left), self._current(1, right))
             self.log.motors(st.step, now, (volts_left, volts_right), currents, (left, right), st.setpoints)
@@ -592,6 +781,19 @@ class _RunState:
     voltages: list = field(default_factory=list)
     timing: Timing = field(default_factory=Timing)
     last_frame: np.ndarray | None = None
+    # A world that moves: where each mover is over this control period, replans, holds and the safety layer.
+    mover_steps: np.ndarray | None = None
+    hold: str | None = None  # "safety" or "no path": the robot is held at rest
+    replanned_since_stop: bool = False  # a safety stop ends only with a replan whose path is clear
+    replans: int = 0
+    replan_times: list = field(default_factory=list)
+    safety_stops: int = 0
+    last_replan: float = -math.inf
+    next_replan: float = math.inf
+    next_check: float = 0.0
+    path_index: int = 0  # the estimate's nearest point on the path in force
+    planned_with: np.ndarray | None = None  # the known obstacle velocities the path in force was planned with
+    min_clearance: float = math.inf
 
 
 def _shown(value: object) -> str:

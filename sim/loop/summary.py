@@ -70,6 +70,15 @@ def summarise(scenario: Scenario, seed: int, plan: Plan, outcome: Outcome, rrd: 
             "fused_position_rms_m": rounded(rms(fused[:, 0]), 7),
             "fused_heading_rms_deg": rounded(None if fused_heading_rms is None else math.degrees(fused_heading_rms), 5),
         },
+        "replans": outcome.replans,
+        "replan_time_s": None
+        if not len(outcome.replan_times)
+        else {
+            "median": round(float(np.median(outcome.replan_times)), 5),
+            "max": round(float(outcome.replan_times.max()), 5),
+        },
+        "safety_stops": outcome.safety_stops,
+        "min_clearance_m": rounded(outcome.min_clearance, 6),
         "timing": {key: round(value, 3) for key, value in vars(outcome.timing).items()},
         "rrd": rrd,
     }
@@ -93,6 +102,9 @@ def figures(summary: dict) -> dict:
         "detected_fraction": pose["detected"] / pose["frames"] if pose["frames"] else None,
         "sim_time_s": summary["sim_time_s"],
         "real_time_factor": summary["real_time_factor"],
+        "min_clearance_m": summary["min_clearance_m"],
+        "replans": summary["replans"],
+        "safety_stops": summary["safety_stops"],
     }
 
 
@@ -139,6 +151,8 @@ def failure_line(summary: dict) -> str:
     if status == "never decoded":
         frames = summary["pose_estimate"]["frames"]
         return f"the camera never decoded the robot's tag in {frames} frames, so the robot never moved"
+    if status == "planner failed":
+        return f"{summary['failure']} while replanning (the run ended at {summary['sim_time_s']:.2f} s sim, {where})"
     if status == "controller failed":
         return f"{summary['failure']} (the run ended at {summary['sim_time_s']:.2f} s sim, {where})"
     if status == "off goal":

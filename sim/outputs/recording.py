@@ -45,6 +45,7 @@ def blueprint() -> rrb.Blueprint:
                 rrb.TimeSeriesView(name="Errors", origin="/errors"),
                 rrb.TimeSeriesView(name="Estimate", origin="/estimate"),
                 rrb.TimeSeriesView(name="PSO convergence", origin="/planner/pso/gbest_cost"),
+                rrb.TextLogView(name="Replans and safety stops", origin="/events"),
             ),
             column_shares=[3, 2],
         ),
@@ -100,10 +101,22 @@ def log_world(rec: rr.RecordingStream, arena: tuple[float, float], obstacles: np
         rec.log("/world/obstacles", rr.Cylinders3D(lengths=[], radii=[], centers=np.zeros((0, 3))), static=True)
 
 
-def log_plan(rec: rr.RecordingStream, path: np.ndarray, start: np.ndarray, goal: np.ndarray) -> None:
-    """The planned path as a line a centimetre over the floor, with start and goal, static."""
-    lifted = np.column_stack([path, np.full(len(path), 0.01)])
-    rec.log("/world/plan", rr.LineStrips3D([lifted], colors=[PLAN_COLOUR], radii=[0.006]), static=True)
+def plan_strip(path: np.ndarray) -> rr.LineStrips3D:
+    """A path as the recording draws it: a line a centimetre over the floor."""
+    return rr.LineStrips3D([np.column_stack([path, np.full(len(path), 0.01)])], colors=[PLAN_COLOUR], radii=[0.006])
+
+
+def log_plan(
+    rec: rr.RecordingStream, path: np.ndarray, start: np.ndarray, goal: np.ndarray, static: bool = True
+) -> None:
+    """The planned path as a line a centimetre over the floor, with start and goal, static; in a world that moves
+    (static False) the first of the plan's versions, at t = 0, each replan's following at its own time."""
+    if static:
+        rec.log("/world/plan", plan_strip(path), static=True)
+    else:
+        rec.set_time("step", sequence=0)
+        rec.set_time("sim_time", duration=0)
+        rec.log("/world/plan", plan_strip(path))
     rec.log(
         "/world/plan/endpoints",
         rr.Points3D(
@@ -305,6 +318,28 @@ class RunLog:
         """A decoded pose reaching the estimator at `time`: its age (s) since its exposure, the camera's latency."""
         self.scalar("/estimate/measurement_age", step, time, time - exposed)
 
+    def plan_version(self, step: int, time: float, path: np.ndarray) -> None:
+        """A replan's path, in force from `time` on."""
+        self._at(step, time)
+        self.rec.log("/world/plan", plan_strip(path))
+
+    def event(self, entity: str, step: int, time: float, text: str, warn: bool = False) -> None:
+        """A line of the run's story: a replan, a safety stop, the robot moving again."""
+        self._at(step, time)
+        self.rec.log(entity, rr.TextLog(text, level=rr.TextLogLevel.WARN if warn else rr.TextLogLevel.INFO))
+
+    def movers(self, step: int, time: float, centres: np.ndarray, radii: np.ndarray, height: float) -> None:
+        """Where the obstacles that move (or have appeared) are at a recorded frame: centres (k, 2), radii (k,)."""
+        self._at(step, time)
+        self.rec.log(
+            "/world/obstacles/moving",
+            rr.Cylinders3D(
+                lengths=np.full(len(radii), height), radii=radii,
+                centers=np.column_stack([centres, np.full(len(radii), height / 2)]).reshape(-1, 3),
+                colors=[OBSTACLE_COLOUR],
+            ),
+        )  # fmt: skip
+
     def errors_tracking(self, step: int, time: float, cross_track: float, heading_deg: float) -> None:
         """The true pose against the plan: cross-track (m, left positive) and heading error (deg)."""
         self.scalar("/errors/cross_track", step, time, cross_track)
@@ -427,6 +462,15 @@ class NullLog:
         pass
 
     def errors_tracking(self, *args) -> None:
+        pass
+
+    def plan_version(self, *args) -> None:
+        pass
+
+    def event(self, *args, **kwargs) -> None:
+        pass
+
+    def movers(self, *args) -> None:
         pass
 
     def send(self) -> None:

@@ -36,6 +36,7 @@ class Expectations:
     cross_track_rms_m_max: float | None = None
     fused_position_rms_m_max: float | None = None
     detected_fraction_min: float | None = None
+    min_clearance_m_min: float | None = None
 
     def failures(self, measured: dict) -> list[str]:
         """Each expectation a run's figures (sim/loop/summary.py's `figures`) do not meet, with the measured value."""
@@ -84,6 +85,18 @@ class Scenario:
             arena_size=self.arena_size, obstacles=self.obstacles, start=self.start, robot=self.robot,
             motors=self.motors, sim=self.sim, camera=self.camera,
         )  # fmt: skip
+
+    @property
+    def dynamic(self) -> bool:
+        """Whether any obstacle moves or appears late."""
+        return any(o.dynamic for o in self.obstacles)
+
+    @property
+    def replan(self) -> str:
+        """`[planner] replan` as it applies: as written, else "never" where nothing moves and "on_change" otherwise."""
+        if self.planner.replan is not None:
+            return self.planner.replan
+        return "on_change" if self.dynamic else "never"
 
     @property
     def base_dir(self) -> Path:

@@ -24,7 +24,7 @@ from sim.control.wheel_pi import WheelControlConfig
 from sim.links.tuio import TuioConfig
 from sim.scenario.model import GOAL_TOLERANCE_DEG, GOAL_TOLERANCE_M, Expectations, Scenario, ScenarioError
 from sim.scenario.overrides import apply
-from sim.world.config import MotorConfig, Obstacle, Pose, RobotConfig, SimConfig
+from sim.world.config import REPEATS, MotorConfig, Obstacle, Pose, RobotConfig, SimConfig
 from sim.world.robot import MODELS_DIR
 
 SCENARIOS_DIR = MODELS_DIR / "scenarios"
@@ -36,6 +36,9 @@ ARENA_RANGE_M = (0.5, 50.0)  # a robot 0.2 m across needs half a metre; 50 m is 
 THETA_RANGE_DEG = (-360.0, 360.0)
 TOLERANCE_RANGE_M, TOLERANCE_RANGE_DEG = (1e-4, 1.0), (0.01, 180.0)
 RADIUS_RANGE_M = (1e-3, 10.0)
+APPEARS_RANGE_S = (0.0, 3600.0)
+MAX_KEYFRAMES = 1000
+MAX_OBSTACLE_SPEED = 2.0  # m/s: a person walking briskly; the robot's own top speed is a fraction of it
 SHIPPED_NAME = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
 
 
@@ -159,7 +162,9 @@ def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
             "obstacles",
             f"at most {MAX_OBSTACLES} (the exact planner's graph grows with their square), not {len(obstacles_raw)}",
         )
-    obstacles = tuple(_obstacle(item, f"obstacles[{i}]", fail) for i, item in enumerate(obstacles_raw))
+    obstacles = tuple(
+        _obstacle(item, f"obstacles[{i}]", fail, (size_x, size_y)) for i, item in enumerate(obstacles_raw)
+    )
     for i, obstacle in enumerate(obstacles):
         # Nearest point of the arena to the centre: an obstacle that does not reach it is a mistake, not scenery.
         gap = math.hypot(obstacle.x - min(max(obstacle.x, 0.0), size_x), obstacle.y - min(max(obstacle.y, 0.0), size_y))
@@ -306,18 +311,63 @@ def _pose(table: dict[str, Any], where: str, fail, extra: tuple[str, ...] = ()) 
     return Pose(x=values["x"], y=values["y"], theta=math.radians(values["theta_deg"]))
 
 
-def _obstacle(item: Any, where: str, fail) -> Obstacle:
+def _obstacle(item: Any, where: str, fail, arena: tuple[float, float]) -> Obstacle:
     if not isinstance(item, dict):
-        fail(where, "must be a table with x, y, radius")
-    _no_unknown(item, {"x", "y", "radius"}, where, fail)
-    for key in ("x", "y", "radius"):
+        fail(where, "must be a table with x, y, radius (or motion, radius)")
+    _no_unknown(item, {"x", "y", "radius", "motion", "repeat", "appears_s"}, where, fail)
+    if "motion" in item:
+        for key in ("x", "y"):
+            if key in item:
+                fail(f"{where}.{key}", "motion gives a moving obstacle's positions: drop x and y")
+        required = ("radius",)
+    else:
+        if "repeat" in item:
+            fail(f"{where}.repeat", "repeats a motion: give motion = [[t, x, y], ...] keyframes")
+        required = ("x", "y", "radius")
+    for key in required:
         if key not in item:
             fail(f"{where}.{key}", "is required")
-    return Obstacle(
-        x=_number(item["x"], f"{where}.x", fail),
-        y=_number(item["y"], f"{where}.y", fail),
-        radius=_ranged(item["radius"], f"{where}.radius", fail, *RADIUS_RANGE_M, "m"),
-    )
+    radius = _ranged(item["radius"], f"{where}.radius", fail, *RADIUS_RANGE_M, "m")
+    appears = _ranged(item.get("appears_s", 0.0), f"{where}.appears_s", fail, *APPEARS_RANGE_S, "s of sim time")
+    if "motion" not in item:
+        x, y = _number(item["x"], f"{where}.x", fail), _number(item["y"], f"{where}.y", fail)
+        return Obstacle(x=x, y=y, radius=radius, appears_s=appears)
+    motion = _motion(item["motion"], f"{where}.motion", fail, arena)
+    repeat = item.get("repeat", "hold")
+    if repeat not in REPEATS:
+        fail(f"{where}.repeat", f"must be one of {', '.join(map(repr, REPEATS))}, not {repeat!r}")
+    if "repeat" in item and len(motion) < 2:
+        fail(f"{where}.repeat", "a single keyframe does not move: give two or more to repeat")
+    x, y = motion[0][1], motion[0][2]
+    return Obstacle(x=x, y=y, radius=radius, motion=motion, repeat=repeat, appears_s=appears)
+
+
+def _motion(value: Any, where: str, fail, arena: tuple[float, float]) -> tuple[tuple[float, float, float], ...]:
+    """Keyframes [[t s, x m, y m], ...]: times from 0 up, strictly increasing; every centre inside the arena; no
+    faster between two than MAX_OBSTACLE_SPEED."""
+    if not isinstance(value, list) or not 1 <= len(value) <= MAX_KEYFRAMES:
+        fail(where, f"must be a list of 1 to {MAX_KEYFRAMES} keyframes [t, x, y]")
+    keyframes = []
+    for k, frame in enumerate(value):
+        if not isinstance(frame, list) or len(frame) != 3:
+            fail(f"{where}[{k}]", f"must be a keyframe [t_s, x_m, y_m], not {frame!r}")
+        t, x, y = (_number(v, f"{where}[{k}][{j}]", fail) for j, v in enumerate(frame))
+        if not (0.0 <= x <= arena[0] and 0.0 <= y <= arena[1]):
+            fail(f"{where}[{k}]", f"({x:g}, {y:g}) is outside the arena [0, {arena[0]:g}] x [0, {arena[1]:g}]")
+        if k == 0 and t < 0:
+            fail(f"{where}[0]", f"time {t:g} s is before the run starts (0 s)")
+        if keyframes:
+            t0, x0, y0 = keyframes[-1]
+            if t <= t0:
+                fail(f"{where}[{k}]", f"time {t:g} s does not come after the keyframe before it ({t0:g} s)")
+            speed = math.hypot(x - x0, y - y0) / (t - t0)
+            if speed > MAX_OBSTACLE_SPEED:
+                fail(
+                    f"{where}[{k}]",
+                    f"{speed:.3g} m/s from the keyframe before it, over {MAX_OBSTACLE_SPEED:g} m/s (a person walking)",
+                )
+        keyframes.append((t, x, y))
+    return tuple(keyframes)
 
 
 def _config(base: Any, table: dict[str, Any], where: str, fail) -> Any:
@@ -348,6 +398,9 @@ def _config(base: Any, table: dict[str, Any], where: str, fail) -> Any:
 
 def _typed(value: Any, hint: Any, metadata: typing.Mapping[str, Any], where: str, fail) -> Any:
     origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):  # `X | None`: TOML has no null, so a value is an X
+        (hint,) = [arg for arg in typing.get_args(hint) if arg is not type(None)]
+        origin = typing.get_origin(hint)
     if origin is Literal:
         choices = typing.get_args(hint)
         if value not in choices:
@@ -385,6 +438,12 @@ def range_rows() -> list[tuple[str, str, str]]:
             "obstacles[].radius",
             describe(*RADIUS_RANGE_M, False, False),
             f"m; at most {MAX_OBSTACLES}, each reaching into the arena",
+        ),
+        ("obstacles[].appears_s", describe(*APPEARS_RANGE_S, False, False), "s of sim time; absent until then"),
+        (
+            "obstacles[].motion",
+            f"1-{MAX_KEYFRAMES} keyframes",
+            f"[t, x, y]: t from 0, increasing; centres in the arena; at most {MAX_OBSTACLE_SPEED:g} m/s between two",
         ),
     ]
     for table, cls in OPTION_TABLES.items():

@@ -6,6 +6,7 @@ import mujoco
 
 from sim.camera.pinhole import pinhole_model
 from sim.scenario.model import Scenario, ScenarioError
+from sim.world.motion import position, present
 from sim.world.robot import RobotParams
 
 # Narrowest tag cell (px) the decoder is trusted with: measured to decode every pose at 1.35 px
@@ -47,9 +48,15 @@ def check_clearance(scenario: Scenario, inflation: float, wall_margin: float) ->
                 "of the arena wall"
             )
         for i, obstacle in enumerate(scenario.obstacles):
-            gap = math.hypot(pose.x - obstacle.x, pose.y - obstacle.y) - obstacle.radius
+            # The start against every obstacle there at t = 0, where it is then; the goal against the fixed ones
+            # (one that moves may cross it, and the robot waits for it to pass).
+            if (key == "goal" and obstacle.dynamic) or not present(obstacle, 0.0):
+                continue
+            x, y = position(obstacle, 0.0)
+            gap = math.hypot(pose.x - x, pose.y - y) - obstacle.radius
             if gap < inflation:
+                when = " at t = 0" if obstacle.dynamic else ""
                 raise ScenarioError(
-                    f"{scenario.source}: {key}: is {gap:.3f} m from the edge of obstacles[{i}], within the clearance "
-                    f"{inflation:.3f} m"
+                    f"{scenario.source}: {key}: is {gap:.3f} m from the edge of obstacles[{i}]{when}, within the "
+                    f"clearance {inflation:.3f} m"
                 )

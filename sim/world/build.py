@@ -14,6 +14,7 @@ from sim.camera.pinhole import CAMERA, MJ_TO_CV, fitted_camera_matrix, set_intri
 from sim.camera.tag import TagConfig, tag_image
 from sim.world import robot as names
 from sim.world.config import MotorConfig, Pose, World
+from sim.world.motion import ABSENT_Z, position, present
 
 FLOOR = "floor"
 OBSTACLE_PREFIX = "obstacle_"
@@ -22,6 +23,9 @@ OBSTACLES_BODY = "obstacles"
 # A contact sensor on the robot's subtree (the chassis and all under it) against the obstacles' body: its one
 # value is the number of such contacts (its data "found", bit 0; no reduction; one slot).
 TOUCH_SENSOR = "touching_obstacle"
+# An obstacle that moves or appears late is a mocap body of its own (MOVER_PREFIX + its index), with a contact sensor
+# of its own (TOUCH_SENSOR + "_" + its index).
+MOVER_PREFIX = "mover_"
 CONTACT_FOUND = 1
 # Geom group the renderer leaves out (MjvOption shows groups 0-2): the obstacles' collision cylinders.
 HIDDEN_GROUP = 3
@@ -38,16 +42,13 @@ def build_spec(world: World) -> mujoco.MjSpec:
     floor.size = [size_x / 2, size_y / 2, floor.size[2]]
     _place_camera(spec, world)
     height = world.sim.obstacle_height
-    if world.obstacles:
+    fixed = [(i, o) for i, o in enumerate(world.obstacles) if not o.dynamic]
+    if fixed:
         # The obstacles' cylinders in a static body of their own, so a contact sensor counts the robot's touches
         # of any of them inside mj_step (the loop reads one number a step, not the contact list).
         obstacles = spec.worldbody.add_body(name=OBSTACLES_BODY)
-        spec.add_sensor(
-            name=TOUCH_SENSOR, type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=mujoco.mjtObj.mjOBJ_XBODY,
-            objname=names.CHASSIS, reftype=mujoco.mjtObj.mjOBJ_BODY, refname=OBSTACLES_BODY,
-            intprm=[CONTACT_FOUND, 0, 1],
-        )  # fmt: skip
-        for i, obstacle in enumerate(world.obstacles):
+        _touch_sensor(spec, TOUCH_SENSOR, OBSTACLES_BODY)
+        for i, obstacle in fixed:
             obstacles.add_geom(
                 name=f"{OBSTACLE_PREFIX}{i}",
                 type=mujoco.mjtGeom.mjGEOM_CYLINDER,
@@ -55,7 +56,8 @@ def build_spec(world: World) -> mujoco.MjSpec:
                 pos=[obstacle.x, obstacle.y, height / 2],
                 group=HIDDEN_GROUP,
             )
-        _add_obstacles_visual(spec, world, height)
+        _add_obstacles_visual(spec, [o for _, o in fixed], height)
+    _add_movers(spec, world, height)
     chassis = spec.body(names.CHASSIS)
     start = world.start
     chassis.pos = [start.x, start.y, chassis.pos[2]]
@@ -78,7 +80,44 @@ def board_scene(world: World) -> mujoco.MjSpec:
     return build_spec(dataclasses.replace(world, obstacles=(), start=OUT_OF_VIEW))
 
 
-def _add_obstacles_visual(spec: mujoco.MjSpec, world: World, height: float) -> None:
+def _touch_sensor(spec: mujoco.MjSpec, name: str, body: str) -> None:
+    """A contact sensor counting the robot's touches of `body`'s geoms: data "found", bit 0; no reduction; one slot."""
+    spec.add_sensor(
+        name=name, type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=mujoco.mjtObj.mjOBJ_XBODY,
+        objname=names.CHASSIS, reftype=mujoco.mjtObj.mjOBJ_BODY, refname=body, intprm=[CONTACT_FOUND, 0, 1],
+    )  # fmt: skip
+
+
+def _add_movers(spec: mujoco.MjSpec, world: World, height: float) -> None:
+    """Each obstacle that moves or appears late: a mocap body (kinematic: the loop sets where it is, nothing pushes
+    it) carrying a colliding cylinder the renderer leaves out and a drawn one that does not collide, placed where
+    it is at t = 0 (or under the floor, until it appears)."""
+    for i, obstacle in enumerate(world.obstacles):
+        if not obstacle.dynamic:
+            continue
+        x, y, z = (*position(obstacle, 0.0), 0.0 if present(obstacle, 0.0) else ABSENT_Z)
+        body = spec.worldbody.add_body(name=f"{MOVER_PREFIX}{i}", mocap=True, pos=[x, y, z])
+        size = [obstacle.radius, height / 2, 0.0]
+        body.add_geom(
+            name=f"{OBSTACLE_PREFIX}{i}", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=size, pos=[0, 0, height / 2],
+            group=HIDDEN_GROUP,
+        )  # fmt: skip
+        body.add_geom(
+            name=f"{OBSTACLE_PREFIX}{i}_visual", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=size,
+            pos=[0, 0, height / 2], material="obstacle", contype=0, conaffinity=0, group=1,
+        )  # fmt: skip
+        _touch_sensor(spec, f"{TOUCH_SENSOR}_{i}", f"{MOVER_PREFIX}{i}")
+
+
+def touch_sensors(model: mujoco.MjModel) -> list[int]:
+    """Addresses in sensordata of every obstacle contact sensor: the fixed obstacles' one and each mover's."""
+    return [
+        int(model.sensor_adr[s]) for s in range(model.nsensor)
+        if (model.sensor(s).name or "").startswith(TOUCH_SENSOR)
+    ]  # fmt: skip
+
+
+def _add_obstacles_visual(spec: mujoco.MjSpec, obstacles: list, height: float) -> None:
     """All obstacles drawn as one mesh of prisms: llvmpipe pays about 50 us per geom drawn, one draw each.
 
     The cylinders themselves collide but are not drawn; this mesh has no contacts and no mass.
@@ -86,7 +125,7 @@ def _add_obstacles_visual(spec: mujoco.MjSpec, world: World, height: float) -> N
     vertices, faces = [], []
     angles = np.linspace(0.0, 2 * np.pi, VISUAL_SIDES, endpoint=False)
     ring = np.column_stack([np.cos(angles), np.sin(angles)])
-    for obstacle in world.obstacles:
+    for obstacle in obstacles:
         base = len(vertices)
         rim = np.array([obstacle.x, obstacle.y]) + obstacle.radius * ring
         # Separate vertices for the sides and each cap, so caps shade flat and sides smooth.
@@ -165,5 +204,8 @@ def _set_motors(spec: mujoco.MjSpec, motors: MotorConfig) -> None:
 
 def obstacle_geoms(model: mujoco.MjModel) -> np.ndarray:
     """Geom ids of the world's obstacles, in its order."""
-    ids = [g for g in range(model.ngeom) if (model.geom(g).name or "").startswith(OBSTACLE_PREFIX)]
+    ids = [
+        g for g in range(model.ngeom)
+        if (model.geom(g).name or "").startswith(OBSTACLE_PREFIX) and not model.geom(g).name.endswith("_visual")
+    ]  # fmt: skip
     return np.array(sorted(ids, key=lambda g: int(model.geom(g).name[len(OBSTACLE_PREFIX) :])), dtype=int)

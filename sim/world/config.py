@@ -61,13 +61,29 @@ class Pose:
     theta: float
 
 
+REPEATS = ("hold", "loop", "pingpong")
+
+
 @dataclass(frozen=True, kw_only=True)
 class Obstacle:
-    """A fixed upright cylinder (m)."""
+    """An upright cylinder (m): fixed at (x, y), or moving along `motion`'s (t s, x m, y m) keyframes (x, y then
+    its first keyframe's), repeated by `repeat` (REPEATS) past the last; present from `appears_s` (s) on."""
 
     x: float
     y: float
     radius: float
+    motion: tuple[tuple[float, float, float], ...] = ()
+    repeat: str = "hold"
+    appears_s: float = 0.0
+
+    @property
+    def moves(self) -> bool:
+        return len(self.motion) >= 2
+
+    @property
+    def dynamic(self) -> bool:
+        """Whether it moves or appears late: MuJoCo holds it as a mocap body, not in the fixed obstacles' body."""
+        return self.moves or self.appears_s > 0.0
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -79,6 +79,7 @@ class RobotParams:
     yaw_inertia: float  # I, about the vertical axis through the axle centre
     wheel_inertia: float  # I_w, one wheel's spin inertia plus its reflected rotor inertia
     circumscribed_radius: float  # of the robot's footprint about the axle centre
+    footprint: np.ndarray  # (k, 2) the convex outline of its geoms seen from above, about the axle centre, heading +x
     plate_height: float  # height of the tag's surface above the floor when standing
 
 
@@ -119,6 +120,7 @@ def robot_params(model: mujoco.MjModel) -> RobotParams:
         yaw_inertia=float(yaw),
         wheel_inertia=spin + reflected,
         circumscribed_radius=_footprint_radius(model, data, ids.geoms, axle),
+        footprint=convex_hull(_outline_points(model, data, ids.geoms, axle)),
         plate_height=float(plate_top - axle[2] + wheel_radius),
     )
 
@@ -143,3 +145,44 @@ def _footprint_radius(model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndar
         else:
             radius = max(radius, float(np.hypot(centre[0], centre[1]) + model.geom_rbound[g]))
     return radius
+
+
+def _outline_points(model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarray, axle: np.ndarray) -> np.ndarray:
+    """Points (m, 2) about the axle centre whose convex hull holds every geom of the robot seen from above: boxes'
+    corners, cylinders' rims (on polygons that circumscribe them), any other geom's bounding circle."""
+    points = []
+    angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    grow = 1.0 / np.cos(np.pi / 24)  # a 24-gon's vertices outside its inscribed circle
+    for g in geoms:
+        centre, rot, size = data.geom_xpos[g] - axle, data.geom_xmat[g].reshape(3, 3), model.geom_size[g]
+        kind = model.geom_type[g]
+        if kind == mujoco.mjtGeom.mjGEOM_BOX:
+            corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T * size
+            points.append((centre + corners @ rot.T)[:, :2])
+        elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            axis = rot[:, 2]
+            for end in (centre + axis * size[1], centre - axis * size[1]):
+                rim = end + grow * size[0] * (np.outer(np.cos(angles), rot[:, 0]) + np.outer(np.sin(angles), rot[:, 1]))
+                points.append(rim[:, :2])
+        else:
+            radius = grow * float(model.geom_rbound[g])
+            points.append(centre[:2] + radius * np.column_stack([np.cos(angles), np.sin(angles)]))
+    return np.concatenate(points)
+
+
+def convex_hull(points: np.ndarray) -> np.ndarray:
+    """The convex hull (k, 2) of points (m, 2), counter-clockwise (Andrew's monotone chain)."""
+    ordered = sorted(set(map(tuple, np.round(points, 12).tolist())))
+
+    def half(sequence):
+        chain: list = []
+        for p in sequence:
+            while len(chain) >= 2:
+                (ax, ay), (bx, by) = chain[-2], chain[-1]
+                if (bx - ax) * (p[1] - ay) - (by - ay) * (p[0] - ax) > 0:
+                    break
+                chain.pop()
+            chain.append(p)
+        return chain[:-1]
+
+    return np.array(half(ordered) + half(ordered[::-1]))

@@ -1,0 +1,193 @@
+"""A world that moves, as the loop plans in it: what the planner knows of each obstacle, the circles it plans around,
+when the path in force no longer holds, and the safety layer that stops the robot whatever the planner does.
+
+What the planner knows of an obstacle is what a tracker on the overhead camera would give: its true position and
+velocity `camera.latency_s` ago. A moving obstacle is planned around as its motion would sweep it from then over the
+next PREDICTION_HORIZON_S, a capsule covered by a chain of circles; so a path that keeps the clearance from them keeps
+it from where the obstacle will be while the robot passes, as long as it keeps its course.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.geometry import segment_point_distance
+from planner.problem import Problem, make_problem
+from sim.control.path import PathGeometry
+from sim.scenario.model import Scenario
+from sim.world.motion import Movers
+from sim.world.robot import RobotParams
+
+# How far ahead (s) a moving obstacle's known motion is swept for planning, and the most circles that cover it.
+PREDICTION_HORIZON_S = 2.0
+SWEEP_CIRCLES_MAX = 16
+# A replan starts no sooner than this after the last (s): the world as known moves on by a camera frame or two.
+MIN_REPLAN_INTERVAL_S = 0.2
+# How often (s) "on_change" checks the path in force against the world as known, and how much of it (m) ahead.
+CHECK_PERIOD_S = 0.1
+CHECK_AHEAD_M = 3.0
+# A known velocity that differs by more than this (m/s) from the one the path was planned with is a change.
+VELOCITY_CHANGE = 0.05
+# The safety layer: the deceleration it counts on (m/s^2), the reaction it allows (s, beyond a control period and the
+# camera's latency), and the gap it keeps and the larger one a replan's path must leave before the robot goes again,
+# as shares of the planner's safety margin (a path at the full clearance leaves the whole margin).
+SAFETY_DECELERATION = 0.6
+SAFETY_REACTION_S = 0.1
+SAFETY_GAP_SHARE, SAFETY_RELEASE_SHARE = 1 / 3, 2 / 3
+# A start the robot already occupies is let out of a clearance it has entered by this much (m).
+START_RELIEF_M = 1e-3
+
+
+@dataclass(frozen=True)
+class Known:
+    """The obstacles as the planner knows them at a sim time: centres (n, 2), velocities (n, 2), radii (n,), and
+    which are there (n,) bool; all as the truth was camera.latency_s before."""
+
+    centres: np.ndarray
+    velocities: np.ndarray
+    radii: np.ndarray
+    present: np.ndarray
+
+
+class MovingWorld:
+    """One scenario's moving obstacles as the loop plans, checks and guards against them."""
+
+    def __init__(self, scenario: Scenario, robot: RobotParams, inflation: float) -> None:
+        self.scenario, self.robot = scenario, robot
+        self.movers = Movers(scenario.obstacles)
+        self.latency = scenario.camera.latency_s
+        self.inflation = inflation
+        self.horizon = self.latency + PREDICTION_HORIZON_S
+        margin = scenario.planner.safety_margin_m
+        self.stop_gap, self.release_gap = SAFETY_GAP_SHARE * margin, SAFETY_RELEASE_SHARE * margin
+
+    def known(self, t: float) -> Known:
+        """The obstacles as known at sim time t: the truth at t - latency (held at the run's start before it)."""
+        centres, velocities, present = self.movers.at(max(t - self.latency, 0.0))
+        return Known(centres, velocities, self.movers.radii, present)
+
+    def circles(self, known: Known, start: np.ndarray) -> np.ndarray:
+        """The circles (m, 3) the planner keeps its clearance from, the robot at `start` (2,): every obstacle there,
+        each moving one as the chain of circles its known motion sweeps over the horizon.
+
+        A swept circle (one ahead of where the obstacle is known to be) that already holds the robot or the goal
+        within the clearance is left out: the robot is leaving it, or will wait for the goal to clear. A circle the
+        robot is already within the clearance of is shrunk so that it is just out of it: the path may not bring it
+        closer than it is."""
+        goal = np.array([self.scenario.goal.x, self.scenario.goal.y])
+        rows = []
+        for i in np.flatnonzero(known.present):
+            centre, velocity, radius = known.centres[i], known.velocities[i], float(known.radii[i])
+            speed = math.hypot(*velocity)
+            if speed == 0.0:
+                rows.append((centre[0], centre[1], radius, 0.0))
+                continue
+            travel = speed * self.horizon
+            count = min(SWEEP_CIRCLES_MAX, max(2, math.ceil(travel / (0.5 * radius)) + 1))
+            spacing = travel / (count - 1)
+            # Circles `spacing` apart cover the capsule of `radius` round their line when grown to this.
+            grown = math.sqrt(radius**2 + (0.5 * spacing) ** 2)
+            for k in range(count):
+                c = centre + velocity * (self.horizon * k / (count - 1))
+                rows.append((c[0], c[1], radius if k == 0 else grown, float(k)))
+        if not rows:
+            return np.zeros((0, 3))
+        table = np.array(rows)
+        reach = table[:, 2] + self.inflation
+        to_start = np.hypot(*(table[:, :2] - start).T)
+        to_goal = np.hypot(*(table[:, :2] - goal).T)
+        swept = table[:, 3] > 0
+        keep = ~(swept & ((to_start < reach) | (to_goal < reach)))
+        table = table[keep]
+        to_start = to_start[keep]
+        inside = to_start < table[:, 2] + self.inflation
+        table[inside, 2] = to_start[inside] - self.inflation - START_RELIEF_M
+        return table[table[:, 2] > 0, :3]
+
+    def problem(self, t: float, pose: np.ndarray) -> Problem:
+        """The planning problem at sim time t from the robot's pose (3,) as the controller estimates it."""
+        size_x, size_y = self.scenario.arena_size
+        margin = self.robot.circumscribed_radius
+        start = np.array(pose, dtype=float)
+        start[:2] = np.clip(start[:2], margin, [size_x - margin, size_y - margin])
+        goal = self.scenario.goal
+        return make_problem(
+            start, (goal.x, goal.y, goal.theta), self.circles(self.known(t), start[:2]), (size_x, size_y),
+            self.inflation, margin,
+        )  # fmt: skip
+
+    def path_blocked(self, t: float, position: np.ndarray, path: np.ndarray, hint: int) -> bool:
+        """Whether the path in force (n, 2), from the point `hint` near the robot at `position` (2,) and for
+        CHECK_AHEAD_M, cuts the clearance of the circles the planner would plan around now."""
+        circles = self.circles(self.known(t), position)
+        if not len(circles):
+            return False
+        ahead = path[max(hint - 1, 0) :]
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(ahead, axis=0).T))])
+        ahead = ahead[: max(int(np.searchsorted(s, CHECK_AHEAD_M)) + 1, 2)]
+        d = segment_point_distance(ahead[:-1, None, :], ahead[1:, None, :], circles[None, :, :2])
+        return bool((d < circles[:, 2] + self.inflation - 1e-6).any())
+
+    def velocities_changed(self, t: float, planned_with: np.ndarray) -> bool:
+        """Whether a known velocity now differs by more than VELOCITY_CHANGE from those the path was planned with
+        (an obstacle turned, stopped or set off), or an obstacle appeared or went."""
+        known = self.known(t)
+        now = np.where(known.present[:, None], known.velocities, np.nan)
+        if (np.isnan(now[:, 0]) != np.isnan(planned_with[:, 0])).any():
+            return True
+        both = ~np.isnan(now[:, 0])
+        return bool((np.hypot(*(now[both] - planned_with[both]).T) > VELOCITY_CHANGE).any())
+
+    def planned_velocities(self, t: float) -> np.ndarray:
+        """The known velocities (n, 2) a plan made now is made with; NaN rows for obstacles not there."""
+        known = self.known(t)
+        return np.where(known.present[:, None], known.velocities, np.nan)
+
+    def danger(
+        self, t: float, path: PathGeometry, s_now: float, speed: float, period_s: float
+    ) -> tuple[float, int] | None:
+        """The safety layer's look: (predicted gap m, obstacle index) of the nearest an obstacle that moves or has
+        appeared comes to the
+        robot's circumscribed circle while the robot, at arc length s_now on the path in force and going `speed`
+        m/s along it, reacts and brakes to rest; None when no moving obstacle is known."""
+        known = self.known(t)
+        moving = np.flatnonzero(known.present & self.movers.dynamic)
+        if not len(moving):
+            return None
+        speed = max(speed, 0.0)
+        reaction = period_s + self.latency + SAFETY_REACTION_S
+        stopping = reaction + speed / SAFETY_DECELERATION
+        tau = np.linspace(0.0, stopping, 16)
+        braking = np.clip(tau - reaction, 0.0, speed / SAFETY_DECELERATION)
+        travel = speed * np.minimum(tau, reaction) + speed * braking - 0.5 * SAFETY_DECELERATION * braking**2
+        along = np.clip(s_now + travel, 0.0, path.length)
+        robot = np.column_stack(
+            [np.interp(along, path.s, path.points[:, 0]), np.interp(along, path.s, path.points[:, 1])]
+        )
+        # Each obstacle from where it is known to be, on at its known velocity (its motion since included).
+        ahead = self.latency + tau
+        obstacles = known.centres[moving, None, :] + known.velocities[moving, None, :] * ahead[None, :, None]
+        gaps = np.hypot(*(obstacles - robot[None]).transpose(2, 0, 1)) - known.radii[moving, None]
+        gaps -= self.robot.circumscribed_radius
+        k = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+        return float(gaps[k]), int(moving[k[0]])
+
+
+def footprint_clearance(footprint: np.ndarray, pose: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> float:
+    """The smallest distance (m) between the robot's footprint, a convex polygon (k, 2) in its own frame, at pose (3,)
+    and the circles (centres (n, 2), radii (n,)); negative by how deep they overlap; inf for none."""
+    if not len(centres):
+        return math.inf
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    rel = centres - pose[:2]
+    local = np.column_stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]])
+    a, b = footprint, np.roll(footprint, -1, axis=0)
+    edge = segment_point_distance(a[None], b[None], local[:, None, :]).min(axis=1)
+    # Inside a counter-clockwise polygon: on the left of every edge.
+    step = b - a
+    cross = step[None, :, 0] * (local[:, None, 1] - a[None, :, 1]) - step[None, :, 1] * (
+        local[:, None, 0] - a[None, :, 0]
+    )
+    signed = np.where((cross >= 0).all(axis=1), -edge, edge)
+    return float((signed - radii).min())
