@@ -35,7 +35,10 @@ class Planner(Protocol):
 
 @runtime_checkable
 class Controller(Protocol):
-    """A controller: reset with the path (n, 2) and goal pose (3,), then (v m/s, omega rad/s) per estimate (3,)."""
+    """A controller: reset with the path (n, 2) and goal pose (3,), then (v m/s, omega rad/s) per estimate (3,).
+
+    In a world that moves each replan's path reaches it through reset() again, or through `follow(path)` when it has
+    one (the shipped controllers do: they keep their speed)."""
 
     done: bool
 

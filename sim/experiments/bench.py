@@ -21,15 +21,15 @@ from planner.exact import exact_shortest_path
 from planner.problem import NoPathError
 from planner.pso_planner import path_cost, polylines
 from planner.refine import is_valid
+from sim.experiments.bare import bare_physics_rtf
 from sim.experiments.bench_camera import bench_camera
+from sim.experiments.bench_dynamic import bench_dynamic
 from sim.experiments.random_scenarios import benchmark_scenarios
 from sim.experiments.tables import Table
 from sim.loop.experiment import run
 from sim.loop.planning import default_robot, plan_scenario, problem_for
 from sim.loop.summary import figures
 from sim.scenario.parse import load_scenario
-from sim.world.build import build_model
-from sim.world.robot import resolve_ids
 
 PLANNER_SEEDS = (0, 1, 2)
 # The benches vary the camera and the odometry themselves, so they start from `paper_ideal` (paper's world with
@@ -142,29 +142,6 @@ def _pyswarms_plan(problem, config, seed: int, optimum: float):
     valid = is_valid(problem, path)
     length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
     return (length / optimum if valid else math.inf, False, elapsed)
-
-
-# Bare physics is timed this many times and the fastest kept: a short measurement the machine's other work only slows.
-BARE_REPEATS = 3
-
-
-def bare_physics_rtf(scenario, voltages: np.ndarray, replay: bool = True) -> float:
-    """Real-time factor of mj_step alone on the scenario's model from its start, one step per row of voltages
-    (steps, 2): the run's own (left, right) motor voltages replayed, so the physics does the run's work (the robot
-    driving, its contacts rolling), or with `replay` false the motors left at 0 V (the robot at rest)."""
-    model = build_model(scenario.world)
-    motors = resolve_ids(model).motors
-    rows = voltages.tolist() if replay else [(0.0, 0.0)] * len(voltages)
-    best = math.inf
-    for _ in range(BARE_REPEATS):
-        data = mujoco.MjData(model)
-        mujoco.mj_forward(model, data)
-        started = time.perf_counter()
-        for left, right in rows:
-            data.ctrl[motors[0]], data.ctrl[motors[1]] = left, right
-            mujoco.mj_step(model, data)
-        best = min(best, time.perf_counter() - started)
-    return len(rows) * model.opt.timestep / best
 
 
 # The loop's camera, three ways: the default (area-of-interest windows), the full-frame path it replaced, and
@@ -315,6 +292,7 @@ PARTS = {
     "loop": bench_loop,
     "controllers": bench_controllers,
     "estimators": bench_estimators,
+    "dynamic": bench_dynamic,
 }
 # What each part measures, as BENCHMARKS.md says it above the part's tables.
 ABOUT = {
@@ -330,6 +308,9 @@ ABOUT = {
     "controllers": "The shipped controllers on the same PSO plans, camera in the loop.",
     "estimators": "The two estimators under camera latency, lost frames and an occlusion, with miscalibrated "
     "1920-count encoders.",
+    "dynamic": "Worlds that move: every shipped dynamic scenario over five seeds, replanning on change, and planned "
+    "once; every replan of `patrol` (ten obstacles) solved by the warm PSO, a cold PSO at the same budget and the "
+    "exact planner; the loop's speed with three movers replanning at 2 Hz beside bare physics.",
 }
 
 

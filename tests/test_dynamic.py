@@ -1,0 +1,208 @@
+"""A world that moves: keyframed motion, mocap bodies in the physics and the camera, replanning from the estimate,
+the safety layer, the summary's new figures and the recording's new entities, and the bad input they can be given."""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import scenario_dict, timeless
+from rrd import chunks, temporal_rows
+
+import sim
+from planner.path import densify
+from sim.control.path import path_geometry
+from sim.control.samson import PathController
+from sim.loop.planning import default_robot
+from sim.loop.replanning import MovingWorld, footprint_clearance
+from sim.scenario.parse import parse_scenario
+from sim.world.config import Obstacle
+from sim.world.motion import position, present, velocity
+
+DIFFBOT = [sys.executable, "-m", "sim.cli"]
+DYNAMIC = ("crossing", "box_drop", "door", "patrol", "head_on", "overtake")
+WALK = ((0.0, 1.0, 1.0), (2.0, 3.0, 1.0))
+
+
+@pytest.mark.parametrize(
+    ("repeat", "t", "where", "speed"),
+    [
+        ("hold", 1.0, (2.0, 1.0), 1.0),
+        ("hold", 5.0, (3.0, 1.0), 0.0),
+        ("loop", 3.0, (2.0, 1.0), 1.0),
+        ("pingpong", 3.0, (2.0, 1.0), -1.0),
+        ("pingpong", 5.0, (2.0, 1.0), 1.0),
+    ],
+)
+def test_keyframes_are_followed_linearly_and_repeated_as_asked(repeat, t, where, speed):
+    obstacle = Obstacle(x=1.0, y=1.0, radius=0.1, motion=WALK, repeat=repeat)
+    assert position(obstacle, t) == pytest.approx(where)
+    assert velocity(obstacle, t) == pytest.approx((speed, 0.0))
+
+
+def test_an_obstacle_is_absent_until_it_appears_and_before_its_first_keyframe_waits_there():
+    late = Obstacle(x=1.0, y=1.0, radius=0.1, motion=((2.0, 1.0, 1.0), (4.0, 2.0, 1.0)), appears_s=1.5)
+    assert not present(late, 1.0) and present(late, 1.5)
+    assert position(late, 1.0) == (1.0, 1.0) and velocity(late, 1.0) == (0.0, 0.0)
+
+
+def test_footprint_clearance_is_the_polygon_distance_and_negative_inside():
+    robot = default_robot()
+    pose = np.array([1.0, 1.0, 0.7])
+    rng = np.random.default_rng(0)
+    centres = pose[:2] + rng.uniform(-0.6, 0.6, (50, 2))
+    radii = rng.uniform(0.01, 0.1, 50)
+    # Brute force: the footprint's outline sampled densely, in the world frame.
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    outline = robot.footprint @ np.array([[c, s], [-s, c]]) + pose[:2]
+    edges = [a + (b - a) * f for a, b in zip(outline, np.roll(outline, -1, 0)) for f in np.linspace(0, 1, 400)]
+    for centre, radius in zip(centres, radii):
+        gap = footprint_clearance(robot.footprint, pose, centre[None], np.array([radius]))
+        nearest = min(np.hypot(*(np.array(edges) - centre).T))
+        assert abs(abs(gap + radius) - nearest) < 2e-4
+    assert footprint_clearance(robot.footprint, pose, pose[None, :2], np.array([0.01])) < -0.05
+
+
+def test_the_safety_layer_sees_an_obstacle_coming_down_the_path_and_not_one_going_away():
+    world = MovingWorld(sim.load_scenario("head_on"), default_robot(), 0.157)
+    line = path_geometry(densify(np.array([[0.5, 1.5], [3.5, 1.5]]), 0.02))
+    # At 4 s the walker is at x = 2.9 coming at 0.25 m/s; a robot at x = 2.4 going 0.35 m/s cannot stop short of it.
+    gap, obstacle = world.danger(4.0, line, 1.9, 0.35, 0.01)
+    assert obstacle == 0 and gap < world.stop_gap
+    # Standing still there, with the walker 1.5 m off, nothing comes within reach while it would brake.
+    assert world.danger(4.0, line, 0.4, 0.0, 0.01)[0] > world.release_gap
+    # Once the walker has passed (at 13 s it is at x = 0.65, behind the robot), nothing ahead.
+    assert world.danger(13.0, line, 1.9, 0.35, 0.01)[0] > 1.0
+
+
+def test_with_nothing_moving_replanning_is_off_and_the_summary_says_so(short_run):
+    _, summary = short_run
+    assert summary["replans"] == 0 and summary["replan_time_s"] is None and summary["safety_stops"] == 0
+    assert 0 < summary["min_clearance_m"] < 10
+
+
+def test_head_on_planned_once_is_walked_into_and_the_clearance_goes_negative():
+    summary = sim.run(sim.load_scenario("head_on", {"planner.replan": "never"}), seed=0).summary
+    assert summary["status"] == "collision" and summary["safety_stops"] == 1 and summary["replans"] == 0
+    assert summary["min_clearance_m"] <= 0.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", DYNAMIC)
+def test_every_dynamic_scenario_fails_planned_once(name):
+    """With replan = "never" each shipped dynamic scenario ends stopped for good or in a collision (the suite
+    test shows each reaching its goal with replanning)."""
+    summary = sim.run(sim.load_scenario(name, {"planner.replan": "never"}), seed=0).summary
+    assert not summary["reached_goal"], summary["status"]
+    assert summary["status"] in ("collision", "timeout")
+
+
+class Recorder:
+    """The shipped PSO, noting the start of every problem it is given."""
+
+    def __init__(self, config) -> None:
+        from planner.planners import PSOPlanner
+
+        self.inner, self.starts = PSOPlanner(config), []
+
+    def plan(self, problem, rng):
+        self.starts.append(problem.start.copy())
+        return self.inner.solve(problem, rng).path
+
+
+class Bare:
+    """A controller with the protocol only (no `follow`): replans reach it through reset()."""
+
+    def __init__(self, config) -> None:
+        self.inner, self.resets = PathController(config), 0
+
+    @property
+    def done(self) -> bool:
+        return self.inner.done
+
+    def reset(self, path, goal) -> None:
+        self.resets += 1
+        self.inner.reset(path, goal)
+
+    def step(self, estimate, t):
+        return self.inner.step(estimate, t)
+
+
+def test_a_replan_starts_from_the_estimate_and_reaches_a_controller_without_follow_through_reset():
+    scenario = sim.load_scenario("box_drop", {"camera.noise_std": 2.0})
+    planner, controller = Recorder(scenario.planner), Bare(scenario.controller)
+    result = sim.run(scenario, seed=0, planner=planner, controller=controller)
+    summary, outcome = result.summary, result.outcome
+    assert summary["reached_goal"] and not summary["collision"] and summary["replans"] >= 1
+    assert controller.resets == 1 + summary["replans"]
+    for start in planner.starts[1:]:
+        rows = np.flatnonzero(np.all(np.isclose(outcome.estimates, start), axis=1))
+        assert len(rows), "a replan's start is no estimate the controller had"
+        assert not np.allclose(outcome.true_poses[rows[0]], start, atol=1e-6)
+
+
+def test_a_dynamic_run_with_room_in_its_budget_gives_the_same_numbers_twice():
+    scenario = sim.load_scenario("box_drop", {"planner.replan_budget_s": 5.0})
+    first, second = (timeless(sim.run(scenario, seed=3).summary) for _ in range(2))
+    for summary in (first, second):
+        summary.pop("replan_time_s")
+    assert first == second
+
+
+def test_the_recording_holds_the_movers_each_plan_version_and_the_events(tmp_path):
+    out = tmp_path / "run"
+    result = subprocess.run([*DIFFBOT, "run", "box_drop", "--out", str(out)], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    rows = temporal_rows(out / "run.rrd")
+    assert rows["/world/obstacles/moving"] > 5
+    assert rows["/world/plan"] >= 2  # the first plan at t = 0 and each replan's
+    assert rows["/events/replans"] >= 1
+    static_plan = [c for c in chunks(out / "run.rrd") if c.entity_path == "/world/plan" and c.is_static]
+    assert not static_plan
+
+
+@pytest.mark.parametrize(
+    ("obstacle", "field", "words"),
+    [
+        (
+            {"radius": 0.2, "motion": [[1.0, 2.0, 0.5], [1.0, 2.0, 2.5]]},
+            "obstacles[0].motion[1]",
+            "does not come after",
+        ),
+        ({"radius": 0.2, "motion": [[0.0, 2.0, 0.5], [4.0, 9.0, 2.5]]}, "obstacles[0].motion[1]", "outside the arena"),
+        ({"radius": 0.2, "motion": [[0.0, 2.0, math.nan]]}, "obstacles[0].motion[0][2]", "finite"),
+        ({"radius": 0.2, "motion": [[0.0, 2.0, 0.5]], "repeat": "loop"}, "obstacles[0].repeat", "single keyframe"),
+        (
+            {"radius": 0.2, "motion": [[0.0, 2.0, 0.5], [4.0, 2.0, 2.5]], "repeat": "bounce"},
+            "obstacles[0].repeat",
+            "one of",
+        ),
+        ({"radius": 0.2, "motion": [[0.0, 2.0, 0.5], [0.5, 2.0, 2.5]]}, "obstacles[0].motion[1]", "m/s"),
+        ({"radius": 0.2, "x": 2.0, "motion": [[0.0, 2.0, 0.5]]}, "obstacles[0].x", "drop x and y"),
+        ({"x": 2.0, "y": 1.0, "radius": 0.2, "appears_s": -1.0}, "obstacles[0].appears_s", "[0, 3600]"),
+    ],
+)
+def test_bad_motion_is_refused_naming_its_field(obstacle, field, words):
+    with pytest.raises(sim.ScenarioError) as error:
+        parse_scenario(scenario_dict(obstacles=[obstacle]), "unit.toml")
+    assert f"unit.toml: {field}:" in str(error.value) and words in str(error.value)
+
+
+def test_an_obstacle_on_the_start_at_t0_and_a_budget_out_of_range_are_refused_by_the_cli(tmp_path):
+    on_start = tmp_path / "on_start.toml"
+    on_start.write_text(
+        'name = "on_start"\n[arena]\nsize = [4.0, 3.0]\n[start]\nx = 1.0\ny = 1.5\ntheta_deg = 0.0\n'
+        "[goal]\nx = 3.0\ny = 1.5\ntheta_deg = 0.0\n"
+        "[[obstacles]]\nradius = 0.2\nmotion = [[0.0, 1.1, 1.5], [4.0, 2.0, 0.5]]\n"
+    )
+    result = subprocess.run([*DIFFBOT, "plan", str(on_start)], capture_output=True, text=True)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "start: is" in result.stderr and "obstacles[0] at t = 0" in result.stderr
+    result = subprocess.run(
+        [*DIFFBOT, "run", "crossing", "--set", "planner.replan_budget_s=10", "--out", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 2 and "planner.replan_budget_s" in result.stderr and "[0.005, 5]" in result.stderr
+    assert not (tmp_path / "out").exists()
