@@ -1,6 +1,7 @@
 """A world that moves: keyframed motion, mocap bodies in the physics and the camera, replanning from the estimate,
 the safety layer, the summary's new figures and the recording's new entities, and the bad input they can be given."""
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -206,3 +207,19 @@ def test_an_obstacle_on_the_start_at_t0_and_a_budget_out_of_range_are_refused_by
     )
     assert result.returncode == 2 and "planner.replan_budget_s" in result.stderr and "[0.005, 5]" in result.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_the_camera_sees_the_box_once_it_is_put_down(tmp_path):
+    """The last recorded frame of `box_drop` shows the box where it was put down (the obstacles' colour, not the
+    floor's), and the same run with a box that never comes shows the floor there."""
+    scenario = sim.load_scenario("box_drop")
+    never = dataclasses.replace(
+        scenario, obstacles=(dataclasses.replace(scenario.obstacles[0], appears_s=3600.0), *scenario.obstacles[1:])
+    )
+    pixels = []
+    for k, variant in enumerate((scenario, never)):
+        result = sim.run(variant, seed=0, out=tmp_path / str(k))
+        with sim.Simulation(variant) as simulation:
+            u, v = simulation.pinhole.project(np.array([[2.4, 1.5, variant.sim.obstacle_height]]))[0]
+        pixels.append(result.outcome.last_frame[int(round(v)), int(round(u))].astype(int))
+    assert np.abs(pixels[0] - pixels[1]).sum() > 60

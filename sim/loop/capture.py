@@ -40,6 +40,8 @@ class FrameJob:
     # Without a recording to take it, a frame to record is not rendered, but its read noise is drawn in its turn,
     # so the frames after it are the same with a recording or without.
     recording: bool = True
+    # In a world that moves: the mocap bodies' positions (k, 3) when the shutter closed (None: nothing moves).
+    mocap: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -139,6 +141,8 @@ class Capture:
         """The frame (or window) the shutter saw: one render, or the mean over the exposure."""
         view = self.camera if window is None else self.windows.view(window)
         self.data.qpos[:] = job.qpos
+        if job.mocap is not None:
+            self.data.mocap_pos[:] = job.mocap
         if len(job.exposure_poses):
             return self.camera.render_exposure(self.data, self.root, job.exposure_poses, view)
         mujoco.mj_kinematics(self.model, self.data)
@@ -189,6 +193,14 @@ class Capture:
         """One full frame with the robot at mid-exposure, for the recording: the static scene with the robot's window
         rendered over it (sim/aoi.py's Backdrop). With no exposure, the decoder's window `piece` (its RGB render)
         shows the same instant: when it holds the robot's window, it is pasted instead, and nothing is rendered."""
+        if job.mocap is not None:  # obstacles move: the backdrop rendered once does not hold them, render it all
+            self.data.qpos[:] = job.qpos
+            self.data.mocap_pos[:] = job.mocap
+            if job.still_pose is not None:
+                return self.camera.render_exposure(self.data, self.root, job.still_pose[None, :], self.camera).copy()
+            mujoco.mj_kinematics(self.model, self.data)
+            mujoco.mj_camlight(self.model, self.data)
+            return self.camera.render(self.data).copy()
         if window is not None and job.still_pose is None:
             robot = self.backdrop.robot_window(*job.qpos[self.root : self.root + 2])
             if robot is None or window.holds(robot):

@@ -432,6 +432,7 @@ class Simulation:
             lost=lost,
             record=record,
             recording=self.recording,
+            mocap=None if self.moving is None else self.data.mocap_pos.copy(),
         )
         now_pose = true_pose(d, self.ids)
         frame = _Frame(
