@@ -16,6 +16,7 @@ import numpy as np
 
 from planner.config import PlannerConfig
 from planner.geometry import polyline_length, segment_penetration
+from planner.path import densify
 from planner.problem import NoPathError, Problem
 from planner.pso import PSOResult, pso
 from planner.refine import class_path, is_valid, refine
@@ -129,9 +130,9 @@ REPLAN_PSO_SHARE = 0.4
 # Classes of the swarm's archive a replan rebuilds as taut paths (each costs a few milliseconds), and the share of
 # its swarm that starts from the last swarm's personal bests (the rest from fresh via points, so that a way the
 # world has just opened is seen).
-REPLAN_CANDIDATES, WARM_SHARE = 2, 0.75
+REPLAN_CANDIDATES, WARM_SHARE = 1, 0.75
 # A warm swarm starts near its answer: this many particles and iterations settle it (the budget may stop it sooner).
-REPLAN_PARTICLES, REPLAN_ITERATIONS = 24, 10
+REPLAN_PARTICLES, REPLAN_ITERATIONS = 24, 6
 
 
 def replan_path(
@@ -164,11 +165,12 @@ def replan_path(
     swarm_config = replace(config.pso, particles=n, iterations=iterations, neighbours=min(config.pso.neighbours, n))
     run = pso(lambda x: path_cost(problem, x), lower, upper, swarm, swarm_config, rng, deadline)
     best = None
-    for candidate in _replan_candidates(problem, path, run, config):
-        if best is not None and time.perf_counter() - started >= REPLAN_REFINE_UNTIL * budget_s:
+    for candidate, loose in _replan_candidates(problem, path, run, config):
+        if best is not None and time.perf_counter() - started >= budget_s:
             break
         if candidate is not None and is_valid(problem, candidate):
-            candidate = refine(problem, candidate, config.spacing_m)
+            if loose:
+                candidate = refine(problem, candidate, config.spacing_m, taut_spacing=REPLAN_TAUT_SPACING_M)
             if best is None or polyline_length(candidate) < polyline_length(best):
                 best = candidate
     if best is None:
@@ -177,20 +179,20 @@ def replan_path(
     return plan, (best, polylines(problem, run.personal_best))
 
 
-# Once a replan holds a valid path it starts no candidate past this share of its budget.
-REPLAN_REFINE_UNTIL = 0.4
+# A replan's candidates are pulled taut through points this far apart (m), their own vertices among them.
+REPLAN_TAUT_SPACING_M = 0.06
 
 
 def _replan_candidates(problem: Problem, path: np.ndarray | None, run: PSOResult, config: PlannerConfig):
-    """A replan's candidate paths, most promising first (None for one that cannot be built): the last path's
-    remainder (warm only), the swarm's best feasible polyline, then the taut paths of the best classes in its
-    archive."""
+    """A replan's candidate paths, most promising first, each with whether it is still to be pulled taut (None for
+    one that cannot be built): the last path's remainder, rejoined a little ahead (warm only); the swarm's best
+    feasible polyline; then the taut paths of the best classes in its archive."""
     if path is not None:
-        yield remaining(problem.start_xy, path)
+        yield rejoined(problem.start_xy, path, config.spacing_m), False
     best = polylines(problem, run.personal_best)
     feasible = run.personal_cost < worst_length(problem, config.waypoints)
     if feasible.any():
-        yield best[int(np.argmin(np.where(feasible, run.personal_cost, np.inf)))]
+        yield best[int(np.argmin(np.where(feasible, run.personal_cost, np.inf)))], True
     if len(problem.obstacles):
         dims = run.positions.shape[-1]
         archive = polylines(problem, run.positions.reshape(-1, dims))
@@ -204,7 +206,7 @@ def _replan_candidates(problem: Problem, path: np.ndarray | None, run: PSOResult
             if key in seen:
                 continue
             seen.add(key)
-            yield class_path(problem, signatures[row], config.spacing_m)
+            yield class_path(problem, signatures[row], config.spacing_m), False
             if len(seen) == REPLAN_CANDIDATES:
                 break
 
@@ -219,32 +221,51 @@ def remaining(start: np.ndarray, path: np.ndarray) -> np.ndarray:
     return np.vstack([start, nearest[k : k + 1], path[k + 1 :]])
 
 
+# A path in force is rejoined this far (m) past the robot's nearest point on it: far enough that the new path leaves
+# along it, not across it to a point millimetres off.
+REJOIN_M = 0.1
+
+
+def rejoined(start: np.ndarray, path: np.ndarray, spacing: float) -> np.ndarray:
+    """What is left of a path (n, 2) from `start`: a straight piece from `start` to the path REJOIN_M past its point
+    nearest to `start` (to its end, if that is nearer), then on along the path."""
+    rest = remaining(start, path)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(rest[1:], axis=0).T))])
+    k = 1 + int(np.searchsorted(s, min(REJOIN_M, s[-1])))
+    joint = rest[min(k, len(rest) - 1)]
+    return np.vstack([densify(np.vstack([start, joint]), spacing), rest[min(k, len(rest) - 1) + 1 :]])
+
+
 def ahead(start: np.ndarray, polylines_: np.ndarray, waypoints: int) -> np.ndarray:
     """Particles' waypoints (m, waypoints, 2) spread evenly by arc length along what lies ahead of `start` on each
-    polyline (m, k, 2): from `start`, on from the polyline's point nearest to it."""
+    polyline (m, k, 2): from `start` to the polyline's point nearest to it, then on along the polyline."""
+    m = len(polylines_)
     a, b = polylines_[:, :-1], polylines_[:, 1:]
     ab = b - a
     t = np.clip(np.sum((start - a) * ab, axis=2) / np.maximum(np.sum(ab * ab, axis=2), 1e-18), 0.0, 1.0)
     nearest = a + t[..., None] * ab
     k = np.argmin(np.hypot(*(nearest - start).transpose(2, 0, 1)), axis=1)
-    rows = np.arange(len(polylines_))
-    # Arc length along each polyline, and where its nearest point lies on it: the waypoints spread past that.
+    rows = np.arange(m)
+    # Knots of each row's route: the start, the nearest point, then the polyline's vertices past it; the vertices
+    # before it collapse onto the nearest point (pieces of no length), so every row has the same count.
     lengths = np.hypot(*ab.transpose(2, 0, 1))
-    s = np.concatenate([np.zeros((len(rows), 1)), np.cumsum(lengths, axis=1)], axis=1)
+    s = np.concatenate([np.zeros((m, 1)), np.cumsum(lengths, axis=1)], axis=1)
     s_near = s[rows, k] + t[rows, k] * lengths[rows, k]
-    lead = np.hypot(*(nearest[rows, k] - start).T)  # from the start to the polyline
-    total = lead + s[:, -1] - s_near
-    targets = total[:, None] * (np.arange(1, waypoints + 1) / (waypoints + 1))[None, :]
-    out = np.empty((len(rows), waypoints, 2))
-    for row in rows.tolist():  # np.interp is one-dimensional: a row at a time, over its (k + 1) knots
-        knots_s = np.concatenate([[0.0], lead[row] + s[row, k[row] + 1 :] - s_near[row]])
-        knots = np.vstack([start, polylines_[row, k[row] + 1 :]])
-        if lead[row] > 0:
-            knots_s = np.concatenate([[0.0], [lead[row]], knots_s[1:]])
-            knots = np.vstack([start, nearest[row, k[row]], knots[1:]])
-        out[row, :, 0] = np.interp(targets[row], knots_s, knots[:, 0])
-        out[row, :, 1] = np.interp(targets[row], knots_s, knots[:, 1])
-    return out
+    lead = np.hypot(*(nearest[rows, k] - start).T)
+    past = np.arange(polylines_.shape[1])[None, :] > k[:, None]
+    knots = np.where(past[..., None], polylines_, nearest[rows, k][:, None, :])
+    knots_s = np.where(past, lead[:, None] + s - s_near[:, None], lead[:, None])
+    knots = np.concatenate([np.broadcast_to(start, (m, 1, 2)), knots], axis=1)
+    knots_s = np.concatenate([np.zeros((m, 1)), knots_s], axis=1)
+    targets = knots_s[:, -1:] * (np.arange(1, waypoints + 1) / (waypoints + 1))[None, :]
+    # Linear interpolation row by row at once: the piece each target falls in, and how far along it.
+    piece = np.clip((knots_s[:, None, :] <= targets[:, :, None]).sum(axis=2) - 1, 0, knots_s.shape[1] - 2)
+    s0 = np.take_along_axis(knots_s, piece, axis=1)
+    s1 = np.take_along_axis(knots_s, piece + 1, axis=1)
+    fraction = np.where(s1 > s0, (targets - s0) / np.where(s1 > s0, s1 - s0, 1.0), 0.0)
+    p0 = np.take_along_axis(knots, piece[..., None], axis=1)
+    p1 = np.take_along_axis(knots, piece[..., None] + 1, axis=1)
+    return p0 + fraction[..., None] * (p1 - p0)
 
 
 # Ranks classes by their nearest approach to feasibility: a metre of penetration weighs ten of length.

@@ -137,9 +137,15 @@ def class_path(problem: Problem, signature: np.ndarray, spacing: float, max_roun
     return None
 
 
-def refine(problem: Problem, polyline: np.ndarray, spacing: float, max_rounds: int = 30) -> np.ndarray:
-    """The shortest valid path found from a valid polyline (n, 2): never longer than the taut polyline."""
-    taut = pull_taut(problem, densify(polyline, spacing))
+def refine(
+    problem: Problem, polyline: np.ndarray, spacing: float, max_rounds: int = 30, taut_spacing: float | None = None
+) -> np.ndarray:
+    """The shortest valid path found from a valid polyline (n, 2): never longer than the taut polyline.
+
+    taut_spacing: how densely (m) the polyline is filled in to be pulled taut (default: spacing). Coarser is
+    faster and finds the same bends (the path is rebuilt from exact tangents and arcs); every vertex is kept, so
+    the points pulled through still lie on the valid polyline."""
+    taut = pull_taut(problem, densify(polyline, taut_spacing or spacing))
     best = densify(taut, spacing)
     wraps = bends_to_wraps(problem, taut)
     seen = set()

@@ -85,7 +85,7 @@ class PathController:
         self.path = path_geometry(np.asarray(path, dtype=float))
         self.goal = self.path.points[-1]
         self.index = 0
-        if self.path.length <= 0:
+        if self.path.length <= self.config.goal_tolerance_m:  # on the goal already: only the final turn is left
             self.phase = Phase.TURN
         elif not tracking or abs(wrap_angle(self.path.heading[0] - heading)) > math.radians(FOLLOW_TURN_DEG):
             self.phase, self.v = Phase.ALIGN, 0.0

@@ -126,19 +126,24 @@ def _exact(problem) -> float | None:
 
 
 def _speed_table() -> Table:
-    """`patrol` replanned every 0.5 s against the same world planned once (replan "never" still steps the movers and
-    the safety layer), each beside bare physics on the same model with the run's own voltages replayed."""
+    """`patrol` replanned every 0.5 s, recorded and not, and replanned on change, each beside bare physics on the same
+    model with the run's own voltages replayed."""
     rows = []
     with tempfile.TemporaryDirectory() as out:
-        for label, mode in (("replan periodic, 2 Hz", "periodic"), ("replan on_change", "on_change")):
+        for label, mode, folder in (
+            ("replan periodic, 2 Hz, recorded", "periodic", out),
+            ("replan periodic, 2 Hz, summary only", "periodic", None),
+            ("replan on_change, recorded", "on_change", out),
+        ):
             scenario = load_scenario(REPLAN_SCENARIO, {"planner.replan": mode, "planner.replan_period_s": 0.5})
-            result = run(scenario, seed=0, out=out)
+            result = run(scenario, seed=0, out=folder)
             s = result.summary
             bare = bare_physics_rtf(scenario, result.outcome.voltages)
             rows.append([
                 label, "yes" if s["reached_goal"] else "NO", s["sim_time_s"], s["replans"], s["real_time_factor"],
                 bare, s["real_time_factor"] / bare, s["timing"]["control_s"], s["timing"]["physics_s"],
+                s["timing"]["render_s"], s["timing"]["log_s"],
             ])  # fmt: skip
-    header = ["loop", "goal", "sim s", "replans", "x real time (recorded)", "bare physics x real time", "loop / bare",
-              "control s (replans in it)", "physics s"]  # fmt: skip
-    return Table(f"The loop with three movers (`{REPLAN_SCENARIO}`), recorded, seed 0", header, rows)
+    header = ["loop", "goal", "sim s", "replans", "x real time", "bare physics x real time", "loop / bare",
+              "control s (replans in it)", "physics s", "render s", "log s"]  # fmt: skip
+    return Table(f"The loop with three movers (`{REPLAN_SCENARIO}`), seed 0", header, rows)

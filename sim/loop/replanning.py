@@ -21,9 +21,11 @@ from sim.world.robot import RobotParams
 
 # How far ahead (s) a moving obstacle's known motion is swept for planning, and the most circles that cover it.
 PREDICTION_HORIZON_S = 2.0
-SWEEP_CIRCLES_MAX = 16
+SWEEP_CIRCLES_MAX = 10
 # A replan starts no sooner than this after the last (s): the world as known moves on by a camera frame or two.
 MIN_REPLAN_INTERVAL_S = 0.2
+# Within this of the goal (m) the robot is stopping on it: what is left of the path is not planned again.
+NO_REPLAN_M = 0.1
 # How often (s) "on_change" checks the path in force against the world as known, and how much of it (m) ahead.
 CHECK_PERIOD_S = 0.1
 CHECK_AHEAD_M = 3.0
@@ -34,6 +36,7 @@ VELOCITY_CHANGE = 0.05
 # as shares of the planner's safety margin (a path at the full clearance leaves the whole margin).
 SAFETY_DECELERATION = 0.6
 SAFETY_REACTION_S = 0.1
+SAFETY_PERIOD_S = 0.03  # how often it looks
 SAFETY_GAP_SHARE, SAFETY_RELEASE_SHARE = 1 / 3, 2 / 3
 # A start the robot already occupies is let out of a clearance it has entered by this much (m).
 START_RELIEF_M = 1e-3
@@ -59,13 +62,17 @@ class MovingWorld:
         self.latency = scenario.camera.latency_s
         self.inflation = inflation
         self.horizon = self.latency + PREDICTION_HORIZON_S
+        self._known: tuple[float, Known] | None = None
         margin = scenario.planner.safety_margin_m
         self.stop_gap, self.release_gap = SAFETY_GAP_SHARE * margin, SAFETY_RELEASE_SHARE * margin
 
     def known(self, t: float) -> Known:
-        """The obstacles as known at sim time t: the truth at t - latency (held at the run's start before it)."""
-        centres, velocities, present = self.movers.at(max(t - self.latency, 0.0))
-        return Known(centres, velocities, self.movers.radii, present)
+        """The obstacles as known at sim time t: the truth at t - latency (held at the run's start before it). The
+        last answer is kept: a control step asks several times at one instant."""
+        if self._known is None or self._known[0] != t:
+            centres, velocities, present = self.movers.at(max(t - self.latency, 0.0))
+            self._known = t, Known(centres, velocities, self.movers.radii, present)
+        return self._known[1]
 
     def circles(self, known: Known, start: np.ndarray) -> np.ndarray:
         """The circles (m, 3) the planner keeps its clearance from, the robot at `start` (2,): every obstacle there,
@@ -84,7 +91,7 @@ class MovingWorld:
                 rows.append((centre[0], centre[1], radius, 0.0))
                 continue
             travel = speed * self.horizon
-            count = min(SWEEP_CIRCLES_MAX, max(2, math.ceil(travel / (0.5 * radius)) + 1))
+            count = min(SWEEP_CIRCLES_MAX, max(2, math.ceil(travel / radius) + 1))
             spacing = travel / (count - 1)
             # Circles `spacing` apart cover the capsule of `radius` round their line when grown to this.
             grown = math.sqrt(radius**2 + (0.5 * spacing) ** 2)
@@ -145,21 +152,30 @@ class MovingWorld:
         return np.where(known.present[:, None], known.velocities, np.nan)
 
     def danger(
-        self, t: float, path: PathGeometry, s_now: float, speed: float, period_s: float
+        self, t: float, path: PathGeometry, s_now: float, speed: float, period_s: float, look_s: float = 0.0
     ) -> tuple[float, int] | None:
         """The safety layer's look: (predicted gap m, obstacle index) of the nearest an obstacle that moves or has
-        appeared comes to the
-        robot's circumscribed circle while the robot, at arc length s_now on the path in force and going `speed`
-        m/s along it, reacts and brakes to rest; None when no moving obstacle is known."""
+        appeared comes to the robot's circumscribed circle while the robot, at arc length s_now on the path in force
+        and going `speed` m/s along it, reacts and brakes to rest (a lower bound on it, when every mover is out of
+        reach); None when no moving obstacle is known. look_s: how far ahead (s) it looks at least (a robot at rest
+        looks only as long as it would react, unless told to look further)."""
         known = self.known(t)
         moving = np.flatnonzero(known.present & self.movers.dynamic)
         if not len(moving):
             return None
         speed = max(speed, 0.0)
         reaction = period_s + self.latency + SAFETY_REACTION_S
-        stopping = reaction + speed / SAFETY_DECELERATION
+        stopping = max(reaction + speed / SAFETY_DECELERATION, look_s)
+        # Where every mover is out of reach over the whole look, a lower bound on the gap does (no stop, or a release).
+        here = np.array([np.interp(s_now, path.s, path.points[:, 0]), np.interp(s_now, path.s, path.points[:, 1])])
+        reach = speed * stopping + np.hypot(*known.velocities[moving].T) * (self.latency + stopping)
+        bound = np.hypot(*(known.centres[moving] - here).T) - known.radii[moving] - self.robot.circumscribed_radius
+        if (bound - reach > self.release_gap).all():
+            k = int(np.argmin(bound - reach))
+            return float(bound[k] - reach[k]), int(moving[k])
         tau = np.linspace(0.0, stopping, 16)
         braking = np.clip(tau - reaction, 0.0, speed / SAFETY_DECELERATION)
+        tau = np.maximum(tau, 0.0)
         travel = speed * np.minimum(tau, reaction) + speed * braking - 0.5 * SAFETY_DECELERATION * braking**2
         along = np.clip(s_now + travel, 0.0, path.length)
         robot = np.column_stack(
@@ -172,6 +188,11 @@ class MovingWorld:
         gaps -= self.robot.circumscribed_radius
         k = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
         return float(gaps[k]), int(moving[k[0]])
+
+
+def look_s(speed: float, period_s: float, latency_s: float) -> float:
+    """How long (s) the safety layer's look lasts for a robot going `speed` (m/s): its reaction and braking."""
+    return period_s + latency_s + SAFETY_REACTION_S + max(speed, 0.0) / SAFETY_DECELERATION
 
 
 def footprint_clearance(footprint: np.ndarray, pose: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> float:

@@ -49,8 +49,11 @@ from sim.loop.planning import InvalidPathError, inflation, make_plan, problem_fo
 from sim.loop.replanning import (
     CHECK_PERIOD_S,
     MIN_REPLAN_INTERVAL_S,
+    NO_REPLAN_M,
+    SAFETY_PERIOD_S,
     MovingWorld,
     footprint_clearance,
+    look_s,
 )
 from sim.loop.transport import InlineCapture, Ticket, open_capture
 from sim.outputs.recording import NullLog, RunLog
@@ -589,8 +592,11 @@ class Simulation:
     def _mover_steps(self) -> np.ndarray:
         """Where each mocap body is at each physics step (control_every, k, 3) of the period starting now: exact at
         its ends, linear between; exact at every step for a mover that appears in it."""
-        movers, n, t0 = self.moving.movers, self.control_every, self.data.time
-        a, b = movers.mocap(t0), movers.mocap(t0 + n * self.timestep)
+        movers, n, t0, st = self.moving.movers, self.control_every, self.data.time, self.state
+        # The last period's far end is this one's near end.
+        a = st.mover_end[1] if st.mover_end is not None and st.mover_end[0] == t0 else movers.mocap(t0)
+        b = movers.mocap(t0 + n * self.timestep)
+        st.mover_end = t0 + n * self.timestep, b
         table = a[None] + (b - a)[None] * (np.arange(n) / n)[:, None, None]
         appearing = a[:, 2] != b[:, 2]
         if appearing.any():
@@ -602,7 +608,7 @@ class Simulation:
         """In a world that moves, before the controller's step: replan when the mode says to (from the estimate),
         and stop the robot when an obstacle is predicted within its reach before it could brake."""
         st, w, mode = self.state, self.moving, self.replan_mode
-        due = st.hold is not None and mode != "never" and t >= st.next_replan
+        due = mode != "never" and ((st.hold is not None and t >= st.next_replan) or st.replan_now)
         if mode == "periodic":
             due = due or t >= st.next_replan
         elif mode == "on_change" and t >= st.next_check:
@@ -613,26 +619,44 @@ class Simulation:
                 or w.velocities_changed(t, st.planned_with)
                 or w.path_blocked(t, estimate[:2], self.path, st.path_index)
             )
-        if due and t - st.last_replan >= MIN_REPLAN_INTERVAL_S - 1e-9:
+        near_goal = math.hypot(estimate[0] - self.scenario.goal.x, estimate[1] - self.scenario.goal.y) < NO_REPLAN_M
+        if due and t - st.last_replan >= MIN_REPLAN_INTERVAL_S - 1e-9 and (st.hold is not None or not near_goal):
             self._replan(estimate, t)
             if st.status is not None:
                 return
+        if t < st.next_look and st.hold != "safety":
+            return
+        # The safety layer looks every SAFETY_PERIOD_S (at least every control period): the time to its next look
+        # is part of the reaction it allows.
+        period = max(SAFETY_PERIOD_S, 1.0 / self.scenario.controller.rate_hz)
+        st.next_look = t + period - 1e-9
         speed = self._commanded_speed()
         st.path_index, s_now, *_ = path_errors(self.scoring_path, estimate, st.path_index)
-        period = 1.0 / self.scenario.controller.rate_hz
+        cruise, latency = self.scenario.controller.cruise_speed, self.scenario.camera.latency_s
         if st.hold == "safety":
-            # Only a replan hands the robot back: its new path, driven at cruise, must keep clear of every mover.
+            # Only a replan hands the robot back: its new path, driven at cruise, must keep clear of every mover, or
+            # at least be clearer than staying where it is (an obstacle coming at the robot at rest).
             if st.replanned_since_stop:
-                danger = w.danger(t, self.scoring_path, 0.0, self.scenario.controller.cruise_speed, period)
-                if danger is None or danger[0] >= w.release_gap:
+                look = look_s(cruise, period, latency)
+                go = w.danger(t, self.scoring_path, 0.0, cruise, period)
+                stay = w.danger(t, self.scoring_path, 0.0, 0.0, period, look)
+                if go is None or go[0] >= w.release_gap:
                     self._release(t, "a replan's path is clear")
+                elif stay is not None and stay[0] < w.stop_gap and go[0] > stay[0]:
+                    self._release(t, "staying is worse than the replan's path")
                 else:
                     st.replanned_since_stop = False
         elif st.hold is None and speed > 0.0:
-            danger = w.danger(t, self.scoring_path, s_now, speed, period)
-            if danger is not None and danger[0] < w.stop_gap:
-                gap, obstacle = danger
-                self._stop(t, "safety", f"safety stop: obstacles[{obstacle}] predicted {gap:.3f} m from the robot")
+            go = w.danger(t, self.scoring_path, s_now, speed, period)
+            if go is not None and go[0] < w.stop_gap:
+                # A stop helps only if standing here keeps further from the obstacle than going on: else the robot
+                # goes on, and the planner is asked at once for a way out.
+                stay = w.danger(t, self.scoring_path, s_now, 0.0, period, look_s(speed, period, latency))
+                gap, obstacle = go
+                if stay is None or stay[0] > gap:
+                    self._stop(t, "safety", f"safety stop: obstacles[{obstacle}] predicted {gap:.3f} m from the robot")
+                else:
+                    st.replan_now = True
 
     def _commanded_speed(self) -> float:
         """The forward speed (m/s) the last wheel setpoints ask for."""
@@ -657,7 +681,7 @@ class Simulation:
         """Plan again from the estimate, in the world as known now; hand the new path to the controller. No path now
         holds the robot, and it tries again a replan period later; a planner's failure ends the run."""
         st, s = self.state, self.scenario
-        st.last_replan = t
+        st.last_replan, st.replan_now = t, False
         st.next_replan = t + (s.planner.replan_period_s if self.replan_mode == "periodic" else MIN_REPLAN_INTERVAL_S)
         problem = self.moving.problem(t, estimate)
         started = time.perf_counter()
@@ -784,6 +808,9 @@ class _RunState:
     last_frame: np.ndarray | None = None
     # A world that moves: where each mover is over this control period, replans, holds and the safety layer.
     mover_steps: np.ndarray | None = None
+    mover_end: tuple[float, np.ndarray] | None = None  # (sim time, mocap positions) at the end of the period
+    next_look: float = 0.0  # when the safety layer looks next
+    replan_now: bool = False  # the safety layer asks for a way out
     hold: str | None = None  # "safety" or "no path": the robot is held at rest
     replanned_since_stop: bool = False  # a safety stop ends only with a replan whose path is clear
     replans: int = 0
