@@ -78,10 +78,10 @@ class MovingWorld:
         """The circles (m, 3) the planner keeps its clearance from, the robot at `start` (2,): every obstacle there,
         each moving one as the chain of circles its known motion sweeps over the horizon.
 
-        A swept circle (one ahead of where the obstacle is known to be) that already holds the robot or the goal
-        within the clearance is left out: the robot is leaving it, or will wait for the goal to clear. A circle the
-        robot is already within the clearance of is shrunk so that it is just out of it: the path may not bring it
-        closer than it is."""
+        A swept circle (one ahead of where the obstacle is known to be) that holds the goal within the clearance is
+        left out: the robot will wait for the goal to clear. A circle the robot is already within the clearance of
+        is shrunk so that it is just out of it (left out, if nothing is left): the path may not bring it closer
+        than it is, so a robot in a mover's way leaves it the way that keeps furthest from where it is going."""
         goal = np.array([self.scenario.goal.x, self.scenario.goal.y])
         rows = []
         for i in np.flatnonzero(known.present):
@@ -105,7 +105,7 @@ class MovingWorld:
         to_start = np.hypot(*(table[:, :2] - start).T)
         to_goal = np.hypot(*(table[:, :2] - goal).T)
         swept = table[:, 3] > 0
-        keep = ~(swept & ((to_start < reach) | (to_goal < reach)))
+        keep = ~(swept & (to_goal < reach))
         table = table[keep]
         to_start = to_start[keep]
         inside = to_start < table[:, 2] + self.inflation

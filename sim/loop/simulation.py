@@ -697,7 +697,9 @@ class Simulation:
         except NoPathError:
             st.replans += 1
             st.replan_times.append(time.perf_counter() - started)
-            self._stop(t, "no path", "no path now: holding, planning again")
+            if st.hold != "safety":  # a safety stop stays one: only a clear path ends it
+                self._stop(t, "no path", "no path now: holding, planning again")
+            st.next_replan = t + MIN_REPLAN_INTERVAL_S
             self.log.event("/events/replans", st.step, t, "replan: no path now", warn=True)
             return
         except (InvalidPathError, PluginFailed) as error:
@@ -720,6 +722,8 @@ class Simulation:
             raise failed("controller", self.controller_name, error) from None
         if st.hold == "no path":
             self._release(t, "a path opened")
+        elif st.hold == "safety":
+            st.next_replan = t + MIN_REPLAN_INTERVAL_S  # held, it looks for a way out at the fastest rate
         st.replanned_since_stop = True
         self.log.plan_version(st.step, t, plan.path)
         self.log.event(
