@@ -1,5 +1,6 @@
 """The Python API and the plug-in seam: other people's planners and controllers in the loop."""
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -273,3 +274,11 @@ def test_a_path_of_points_microns_apart_is_followed_to_the_goal():
     assert result.summary["reached_goal"], result.summary["status"]
     assert result.summary["tracking"]["cross_track_max_m"] < 0.005
     assert np.abs(result.driven[:, 1] - 1.5).max() < 0.005  # it never left the line
+
+
+def test_a_goal_placed_outside_the_arena_in_code_is_called_outside_not_near_the_wall():
+    """A Scenario made with dataclasses.replace skips the file's checks; the planner's own check names the fault."""
+    scenario = sim.load_scenario("paper")
+    far = dataclasses.replace(scenario, goal=dataclasses.replace(scenario.goal, x=100.0))
+    with pytest.raises(sim.ScenarioError, match=r"goal: \(100.0, 2.6\) is outside the arena \[0, 4.0\] x \[0, 3.0\]"):
+        sim.run(far, seed=0)

@@ -42,6 +42,11 @@ def check_clearance(scenario: Scenario, inflation: float, wall_margin: float) ->
     """Start and goal must leave the robot `wall_margin` from the walls and `inflation` from every obstacle edge."""
     size_x, size_y = scenario.arena_size
     for key, pose in (("start", scenario.start), ("goal", scenario.goal)):
+        # A scenario made in code (dataclasses.replace) has not been through the file's checks: outside is outside.
+        if not (0.0 <= pose.x <= size_x and 0.0 <= pose.y <= size_y):
+            raise ScenarioError(
+                f"{scenario.source}: {key}: ({pose.x}, {pose.y}) is outside the arena [0, {size_x}] x [0, {size_y}]"
+            )
         if min(pose.x, pose.y, size_x - pose.x, size_y - pose.y) < wall_margin:
             raise ScenarioError(
                 f"{scenario.source}: {key}: ({pose.x}, {pose.y}) is within the robot's radius {wall_margin:.3f} m "
