@@ -334,13 +334,24 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
     except KeyboardInterrupt:
         return _fail("interrupted", EXIT_INTERRUPTED)
     finally:
-        # Once the outputs are whole, a late signal ends the process as the default would, not mid-teardown. A Ctrl-C
-        # already caught (and let go) may still be pending here: under Python's own handler it would surface as a
-        # KeyboardInterrupt, so a process that is ending goes straight to the default, which skips it.
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        ending = exiting and sigint is signal.default_int_handler
-        signal.signal(signal.SIGINT, signal.SIG_DFL if ending else sigint)
-        _SIGNALLED.clear()
+        _restore_signals(sigint, exiting)
+
+
+def _restore_signals(sigint, exiting: bool) -> None:
+    """Once the outputs are whole, a late signal ends the process as the default would, not mid-teardown. A Ctrl-C
+    already caught (and let go) may still be pending here: under Python's own handler it would surface as a
+    KeyboardInterrupt, so a process that is ending goes straight to the default, which skips it. A signal whose
+    handler is still ours when it lands in these lines (each raises once, then ignores itself) is let go: what it
+    would stop is done."""
+    ending = exiting and sigint is signal.default_int_handler
+    for _ in range(3):  # SIGINT's and SIGTERM's handlers raise at most once each
+        try:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            signal.signal(signal.SIGINT, signal.SIG_DFL if ending else sigint)
+            break
+        except KeyboardInterrupt:  # Interrupted or Terminated, raised by our handler as it was replaced
+            continue
+    _SIGNALLED.clear()
 
 
 # The module each command runs on, loaded under main's handlers before the command starts (the core alone for
