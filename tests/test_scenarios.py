@@ -121,7 +121,8 @@ MOVING_CROSS_TRACK_RMS_M = 0.015
 
 
 def _meets_the_realistic_figures(summary: dict, moving: bool = False) -> None:
-    assert summary["reached_goal"] and not summary["collision"] and summary["min_clearance_m"] >= 0.0
+    assert summary["reached_goal"] and not summary["collision"]
+    assert summary["min_clearance_m"] is None or summary["min_clearance_m"] >= 0.0  # None: no obstacle
     assert summary["final_error"]["position_m"] <= 0.01 and summary["final_error"]["heading_deg"] <= 2.0
     assert summary["tracking"]["cross_track_rms_m"] <= (MOVING_CROSS_TRACK_RMS_M if moving else 0.01)
     assert summary["pose_estimate"]["fused_position_rms_m"] <= 0.005
