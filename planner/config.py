@@ -43,7 +43,7 @@ class PlannerConfig:
     spacing_m: float = bounded(0.02, 0.002, 0.02, "the contract's 2 cm at most; under 2 mm the path is needlessly long")
     replan: Literal["never", "periodic", "on_change"] | None = None
     replan_period_s: float = bounded(0.5, 0.05, 60.0, "s between periodic replans; under 50 ms the planner is all")
-    replan_budget_s: float = bounded(0.05, 0.005, 5.0, "s of wall clock a replan may take")
+    replan_budget_s: float = bounded(0.25, 0.005, 5.0, "s of wall clock a replan may take")
 
     def __post_init__(self) -> None:
         check_bounds(self)

@@ -21,6 +21,8 @@ from sim.scenario.parse import load_scenario
 DYNAMIC_SCENARIOS = ("crossing", "box_drop", "door", "patrol", "head_on", "overtake")
 SEEDS = (0, 1, 2, 3, 4)
 REPLAN_SCENARIO = "patrol"  # ten obstacles, three of them moving
+# The side-by-side's budget: a fifth of the default, so that it binds where a planner is slow.
+REPLAN_BUDGET_S = 0.05
 
 
 class RecordingPSO(PSOPlanner):
@@ -61,8 +63,8 @@ def bench_dynamic(quick: bool) -> list[Table]:
 
 
 def _replan_table(quick: bool) -> Table:
-    """Every replan of `patrol` runs (the problems as the loop posed them, in order), solved three ways at the
-    scenario's budget: the shipped warm PSO, a cold PSO (a fresh swarm of the plan's size, same budget and
+    """Every replan of `patrol` runs (the problems as the loop posed them, in order), solved three ways at
+    REPLAN_BUDGET_S: the shipped warm PSO, a cold PSO (a fresh swarm of the plan's size, same budget and
     candidates), and the exact planner; lengths against the exact optimum of the same problem."""
     scenario = load_scenario(REPLAN_SCENARIO)
     problems = []
@@ -70,7 +72,7 @@ def _replan_table(quick: bool) -> Table:
         recorder = RecordingPSO(scenario.planner)
         run(scenario, seed=seed, planner=recorder)
         problems.append(recorder.problems)
-    budget = scenario.planner.replan_budget_s
+    budget = REPLAN_BUDGET_S
     results: dict[str, list] = {"warm PSO (shipped)": [], "cold PSO, same budget": [], "exact": []}
     for k, sequence in enumerate(problems):
         warm = PSOPlanner(scenario.planner)
