@@ -139,8 +139,7 @@ class MovingWorld:
     def velocities_changed(self, t: float, planned_with: np.ndarray) -> bool:
         """Whether a known velocity now differs by more than VELOCITY_CHANGE from those the path was planned with
         (an obstacle turned, stopped or set off), or an obstacle appeared or went."""
-        known = self.known(t)
-        now = np.where(known.present[:, None], known.velocities, np.nan)
+        now = self.planned_velocities(t)
         if (np.isnan(now[:, 0]) != np.isnan(planned_with[:, 0])).any():
             return True
         both = ~np.isnan(now[:, 0])

@@ -748,8 +748,9 @@ class Simulation:
         t1 = time.perf_counter()
         mujoco.mj_step(self.model, d)
         t2 = time.perf_counter()
-        touching = is_touching(sensors, self.touch_sensor)
-        if self.moving is not None:
+        if self.moving is None:
+            touching = is_touching(sensors, self.touch_sensor)
+        else:  # the fixed obstacles' sensor and each mover's
             touching = any(sensors.item(address) > 0 for address in self.touch_sensors)
         if self.recording:
             currents = (self._current(0, left), self._current(1, right))

@@ -69,7 +69,6 @@ class Movers:
         self.obstacles = obstacles
         self.radii = np.array([o.radius for o in obstacles], dtype=float).reshape(-1)
         self.dynamic = np.array([o.dynamic for o in obstacles], dtype=bool).reshape(-1)
-        self.moving = np.array([o.moves for o in obstacles], dtype=bool).reshape(-1)
         self.indices = np.flatnonzero(self.dynamic)  # the obstacles MuJoCo holds as mocap bodies, in mocap order
         self._fixed = np.array([[o.x, o.y] for o in obstacles], dtype=float).reshape(-1, 2)
 
