@@ -26,7 +26,10 @@ class PlannerConfig:
     waypoints: interior points of the polyline each particle encodes (2 x waypoints dimensions).
     safety_margin_m: clearance beyond the robot's circumscribed radius.
     refine_candidates: how many of the best homotopy classes the swarm visited are rebuilt as taut paths.
-    restarts: further swarms (continuing the same random stream) while no particle has been feasible yet.
+    restarts: further swarms (continuing the same random stream) while no particle has been feasible yet (and the
+    guide has found no way).
+    guide_routes: mutually distant near-shortest routes found on a grid (planner/guide.py), pulled taut, that stand
+    beside the swarm's candidates: in dense worlds they find the corridors a few-waypoint swarm cannot name.
     spacing_m: largest distance between consecutive points of the output path (contract: 2 cm).
     replan: when the loop plans again in a world that moves: "never", "periodic" (every replan_period_s),
     "on_change" (when the world as the camera knows it no longer lets the path in force be driven); None: "never"
@@ -40,6 +43,7 @@ class PlannerConfig:
     safety_margin_m: float = bounded(0.03, 0.0, 1.0, "beyond the robot's radius; a metre leaves no arena free")
     refine_candidates: int = bounded(16, 1, 64, "homotopy classes rebuilt; each costs a few milliseconds")
     restarts: int = bounded(2, 0, 10, "further swarms while none is feasible")
+    guide_routes: int = bounded(4, 0, 16, "routes found on a grid beside the swarm; 0 turns the guide off")
     spacing_m: float = bounded(0.02, 0.002, 0.02, "the contract's 2 cm at most; under 2 mm the path is needlessly long")
     replan: Literal["never", "periodic", "on_change"] | None = None
     replan_period_s: float = bounded(0.5, 0.05, 60.0, "s between periodic replans; under 50 ms the planner is all")

@@ -16,6 +16,7 @@ import numpy as np
 
 from planner.config import PlannerConfig
 from planner.geometry import polyline_length, segment_penetration
+from planner.guide import guide_routes
 from planner.path import densify
 from planner.problem import NoPathError, Problem
 from planner.pso import PSOResult, pso
@@ -101,20 +102,30 @@ def initial_swarm(problem: Problem, particles: int, waypoints: int, rng: np.rand
 
 
 def plan_path(problem: Problem, config: PlannerConfig, rng: np.random.Generator) -> Plan:
-    """Plan with PSO, refine the best, and return a valid path; raises NoPathError if none is found."""
+    """Plan with PSO, refine the best, and return a valid path; raises NoPathError if none is found.
+
+    The guide's routes (planner/guide.py), pulled taut, stand beside the swarm's candidates; a further swarm is
+    started only while neither the swarm nor the guide has found a way."""
     started = time.perf_counter()
+    routes = guide_routes(problem, config.guide_routes)
+    guided = [refine(problem, route, config.spacing_m, taut_spacing=GUIDE_TAUT_SPACING_M) for route in routes]
+    guided = [path for path in guided if is_valid(problem, path)]
     lower = np.tile(problem.bounds[:2], config.waypoints)
     upper = np.tile(problem.bounds[2:], config.waypoints)
     runs = []
     for _ in range(1 + config.restarts):
         swarm = initial_swarm(problem, config.pso.particles, config.waypoints, rng)
         runs.append(pso(lambda x: path_cost(problem, x), lower, upper, swarm, config.pso, rng))
-        if (runs[-1].costs < worst_length(problem, config.waypoints)).any():
+        if guided or (runs[-1].costs < worst_length(problem, config.waypoints)).any():
             break
-    path = _best_refined(problem, runs, config)
+    path = _best_refined(problem, runs, config, guided)
     if path is None:
         raise NoPathError(f"PSO found no path keeping {problem.inflation:.3f} m from the obstacles")
     return _plan_of_runs(problem, path, started, runs)
+
+
+# A guide route is pulled taut through points this far apart (m): its cells' centres are coarser than that anyway.
+GUIDE_TAUT_SPACING_M = 0.06
 
 
 def _plan_of_runs(problem: Problem, path: np.ndarray, started: float, runs: list[PSOResult]) -> Plan:
@@ -194,21 +205,9 @@ def _replan_candidates(problem: Problem, path: np.ndarray | None, run: PSOResult
     if feasible.any():
         yield best[int(np.argmin(np.where(feasible, run.personal_cost, np.inf)))], True
     if len(problem.obstacles):
-        dims = run.positions.shape[-1]
-        archive = polylines(problem, run.positions.reshape(-1, dims))
-        lengths = np.linalg.norm(np.diff(archive, axis=1), axis=2).sum(axis=1)
-        penetration = segment_penetration(archive[:, :-1], archive[:, 1:], problem.inflated).sum(axis=(1, 2))
-        signatures = homotopy_signature(problem, archive)
-        seen: set[bytes] = set()
-        # The classes of the archive's best polylines, best first: as many as REPLAN_CANDIDATES, each once.
-        for row in np.argsort(lengths + PENETRATION_WEIGHT * penetration, kind="stable").tolist():
-            key = signatures[row].tobytes()
-            if key in seen:
-                continue
-            seen.add(key)
-            yield class_path(problem, signatures[row], config.spacing_m), False
-            if len(seen) == REPLAN_CANDIDATES:
-                break
+        archive, _, score = _archive(problem, [run], config.waypoints)
+        for signature in classes_best_first(problem, archive, score, REPLAN_CANDIDATES):
+            yield class_path(problem, signature, config.spacing_m), False
 
 
 def remaining(start: np.ndarray, path: np.ndarray) -> np.ndarray:
@@ -276,48 +275,81 @@ def homotopy_signature(problem: Problem, paths: np.ndarray) -> np.ndarray:
     """Winding numbers (m, n_obstacles) of each path (m, k, 2) closed by the straight line back from goal to start.
 
     Two paths from start to goal go the same way round every obstacle exactly when their signatures agree.
+    Counted by crossings (each edge of the loop that crosses the horizontal through a centre, upwards with the
+    centre on its left or downwards with it on its right): exact integers, with no angle computed.
     """
-    centres = problem.obstacles[:, :2]
     loop = np.concatenate([paths, paths[:, :1]], axis=1)
-    rel = loop[:, :, None, :] - centres[None, None, :, :]
-    angles = np.arctan2(rel[..., 1], rel[..., 0])
-    turns = (np.diff(angles, axis=1) + np.pi) % (2 * np.pi) - np.pi
-    return np.rint(turns.sum(axis=1) / (2 * np.pi)).astype(int)
+    a, b = loop[:, :-1, None, :], loop[:, 1:, None, :]  # (m, edges, 1, 2)
+    cx, cy = problem.obstacles[:, 0], problem.obstacles[:, 1]
+    ay, by = a[..., 1], b[..., 1]
+    side = (b[..., 0] - a[..., 0]) * (cy - ay) - (cx - a[..., 0]) * (by - ay)  # > 0: centre left of the edge
+    up = (ay <= cy) & (by > cy) & (side > 0)
+    down = (ay > cy) & (by <= cy) & (side < 0)
+    return up.sum(axis=1, dtype=np.int64) - down.sum(axis=1, dtype=np.int64)
 
 
-def _best_refined(problem: Problem, runs: list[PSOResult], config: PlannerConfig) -> np.ndarray | None:
-    """The shortest valid path among the taut paths of the best homotopy classes the swarm visited.
+def _archive(problem: Problem, runs: list[PSOResult], waypoints: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every position the swarms took as polylines (m, K + 2, 2), its cost, and its score: length +
+    PENETRATION_WEIGHT x penetration, the penetration read back from the cost the swarm already paid for it
+    (Deb's rule: worst + depth)."""
+    dims = runs[0].positions.shape[-1]
+    paths = polylines(problem, np.concatenate([run.positions.reshape(-1, dims) for run in runs]))
+    costs = np.concatenate([run.costs.reshape(-1) for run in runs])
+    lengths = np.linalg.norm(np.diff(paths, axis=1), axis=2).sum(axis=1)
+    worst = worst_length(problem, waypoints)
+    penetration = np.where(costs >= worst, costs - worst, 0.0)
+    return paths, costs, lengths + PENETRATION_WEIGHT * penetration
+
+
+# The archive's polylines are given their classes this many at a time, best first, until enough classes are seen.
+SIGNATURE_CHUNK = 256
+
+
+def classes_best_first(problem: Problem, paths: np.ndarray, score: np.ndarray, limit: int):
+    """The homotopy classes (signatures) of the polylines (m, k, 2), each once, in the order of the best score any
+    of its polylines has, at most `limit`. A class's first polyline in score order is its best, so only the
+    polylines down to the limit-th class are given a signature: in a hall of 200 obstacles, a few hundred of
+    the swarm's thousands."""
+    order = np.argsort(score, kind="stable")
+    seen: set[bytes] = set()
+    for begin in range(0, len(order), SIGNATURE_CHUNK):
+        rows = order[begin : begin + SIGNATURE_CHUNK]
+        for signature in homotopy_signature(problem, paths[rows]):
+            key = signature.tobytes()
+            if key not in seen:
+                seen.add(key)
+                yield signature
+                if len(seen) == limit:
+                    return
+
+
+def _best_refined(
+    problem: Problem, runs: list[PSOResult], config: PlannerConfig, guided: list[np.ndarray]
+) -> np.ndarray | None:
+    """The shortest valid path among the taut paths of the best homotopy classes the swarm visited, and the
+    guide's valid paths `guided`.
 
     Every position of every iteration is an archive. Each class is scored by the best
     length + penetration any of its polylines reached (an infeasible polyline still names a class:
     which side of each obstacle it passes), and the best classes are rebuilt as taut paths. The best
     feasible polyline is also pulled taut, so a feasible swarm always yields a valid path.
     """
-    dims = runs[0].positions.shape[-1]
-    paths = polylines(problem, np.concatenate([run.positions.reshape(-1, dims) for run in runs]))
-    lengths = np.linalg.norm(np.diff(paths, axis=1), axis=2).sum(axis=1)
-    circles = problem.inflated
-    penetration = (
-        segment_penetration(paths[:, :-1], paths[:, 1:], circles).sum(axis=(1, 2)) if len(circles) else 0 * lengths
-    )
+    paths, costs, score = _archive(problem, runs, config.waypoints)
     candidates = []
-    feasible = np.flatnonzero(penetration == 0)
+    feasible = np.flatnonzero(costs < worst_length(problem, config.waypoints))
     if len(feasible):
-        candidates.append(refine(problem, paths[feasible[np.argmin(lengths[feasible])]], config.spacing_m))
-    if len(circles):
-        score = lengths + PENETRATION_WEIGHT * penetration
-        signatures = homotopy_signature(problem, paths)
-        classes, inverse = np.unique(signatures, axis=0, return_inverse=True)
-        best_score = np.full(len(classes), np.inf)
-        np.minimum.at(best_score, inverse.reshape(-1), score)
-        built = 0
+        taut = refine(problem, paths[feasible[np.argmin(score[feasible])]], config.spacing_m)
+        if is_valid(problem, taut):
+            candidates.append(taut)
+    if len(problem.obstacles):
+        built, memo = 0, {}
         # A class can be impossible (between two circles that overlap): try the next, a bounded number of times.
-        for k in np.argsort(best_score)[: 3 * config.refine_candidates]:
-            path = class_path(problem, classes[k], config.spacing_m)
-            if path is not None:
+        for signature in classes_best_first(problem, paths, score, 3 * config.refine_candidates):
+            path = class_path(problem, signature, config.spacing_m, memo=memo)
+            if path is not None:  # valid: class_path checks what it builds
                 candidates.append(path)
                 built += 1
                 if built == config.refine_candidates:
                     break
-    valid = [c for c in candidates if is_valid(problem, c)]
-    return min(valid, key=polyline_length) if valid else None
+    candidates += guided
+    return min(candidates, key=polyline_length) if candidates else None

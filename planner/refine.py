@@ -108,33 +108,56 @@ def _deepest_cut(problem: Problem, pieces: list[Piece]) -> tuple[int, int, int] 
     return int(k), int(circle), 1 if u[0] * c[1] - u[1] * c[0] > 0 else -1
 
 
-def class_path(problem: Problem, signature: np.ndarray, spacing: float, max_rounds: int = 40) -> np.ndarray | None:
+def class_path(
+    problem: Problem, signature: np.ndarray, spacing: float, max_rounds: int = 40, memo: dict | None = None
+) -> np.ndarray | None:
     """The taut path of a homotopy class given by its winding numbers (see homotopy_signature), or None.
 
     Start from the straight line; while a straight piece cuts a grown circle, wrap that circle on the
     side the class passes it: a circle the class leaves where the straight line does (winding 0) is
     passed as the line passes it, any other the other way.
+
+    memo: a dict kept across the classes of one problem. What each wrap sequence leads to (the piece it drops, the
+    circle it must wrap next, or the path it ends in) depends on the sequence alone, so classes that agree on the
+    circles the construction meets share their work, and end in the very same path object.
     """
+    memo = {} if memo is None else memo
     axis = problem.goal_xy - problem.start_xy
     rel = problem.obstacles[:, :2] - problem.start_xy
     left_of_line = np.where(axis[0] * rel[:, 1] - axis[1] * rel[:, 0] > 0, 1, -1)
     turns = np.where(signature == 0, left_of_line, -left_of_line)
     wraps: list[Wrap] = []
     for _ in range(max_rounds):
-        pieces = wrap_path(problem, wraps)
-        if pieces is None:
-            return None
-        loose = [k for k, arc in enumerate(pieces[1::2]) if abs(arc.sweep) > MAX_SWEEP]
-        if loose:
-            wraps.pop(loose[0])
+        key = tuple(wraps)
+        step = memo.get(key)
+        if step is None:
+            step = memo[key] = _class_step(problem, wraps, spacing)
+        kind, value = step
+        if kind == "end":
+            return value
+        if kind == "drop":
+            wraps.pop(value)
             continue
-        cut = _deepest_cut(problem, pieces)
-        if cut is None:
-            candidate = pieces_polyline(pieces, spacing)
-            return candidate if is_valid(problem, candidate) else None
-        k, circle, _ = cut
+        k, circle = value
         wraps.insert(k, (circle, int(turns[circle])))
     return None
+
+
+def _class_step(problem: Problem, wraps: list[Wrap], spacing: float) -> tuple[str, object]:
+    """What class_path does with a wrap sequence: ("end", path or None), ("drop", the wrap to drop) or
+    ("wrap", (where, circle)), the circle the path cuts deepest."""
+    pieces = wrap_path(problem, wraps)
+    if pieces is None:
+        return "end", None
+    loose = [k for k, arc in enumerate(pieces[1::2]) if abs(arc.sweep) > MAX_SWEEP]
+    if loose:
+        return "drop", loose[0]
+    cut = _deepest_cut(problem, pieces)
+    if cut is None:
+        candidate = pieces_polyline(pieces, spacing)
+        return "end", candidate if is_valid(problem, candidate) else None
+    k, circle, _ = cut
+    return "wrap", (k, circle)
 
 
 def refine(

@@ -11,8 +11,9 @@ from planner.geometry import arc_points, polyline_length, segment_point_distance
 from planner.path import Arc
 from planner.problem import NoPathError, make_problem
 from planner.pso import PSOConfig, pso
+from planner.guide import guide_routes
 from planner.pso_planner import homotopy_signature, plan_path
-from planner.refine import is_valid
+from planner.refine import class_path, is_valid
 
 ARENA = (4.0, 3.0)
 
@@ -153,3 +154,79 @@ def test_homotopy_signature_tells_the_two_sides_of_an_obstacle_apart():
     under = np.array([[[0.5, 1.5], [2.0, 0.8], [3.5, 1.5]]])
     assert abs(homotopy_signature(problem, over)[0, 0]) == 1 or abs(homotopy_signature(problem, under)[0, 0]) == 1
     assert homotopy_signature(problem, over)[0, 0] != homotopy_signature(problem, under)[0, 0]
+
+
+def test_homotopy_signature_counts_windings_as_the_angles_swept_do():
+    """The crossing count agrees with the winding number summed from angles (an independent formula) on 2000
+    random polylines round 30 obstacles, loops that wind twice included."""
+    rng = np.random.default_rng(7)
+    obstacles = np.column_stack([rng.uniform([0.5, 0.5], [3.5, 2.5], (30, 2)), np.full(30, 0.1)])
+    problem = make_problem([0.3, 0.3], [3.7, 2.7], obstacles, ARENA, 0.1, 0.1)
+    inner = rng.uniform([0.0, 0.0], [4.0, 3.0], (2000, 8, 2))
+    paths = np.concatenate(
+        [np.broadcast_to(problem.start_xy, (2000, 1, 2)), inner, np.broadcast_to(problem.goal_xy, (2000, 1, 2))], axis=1
+    )
+    loop = np.concatenate([paths, paths[:, :1]], axis=1)
+    rel = loop[:, :, None, :] - obstacles[None, None, :, :2]
+    angles = np.arctan2(rel[..., 1], rel[..., 0])
+    swept = ((np.diff(angles, axis=1) + np.pi) % (2 * np.pi) - np.pi).sum(axis=1) / (2 * np.pi)
+    signature = homotopy_signature(problem, paths)
+    assert np.array_equal(signature, np.rint(swept).astype(int))
+    assert np.abs(signature).max() >= 2
+
+
+def test_guide_routes_run_from_start_to_goal_down_different_corridors():
+    """A wall of discs with two gaps: the guide's first route takes the nearer gap, its second the other."""
+    wall = [[2.0, y, 0.12] for y in np.arange(0.15, 2.9, 0.24) if not (0.6 < y < 1.0 or 2.0 < y < 2.4)]
+    problem = make_problem([0.5, 1.5], [3.5, 1.5], wall, ARENA, 0.157, 0.127)
+    routes = guide_routes(problem, 4)
+    assert len(routes) >= 2
+    for route in routes:
+        assert route[0] == pytest.approx(problem.start_xy) and route[-1] == pytest.approx(problem.goal_xy)
+        assert problem.inside(route).all()
+    crossing = [route[np.argmin(np.abs(route[:, 0] - 2.0)), 1] for route in routes[:2]]
+    assert 0.6 < crossing[0] < 1.0 or 2.0 < crossing[0] < 2.4
+    assert 0.6 < crossing[1] < 1.0 or 2.0 < crossing[1] < 2.4
+    assert abs(crossing[0] - crossing[1]) > 1.0
+
+
+def test_guide_routes_are_empty_where_the_grid_joins_nothing():
+    problem = make_problem([0.5, 1.5], [3.5, 1.5], [[2.0, 1.5, 1.6]], ARENA, 0.157, 0.127)
+    assert guide_routes(problem, 4) == []
+    assert guide_routes(make_problem([0.5, 1.5], [3.5, 1.5], [], ARENA, 0.157, 0.127), 0) == []
+
+
+def test_class_path_with_a_memo_builds_the_same_paths():
+    problem = make_problem(*FIXED[-1][1:], ARENA, 0.157, 0.127)
+    rng = np.random.default_rng(2)
+    inner = rng.uniform([0.3, 0.3], [3.7, 2.7], (40, 3, 2))
+    paths = np.concatenate(
+        [np.broadcast_to(problem.start_xy, (40, 1, 2)), inner, np.broadcast_to(problem.goal_xy, (40, 1, 2))], axis=1
+    )
+    memo: dict = {}
+    built = 0
+    for signature in homotopy_signature(problem, paths):
+        alone, shared = class_path(problem, signature, 0.02), class_path(problem, signature, 0.02, memo=memo)
+        assert (alone is None) == (shared is None)
+        if alone is not None:
+            built += 1
+            assert np.array_equal(alone, shared)
+    assert built >= 10
+
+
+@pytest.mark.parametrize("index", [5, 11])
+def test_pso_on_dense_worlds_stays_within_1_percent_of_exact(index):
+    """Two of the benchmark's dense worlds (31 and 45 obstacles in 6 x 4.5 m): valid, within 1 % of the optimum;
+    the first is one the swarm alone finds no way through, so the guide is what passes it."""
+    from sim.experiments.random_scenarios import dense_scenarios
+    from sim.loop.planning import default_robot, problem_for
+
+    robot = default_robot()
+    problem = problem_for(dense_scenarios(robot)[index], robot)
+    optimum = exact_shortest_path(problem).length
+    plan = plan_path(problem, PlannerConfig(), np.random.default_rng(0))
+    assert is_valid(problem, plan.path)
+    assert optimum <= plan.length <= 1.01 * optimum
+    if index == 5:
+        with pytest.raises(NoPathError):
+            plan_path(problem, PlannerConfig(guide_routes=0), np.random.default_rng(0))
