@@ -20,7 +20,7 @@ from planner.guide import guide_routes
 from planner.path import densify
 from planner.problem import NoPathError, Problem
 from planner.pso import PSOResult, pso
-from planner.refine import class_path, is_valid, refine
+from planner.refine import class_path, homotopy_signature, is_valid, refine
 
 
 @dataclass(frozen=True)
@@ -107,9 +107,8 @@ def plan_path(problem: Problem, config: PlannerConfig, rng: np.random.Generator)
     The guide's routes (planner/guide.py), pulled taut, stand beside the swarm's candidates; a further swarm is
     started only while neither the swarm nor the guide has found a way."""
     started = time.perf_counter()
-    routes = guide_routes(problem, config.guide_routes)
-    guided = [refine(problem, route, config.spacing_m, taut_spacing=GUIDE_TAUT_SPACING_M) for route in routes]
-    guided = [path for path in guided if is_valid(problem, path)]
+    memo: dict = {}
+    guided = guided_paths(problem, config, memo)
     lower = np.tile(problem.bounds[:2], config.waypoints)
     upper = np.tile(problem.bounds[2:], config.waypoints)
     runs = []
@@ -118,7 +117,7 @@ def plan_path(problem: Problem, config: PlannerConfig, rng: np.random.Generator)
         runs.append(pso(lambda x: path_cost(problem, x), lower, upper, swarm, config.pso, rng))
         if guided or (runs[-1].costs < worst_length(problem, config.waypoints)).any():
             break
-    path = _best_refined(problem, runs, config, guided)
+    path = _best_refined(problem, runs, config, guided, memo)
     if path is None:
         raise NoPathError(f"PSO found no path keeping {problem.inflation:.3f} m from the obstacles")
     return _plan_of_runs(problem, path, started, runs)
@@ -126,6 +125,21 @@ def plan_path(problem: Problem, config: PlannerConfig, rng: np.random.Generator)
 
 # A guide route is pulled taut through points this far apart (m): its cells' centres are coarser than that anyway.
 GUIDE_TAUT_SPACING_M = 0.06
+
+
+def guided_paths(problem: Problem, config: PlannerConfig, memo: dict) -> list[np.ndarray]:
+    """The valid paths the guide's routes lead to: each route pulled taut, and the taut path of its class."""
+    paths = []
+    for route in guide_routes(problem, config.guide_routes):
+        taut = refine(problem, route, config.spacing_m, taut_spacing=GUIDE_TAUT_SPACING_M)
+        if is_valid(problem, taut):
+            paths.append(taut)
+        if len(problem.obstacles):
+            signature = homotopy_signature(problem, route[None])[0]
+            built = class_path(problem, signature, config.spacing_m, memo=memo)
+            if built is not None:
+                paths.append(built)
+    return paths
 
 
 def _plan_of_runs(problem: Problem, path: np.ndarray, started: float, runs: list[PSOResult]) -> Plan:
@@ -271,23 +285,6 @@ def ahead(start: np.ndarray, polylines_: np.ndarray, waypoints: int) -> np.ndarr
 PENETRATION_WEIGHT = 10.0
 
 
-def homotopy_signature(problem: Problem, paths: np.ndarray) -> np.ndarray:
-    """Winding numbers (m, n_obstacles) of each path (m, k, 2) closed by the straight line back from goal to start.
-
-    Two paths from start to goal go the same way round every obstacle exactly when their signatures agree.
-    Counted by crossings (each edge of the loop that crosses the horizontal through a centre, upwards with the
-    centre on its left or downwards with it on its right): exact integers, with no angle computed.
-    """
-    loop = np.concatenate([paths, paths[:, :1]], axis=1)
-    a, b = loop[:, :-1, None, :], loop[:, 1:, None, :]  # (m, edges, 1, 2)
-    cx, cy = problem.obstacles[:, 0], problem.obstacles[:, 1]
-    ay, by = a[..., 1], b[..., 1]
-    side = (b[..., 0] - a[..., 0]) * (cy - ay) - (cx - a[..., 0]) * (by - ay)  # > 0: centre left of the edge
-    up = (ay <= cy) & (by > cy) & (side > 0)
-    down = (ay > cy) & (by <= cy) & (side < 0)
-    return up.sum(axis=1, dtype=np.int64) - down.sum(axis=1, dtype=np.int64)
-
-
 def _archive(problem: Problem, runs: list[PSOResult], waypoints: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every position the swarms took as polylines (m, K + 2, 2), its cost, and its score: length +
     PENETRATION_WEIGHT x penetration, the penetration read back from the cost the swarm already paid for it
@@ -324,7 +321,7 @@ def classes_best_first(problem: Problem, paths: np.ndarray, score: np.ndarray, l
 
 
 def _best_refined(
-    problem: Problem, runs: list[PSOResult], config: PlannerConfig, guided: list[np.ndarray]
+    problem: Problem, runs: list[PSOResult], config: PlannerConfig, guided: list[np.ndarray], memo: dict
 ) -> np.ndarray | None:
     """The shortest valid path among the taut paths of the best homotopy classes the swarm visited, and the
     guide's valid paths `guided`.
@@ -342,7 +339,7 @@ def _best_refined(
         if is_valid(problem, taut):
             candidates.append(taut)
     if len(problem.obstacles):
-        built, memo = 0, {}
+        built = 0
         # A class can be impossible (between two circles that overlap): try the next, a bounded number of times.
         for signature in classes_best_first(problem, paths, score, 3 * config.refine_candidates):
             path = class_path(problem, signature, config.spacing_m, memo=memo)

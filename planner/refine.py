@@ -26,6 +26,23 @@ Wrap = tuple[int, int]  # (circle index, turn: +1 counter-clockwise, -1 clockwis
 MAX_SWEEP = 1.5 * np.pi
 
 
+def homotopy_signature(problem: Problem, paths: np.ndarray) -> np.ndarray:
+    """Winding numbers (m, n_obstacles) of each path (m, k, 2) closed by the straight line back from goal to start.
+
+    Two paths from start to goal go the same way round every obstacle exactly when their signatures agree.
+    Counted by crossings (each edge of the loop that crosses the horizontal through a centre, upwards with the
+    centre on its left or downwards with it on its right): exact integers, with no angle computed.
+    """
+    loop = np.concatenate([paths, paths[:, :1]], axis=1)
+    a, b = loop[:, :-1, None, :], loop[:, 1:, None, :]  # (m, edges, 1, 2)
+    cx, cy = problem.obstacles[:, 0], problem.obstacles[:, 1]
+    ay, by = a[..., 1], b[..., 1]
+    side = (b[..., 0] - a[..., 0]) * (cy - ay) - (cx - a[..., 0]) * (by - ay)  # > 0: centre left of the edge
+    up = (ay <= cy) & (by > cy) & (side > 0)
+    down = (ay > cy) & (by <= cy) & (side < 0)
+    return up.sum(axis=1, dtype=np.int64) - down.sum(axis=1, dtype=np.int64)
+
+
 def is_valid(problem: Problem, points: np.ndarray) -> bool:
     """Every segment keeps the clearance from every obstacle, and every point lies within the bounds."""
     circles = problem.inflated

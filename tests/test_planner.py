@@ -8,10 +8,10 @@ import pytest
 from planner import PlannerConfig
 from planner.exact import exact_shortest_path
 from planner.geometry import arc_points, polyline_length, segment_point_distance
+from planner.guide import guide_routes
 from planner.path import Arc
 from planner.problem import NoPathError, make_problem
 from planner.pso import PSOConfig, pso
-from planner.guide import guide_routes
 from planner.pso_planner import homotopy_signature, plan_path
 from planner.refine import class_path, is_valid
 
