@@ -1,5 +1,5 @@
 # Quick start: `make run` (default scenario, writes out/run.rrd and out/summary.json), `make test`.
-# The test environment has the ray extra: CI runs a small sweep on a local Ray instance.
+# The test environment has the ray and ompl extras: CI runs a small sweep on a local Ray instance and plans with OMPL.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e ".[test,ray]"
+	$(BIN)/pip install --quiet -e ".[test,ray,ompl]"
 	touch $(STAMP)
 
 install: $(STAMP)

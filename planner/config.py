@@ -15,12 +15,31 @@ def planner_swarm() -> PSOConfig:
     return PSOConfig(particles=40, iterations=60, topology="clusters", neighbours=5)
 
 
+# OMPL 2.0's geometric planners that plan a path between two states (a user's own OMPL may have more).
+OMPL_ALGORITHMS = ("RRTstar", "InformedRRTstar", "SORRTstar", "BITstar", "AORRTC", "PRMstar", "PRM", "FMT", "BFMT",
+                   "RRT", "RRTConnect", "KPIECE1", "BKPIECE1", "LBKPIECE1")  # fmt: skip
+OMPLAlgorithm = Literal[OMPL_ALGORITHMS]  # type: ignore[valid-type]
+
+
+@dataclass(frozen=True, kw_only=True)
+class OMPLConfig:
+    """`[planner.ompl]`: which OMPL geometric planner (kind = "ompl") and the wall clock it is given (s)."""
+
+    algorithm: OMPLAlgorithm = "BITstar"
+    time_budget_s: float = bounded(1.0, 0.01, 60.0, "s of wall clock OMPL plans for")
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
+
+
 @dataclass(frozen=True, kw_only=True)
 class PlannerConfig:
     """Planner settings; lengths in metres.
 
     kind: "pso" (the default: niching PSO, archive, taut refinement), "pso_plain" (eq. 13-14 alone, the swarm's
-    best polyline), "exact" (the tangent-graph reference), or "module:attr", a user's planner.
+    best polyline), "exact" (the tangent-graph reference), "ompl" (an OMPL planner, the `ompl` extra), or
+    "module:attr", a user's planner.
+    ompl: [planner.ompl], the OMPL planner and its time budget (kind = "ompl").
 
     pso: the optimiser (eq. 13-14 coefficients, swarm size, iterations, topology); [planner.pso] in a scenario.
     waypoints: interior points of the polyline each particle encodes (2 x waypoints dimensions).
@@ -39,6 +58,7 @@ class PlannerConfig:
 
     kind: str = "pso"
     pso: PSOConfig = field(default_factory=planner_swarm)
+    ompl: OMPLConfig = field(default_factory=OMPLConfig)
     waypoints: int = bounded(4, 1, 20, "each adds two dimensions; 20 bends are more than any arena here needs")
     safety_margin_m: float = bounded(0.03, 0.0, 1.0, "beyond the robot's radius; a metre leaves no arena free")
     refine_candidates: int = bounded(16, 1, 64, "homotopy classes rebuilt; each costs a few milliseconds")

@@ -37,11 +37,15 @@ def test_an_output_that_cannot_be_written_is_refused_before_any_benchmark_runs(t
 
 @pytest.mark.slow
 def test_the_quick_planner_bench_writes_its_table_as_json_and_markdown(tmp_path, capsys):
-    """`diffbot bench --only planner --quick` end to end (10 s): the printed table is the one in both files."""
+    """`diffbot bench --only planner --quick` end to end (40 s): the printed tables are the ones in both files, and
+    no planner's path, ours or OMPL's, breaks the clearance."""
     assert main(["bench", "--only", "planner", "--quick", "--json", str(tmp_path / "b.json"),
                  "--markdown", str(tmp_path / "B.md")]) == 0  # fmt: skip
     printed = capsys.readouterr().out
-    (table,) = json.loads((tmp_path / "b.json").read_text())
-    assert table["title"] in printed and table["title"] in (tmp_path / "B.md").read_text()
-    assert {row["planner"] for row in table["rows"]} >= {"pso: clusters + archive + taut refinement"}
-    assert all(row["violations"] == 0 for row in table["rows"])
+    sparse, dense, halls, growth = json.loads((tmp_path / "b.json").read_text())
+    for table in (sparse, dense, halls, growth):
+        assert table["title"] in printed and table["title"] in (tmp_path / "B.md").read_text()
+    assert {row["planner"] for row in sparse["rows"]} >= {"pso: clusters + archive + taut refinement"}
+    assert any(row["planner"].startswith("OMPL BITstar") for row in dense["rows"])
+    assert all(row["violations"] == 0 for table in (sparse, dense, halls) for row in table["rows"])
+    assert [row["obstacles"] for row in growth["rows"]] == [5, 10, 20, 50]

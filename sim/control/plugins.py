@@ -70,7 +70,21 @@ def make_planner(config: PlannerConfig, base_dir: Path | None = None) -> Planner
     """The planner that `[planner] kind` names."""
     if config.kind in SHIPPED_PLANNERS:
         return SHIPPED_PLANNERS[config.kind](config)
-    return _user_object(config.kind, base_dir, "planner", SHIPPED_PLANNERS)
+    if config.kind == "ompl":
+        return _ompl_planner(config)
+    return _user_object(config.kind, base_dir, "planner", (*SHIPPED_PLANNERS, "ompl"))
+
+
+def _ompl_planner(config: PlannerConfig) -> Planner:
+    """OMPL's planner (planner/ompl_planner.py), an optional extra: its absence is bad input saying how to install."""
+    from planner.ompl_planner import INSTALL, OMPLPlanner
+
+    try:
+        return OMPLPlanner(config)
+    except ImportError:
+        raise PluginError(f"'ompl' needs the optional OMPL extra, not installed here: {INSTALL}") from None
+    except ValueError as error:
+        raise PluginError(str(error)) from None
 
 
 def make_controller(config: ControllerConfig, base_dir: Path | None = None) -> Controller:

@@ -5,7 +5,6 @@ Every figure comes from a run of this module on the machine at hand; scenarios a
 
 import dataclasses
 import json
-import math
 import os
 import platform
 import statistics
@@ -15,133 +14,22 @@ from pathlib import Path
 
 import cv2
 import mujoco
-import numpy as np
 
-from planner.exact import exact_shortest_path
-from planner.problem import NoPathError
-from planner.pso_planner import path_cost, polylines
-from planner.refine import is_valid
 from sim.experiments.bare import bare_physics_rtf
 from sim.experiments.bench_camera import bench_camera
 from sim.experiments.bench_dynamic import bench_dynamic
+from sim.experiments.bench_planner import bench_planner
 from sim.experiments.random_scenarios import benchmark_scenarios
 from sim.experiments.tables import Table
 from sim.loop.experiment import run
-from sim.loop.planning import default_robot, plan_scenario, problem_for
+from sim.loop.planning import default_robot
 from sim.loop.summary import figures
 from sim.scenario.parse import load_scenario
 
-PLANNER_SEEDS = (0, 1, 2)
 # The benches vary the camera and the odometry themselves, so they start from `paper_ideal` (paper's world with
 # the ideal camera), not from `paper`, whose own chain is a profile of the loop bench.
 LOOP_SCENARIOS = ("paper_ideal", "cluttered", "narrow_gap", "behind_wall")
 LOOP_RANDOM_EVERY = 3  # every third of the planner's random scenarios runs in the loop too
-
-
-# The planners side by side: (label, [planner] table). pso_plain once at its defaults and once with a
-# swarm of the size and coefficients the paper's ranges suggest (alpha in (0, 1), beta in [1, 2]).
-PLANNER_ROWS = (
-    ("pso: clusters + archive + taut refinement", {}),
-    ("pso_plain: eq. 13-14 alone, 40 x 60", {"kind": "pso_plain"}),
-    (
-        "pso_plain: 50 x 200, alpha 0.7, beta 2 / 2",
-        {
-            "kind": "pso_plain",
-            "pso": {"particles": 50, "iterations": 200, "inertia": 0.7, "cognitive": 2.0, "social": 2.0},
-        },
-    ),
-    ("exact: tangent graph + Dijkstra", {"kind": "exact"}),
-)
-
-
-def bench_planner(quick: bool) -> list[Table]:
-    """The shipped planners and pyswarms' GlobalBestPSO on the same scenarios and seeds, against the exact optimum."""
-    robot = default_robot()
-    scenarios = benchmark_scenarios(robot, count=6 if quick else 18)
-    results: dict[str, list] = {label: [] for label, _ in PLANNER_ROWS}
-    theirs = []
-    for scenario in scenarios:
-        problem = problem_for(scenario, robot)
-        optimum = exact_shortest_path(problem).length
-        for label, settings in PLANNER_ROWS:
-            config = _planner_config(scenario.planner, settings)
-            variant = dataclasses.replace(scenario, planner=config)
-            for seed in PLANNER_SEEDS:
-                results[label].append(_planned(variant, seed, robot, problem, optimum))
-        for seed in PLANNER_SEEDS:
-            theirs.append(_pyswarms_plan(problem, scenario.planner, seed, optimum))
-    rows = [_planner_row(label, found) for label, found in results.items()]
-    if theirs[0] is not None:
-        rows.append(_planner_row("pyswarms GlobalBestPSO, same cost and budget as pso", theirs))
-    header = [
-        "planner",
-        "plans",
-        "ratio median",
-        "ratio worst",
-        "no path",
-        "violations",
-        "time median ms",
-        "time max ms",
-    ]
-    note = "" if theirs[0] is not None else "(pyswarms not installed: pip install -e '.[bench]' for the comparison row)"
-    title = f"Planners: {len(scenarios)} random 4 x 3 m scenarios (4-16 obstacles) x {len(PLANNER_SEEDS)} seeds, ratio = length / exact optimum"
-    return [Table(title, header, rows, note)]
-
-
-def _planner_config(base, settings: dict):
-    """The scenario's planner config with a [planner] table's values over it."""
-    pso = dataclasses.replace(base.pso, **settings.get("pso", {}))
-    return dataclasses.replace(base, kind=settings.get("kind", base.kind), pso=pso)
-
-
-def _planned(scenario, seed: int, robot, problem, optimum: float) -> tuple[float, bool, float]:
-    """(length / optimum or inf for no path, whether the path breaks the clearance, seconds) of one plan."""
-    started = time.perf_counter()
-    try:
-        plan = plan_scenario(scenario, seed, robot)
-    except NoPathError:
-        return math.inf, False, time.perf_counter() - started
-    return plan.length / optimum, not is_valid(problem, plan.path), plan.plan_time_s
-
-
-def _planner_row(name: str, results: list) -> list:
-    found = [r for r in results if np.isfinite(r[0])]
-    ratios = [r[0] for r in found]
-    times = [1e3 * r[2] for r in results]
-    return [
-        name,
-        len(results),
-        f"{statistics.median(ratios):.5f}" if ratios else "-",
-        f"{max(ratios):.5f}" if ratios else "-",
-        len(results) - len(found),
-        sum(r[1] for r in found),
-        statistics.median(times),
-        max(times),
-    ]
-
-
-def _pyswarms_plan(problem, config, seed: int, optimum: float):
-    """(ratio, violated, seconds) of GlobalBestPSO minimising diffbot's cost with the same particles and iterations."""
-    try:
-        import pyswarms
-    except ImportError:
-        return None
-    np.random.seed(seed)  # pyswarms draws from numpy's global generator
-    lower = np.tile(problem.bounds[:2], config.waypoints)
-    upper = np.tile(problem.bounds[2:], config.waypoints)
-    optimizer = pyswarms.single.GlobalBestPSO(
-        n_particles=config.pso.particles,
-        dimensions=2 * config.waypoints,
-        options={"c1": config.pso.cognitive, "c2": config.pso.social, "w": config.pso.inertia},
-        bounds=(lower, upper),
-    )
-    started = time.perf_counter()
-    _, best = optimizer.optimize(lambda x: path_cost(problem, x), iters=config.pso.iterations, verbose=False)
-    elapsed = time.perf_counter() - started
-    path = polylines(problem, best[None])[0]
-    valid = is_valid(problem, path)
-    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
-    return (length / optimum if valid else math.inf, False, elapsed)
 
 
 # The loop's camera, three ways: the default (area-of-interest windows), the full-frame path it replaced, and
@@ -296,9 +184,10 @@ PARTS = {
 }
 # What each part measures, as BENCHMARKS.md says it above the part's tables.
 ABOUT = {
-    "planner": "Every shipped planner, and pyswarms' GlobalBestPSO on the same cost and budget (the `bench` extra), "
-    "on the same seeded random worlds, against the exact tangent-graph optimum; every path is checked against the "
-    "clearance.",
+    "planner": "Every shipped planner against the exact tangent-graph optimum on the same seeded random worlds (sparse "
+    "4 x 3 m, dense 6 x 4.5 m, 20 x 15 m halls of 200 obstacles), beside pyswarms' GlobalBestPSO on the same cost "
+    "and budget (the `bench` extra) and OMPL's planners at PSO's median time and at 1 s (the `ompl` extra); every "
+    "path is checked against the clearance. Then how each planner's time and ratio grow with the obstacles.",
     "camera": "The decoder on rendered frames of random poses, one imperfection of a real camera at a time, with "
     "and without the loop's prediction, against MuJoCo's truth and beside AprilTag 3 (pupil-apriltags, the `bench` "
     "extra) on the same frames.",

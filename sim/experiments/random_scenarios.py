@@ -79,3 +79,19 @@ def hall_scenarios(robot: RobotParams, seed: int = 2028, count: int = 3, n_obsta
     """The fixed halls: 20 x 15 m, 200 obstacles, start and goal at least 14 m apart."""
     rng = np.random.default_rng(seed)
     return [random_scenario(rng, n_obstacles, robot, f"hall_{i:02d}_{n_obstacles}obs", HALL) for i in range(count)]
+
+
+# The growth table's worlds keep the halls' density: this much floor (m^2) per obstacle, in a 4 x 3 arena.
+AREA_PER_OBSTACLE = 1.5
+
+
+def growth_scenarios(robot: RobotParams, counts=(5, 10, 20, 50, 100, 200), per_count: int = 3, seed: int = 2029):
+    """Worlds of each obstacle count at the halls' density (a 3.2 x 2.4 m arena for 5, the 20 x 15 m hall for 200),
+    start and goal at least 0.7 of the arena's width apart: (count, scenarios) pairs."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for n in counts:
+        width = math.sqrt(AREA_PER_OBSTACLE * n * 4 / 3)
+        family = Family(arena=(width, 0.75 * width), radii=HALL.radii, min_start_goal=0.7 * width)
+        out.append((n, [random_scenario(rng, n, robot, f"growth_{n}obs_{i}", family) for i in range(per_count)]))
+    return out
