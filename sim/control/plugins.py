@@ -16,6 +16,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from planner import PlannerConfig
+from planner.ompl_planner import INSTALL, OMPLPlanner
 from planner.planners import SHIPPED as SHIPPED_PLANNERS
 from planner.problem import Problem
 from sim.control.pure_pursuit import PurePursuitController
@@ -77,8 +78,6 @@ def make_planner(config: PlannerConfig, base_dir: Path | None = None) -> Planner
 
 def _ompl_planner(config: PlannerConfig) -> Planner:
     """OMPL's planner (planner/ompl_planner.py), an optional extra: its absence is bad input saying how to install."""
-    from planner.ompl_planner import INSTALL, OMPLPlanner
-
     try:
         return OMPLPlanner(config)
     except ImportError:

@@ -4,7 +4,13 @@ the random scenarios they draw.
 """
 
 from sim.experiments.bench import run_benchmarks
-from sim.experiments.random_scenarios import benchmark_scenarios, random_scenario
+from sim.experiments.random_scenarios import (
+    benchmark_scenarios,
+    dense_scenarios,
+    growth_scenarios,
+    hall_scenarios,
+    random_scenario,
+)
 from sim.experiments.runner import RunRecord, RunSpec, run_one
 from sim.experiments.suite import run_suite, seed_range
 from sim.experiments.sweep import execute, plan_sweep
@@ -13,7 +19,10 @@ __all__ = [
     "RunRecord",
     "RunSpec",
     "benchmark_scenarios",
+    "dense_scenarios",
     "execute",
+    "growth_scenarios",
+    "hall_scenarios",
     "plan_sweep",
     "random_scenario",
     "run_benchmarks",

@@ -3,8 +3,9 @@ beside pyswarms and OMPL on the same worlds; and how each planner's cost grows w
 
 A plan's ratio is its length over the exact tangent-graph optimum of the same problem; every path is checked
 against the clearance. OMPL's planners (the `ompl` extra) are given the PSO planner's median time on those
-worlds, and 1 s; "pso shorter %" counts, over the same worlds and seeds, the plans where PSO's path is the
-shorter of the two.
+worlds, and 1 s. Over the same worlds and seeds, "pso shorter %" counts the plans where PSO's path is the
+shorter of the two, "same length %" those where both are within a millionth of each other (the straight line, or
+the same taut path), "other shorter %" the rest: the other planner's path is the shorter, or PSO found none.
 """
 
 import dataclasses
@@ -15,6 +16,7 @@ import time
 import numpy as np
 
 from planner.exact import exact_shortest_path
+from planner.ompl_planner import INSTALL, available
 from planner.problem import NoPathError
 from planner.pso_planner import path_cost, polylines
 from planner.refine import is_valid
@@ -50,7 +52,9 @@ OMPL_ALGORITHMS = ("RRTstar", "InformedRRTstar", "BITstar", "PRMstar", "RRTConne
 QUICK_OMPL = ("BITstar", "RRTConnect")
 OMPL_LONG_BUDGET_S = 1.0
 HEADER = ["planner", "plans", "ratio median", "ratio worst", "no path", "violations", "time median ms", "time max ms",
-          "pso shorter %"]  # fmt: skip
+          "pso shorter %", "same length %", "other shorter %"]  # fmt: skip
+# Two plans of one problem are the same length within this ratio (both the straight line, or one class's taut path).
+SAME_LENGTH = 1e-6
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,8 +133,6 @@ def _family_table(title: str, scenarios, seeds, robot, algorithms) -> Table:
 
 def _ompl_rows(worlds, seeds, robot, pso: list[Planned], budgets, algorithms) -> list[list]:
     """A row per OMPL planner and budget over the same worlds and seeds as `pso`; none without the extra."""
-    from planner.ompl_planner import available
-
     if not available():
         return []
     rows = []
@@ -150,8 +152,6 @@ def _growth_table(robot, quick: bool) -> Table:
     counts = (5, 10, 20, 50) if quick else (5, 10, 20, 50, 100, 200)
     per_count = 1 if quick else 3
     planners = (("pso", {}), ("pso_plain", {"kind": "pso_plain"}), ("exact", {"kind": "exact"}))
-    from planner.ompl_planner import available
-
     ompl = (f"OMPL BITstar {OMPL_LONG_BUDGET_S:g} s", {"kind": "ompl", "ompl": {"algorithm": "BITstar"}})
     if available():
         planners += (ompl,)
@@ -206,7 +206,8 @@ def _row(name: str, results: list[Planned], pso: list[Planned]) -> list:
     found = [r for r in results if math.isfinite(r.ratio)]
     ratios = [r.ratio for r in found]
     times = [1e3 * r.seconds for r in results]
-    shorter = sum(p.ratio < r.ratio for p, r in zip(pso, results))
+    same = sum(abs(p.ratio - r.ratio) <= SAME_LENGTH or p.ratio == r.ratio for p, r in zip(pso, results))
+    shorter = sum(p.ratio < r.ratio - SAME_LENGTH for p, r in zip(pso, results))
     return [
         name,
         len(results),
@@ -217,6 +218,8 @@ def _row(name: str, results: list[Planned], pso: list[Planned]) -> list:
         statistics.median(times),
         max(times),
         "-" if results is pso else 100.0 * shorter / len(results),
+        "-" if results is pso else 100.0 * same / len(results),
+        "-" if results is pso else 100.0 * (len(results) - shorter - same) / len(results),
     ]
 
 
@@ -249,6 +252,4 @@ def _pyswarms_note(theirs) -> str:
 
 
 def _ompl_note() -> str:
-    from planner.ompl_planner import INSTALL, available
-
     return "" if available() else f"(OMPL not installed: {INSTALL} for its rows)"
