@@ -120,10 +120,12 @@ class Simulation:
         log: RunLog | None = None,
         frame_sinks: Sequence[FrameSink] = (),
         realtime: bool = False,
+        inline_capture: bool = False,
     ) -> None:
         """planner, controller: objects in place of the scenario's `kind`s; log: the run's recording (the caller opens
         and closes it); frame_sinks: observers of each frame as it reaches the estimator (the TUIO stream, an
-        external controller); realtime: paced by the wall clock."""
+        external controller); realtime: paced by the wall clock; inline_capture: every frame captured on this
+        thread even where the camera's latency would put it in a process of its own (the same numbers: one core)."""
         self.scenario = scenario
         self.model = build_model(scenario.world)
         self.data = mujoco.MjData(self.model)
@@ -150,7 +152,8 @@ class Simulation:
         self.plate_m_to_px = self.pinhole.pixels_per_m(self.robot.plate_height)
         # How far the plate's corners are from the axle centre: a turn moves them by this times the angle.
         self.tag_reach_m = scenario.robot.tag.plate_side_m / math.sqrt(2)
-        self.capture = open_capture(scenario.camera)  # a process of its own starts now, while the board is calibrated
+        # A process of its own starts now, while the board is calibrated.
+        self.capture = InlineCapture() if inline_capture else open_capture(scenario.camera)
         try:
             self.decoder_camera = decoder_camera(scenario.world, self.pinhole)
             chain = CameraChain(
@@ -253,11 +256,7 @@ class Simulation:
             return
         started = time.perf_counter()
         for k in range(self.control_every):
-            if d.time + 1e-9 >= st.next_frame:
-                self._deliver()  # the frame's window is placed by the estimate with every pose already due
-                self._frame()
-            if self.in_flight and self.in_flight[-1][2] is None and self.in_flight[0][0] <= d.time + 1e-9:
-                self._mark_due()
+            self._arrivals()
             if k == 0:
                 self._deliver()
                 try:
@@ -288,6 +287,36 @@ class Simulation:
             if ahead > 0:
                 time.sleep(ahead)
         st.wall_s += time.perf_counter() - started
+
+    def _arrivals(self) -> None:
+        """What each physics step begins with: the frame that is due handed to the capture, and the poses whose
+        latency has passed stamped for the estimator."""
+        st, d = self.state, self.data
+        if d.time + 1e-9 >= st.next_frame:
+            self._deliver()  # the frame's window is placed by the estimate with every pose already due
+            self._frame()
+        if self.in_flight and self.in_flight[-1][2] is None and self.in_flight[0][0] <= d.time + 1e-9:
+            self._mark_due()
+
+    def observe(self) -> np.ndarray | None:
+        """The estimate (x, y, theta) the controller will be given at the next step(), as it will be given it: the
+        frame due now captured, every pose due delivered, odometry to now (None before the first decoded frame).
+        The next step() then finds nothing left to do before it asks the controller, so its numbers are those of a
+        run never observed."""
+        if self.state is None:
+            raise RuntimeError("Simulation.observe() before reset(seed): there is no run to observe")
+        if self.state.status is None:
+            self._arrivals()
+            self._deliver()
+        return self.estimator.odometry(self.data.time, self._encoders())
+
+    def conclude(self) -> str | None:
+        """The testbed's verdict now for a run whose controller never says it is done (a learning agent's): "goal
+        reached" once the robot has stopped within the goal's tolerance; the run's status, None while it runs."""
+        st = self.state
+        if st is not None and st.status is None and self._stopped() and self._judge() == "goal reached":
+            st.status = "goal reached"
+        return None if st is None else st.status
 
     def result(self) -> Outcome:
         """What the run measured; the first call also sends what the log still buffers."""
