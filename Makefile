@@ -1,5 +1,6 @@
 # Quick start: `make run` (default scenario, writes out/run.rrd and out/summary.json), `make test`.
-# The test environment has the ray and ompl extras: CI runs a small sweep on a local Ray instance and plans with OMPL.
+# The test environment has the ray, ompl and gym extras: CI runs a small sweep on a local Ray instance, plans with
+# OMPL and checks the Gymnasium environment.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -10,7 +11,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e ".[test,ray,ompl]"
+	$(BIN)/pip install --quiet -e ".[test,ray,ompl,gym]"
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -20,6 +20,7 @@ FLOORS = {
     "scenario": 4,
     "loop": 5,
     "experiments": 6,
+    "gym": 6,
     "cli": 7,
 }
 # Where an import inside a function is the point: the CLI imports the simulator under its signal handlers, and
