@@ -8,6 +8,7 @@ from pathlib import Path
 
 import gymnasium
 import numpy as np
+import pytest
 from gymnasium.utils.env_checker import check_env
 
 import sim.gym  # noqa: F401  (registers diffbot/FollowPath-v0)
@@ -170,3 +171,18 @@ def test_the_cross_entropy_example_raises_its_return():
         env.close()
     elite = [mean for _, mean in history]
     assert elite[-1] > elite[0]
+
+
+def test_an_agent_that_never_moves_is_truncated_at_the_runs_timeout():
+    env = short_env(**{"sim.timeout_base_s": 1.0, "sim.timeout_per_m_s": 0.0})
+    try:
+        env.reset(seed=0)
+        steps, terminated, truncated = 0, False, False
+        while not (terminated or truncated) and steps < 1000:
+            _, _, terminated, truncated, info = env.step(np.zeros(2))
+            steps += 1
+        assert truncated and not terminated and info["status"] == "timeout"
+        timeout = env.unwrapped.sim.timeout  # the scenario's budget, grown for the path at cruise speed
+        assert steps == pytest.approx(timeout / env.unwrapped.dt, abs=2) and info["t"] > timeout
+    finally:
+        env.close()
