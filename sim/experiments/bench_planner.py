@@ -87,20 +87,29 @@ def _optimum(problem) -> float:
     return exact_shortest_path(problem).length
 
 
-def _sparse_table(scenarios, robot, algorithms) -> Table:
-    """The shipped planners and pyswarms' GlobalBestPSO on the sparse set, three seeds each, OMPL at PSO's time."""
-    results: dict[str, list[Planned]] = {label: [] for label, _ in PLANNER_ROWS}
-    theirs = []
+def _planned_rows(scenarios, rows, seeds, robot):
+    """Every planner of `rows` on every scenario and seed: {label: [Planned]}, and the worlds as (scenario,
+    problem, optimum)."""
+    results: dict[str, list[Planned]] = {label: [] for label, _ in rows}
     worlds = []
     for scenario in scenarios:
         problem = problem_for(scenario, robot)
         optimum = _optimum(problem)
         worlds.append((scenario, problem, optimum))
-        for label, settings in PLANNER_ROWS:
-            for seed in PLANNER_SEEDS:
+        for label, settings in rows:
+            for seed in seeds:
                 results[label].append(_planned(_variant(scenario, settings), seed, robot, problem, optimum))
-        for seed in PLANNER_SEEDS:
-            theirs.append(_pyswarms_plan(problem, scenario.planner, seed, optimum))
+    return results, worlds
+
+
+def _sparse_table(scenarios, robot, algorithms) -> Table:
+    """The shipped planners and pyswarms' GlobalBestPSO on the sparse set, three seeds each, OMPL at PSO's time."""
+    results, worlds = _planned_rows(scenarios, PLANNER_ROWS, PLANNER_SEEDS, robot)
+    theirs = [
+        _pyswarms_plan(problem, scenario.planner, seed, optimum)
+        for scenario, problem, optimum in worlds
+        for seed in PLANNER_SEEDS
+    ]
     pso = results[PLANNER_ROWS[0][0]]
     rows = [_row(label, found, pso) for label, found in results.items()]
     if theirs[0] is not None:
@@ -116,15 +125,7 @@ def _sparse_table(scenarios, robot, algorithms) -> Table:
 
 def _family_table(title: str, scenarios, seeds, robot, algorithms) -> Table:
     """DENSE_ROWS and OMPL at PSO's median time and at 1 s, on the same worlds and seeds."""
-    results: dict[str, list[Planned]] = {label: [] for label, _ in DENSE_ROWS}
-    worlds = []
-    for scenario in scenarios:
-        problem = problem_for(scenario, robot)
-        optimum = _optimum(problem)
-        worlds.append((scenario, problem, optimum))
-        for label, settings in DENSE_ROWS:
-            for seed in seeds:
-                results[label].append(_planned(_variant(scenario, settings), seed, robot, problem, optimum))
+    results, worlds = _planned_rows(scenarios, DENSE_ROWS, seeds, robot)
     pso = results[DENSE_ROWS[0][0]]
     rows = [_row(label, found, pso) for label, found in results.items()]
     rows += _ompl_rows(worlds, seeds, robot, pso, (_median_time(pso), OMPL_LONG_BUDGET_S), algorithms)
