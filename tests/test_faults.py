@@ -154,8 +154,14 @@ def test_a_signal_once_the_outputs_are_whole_waits_for_the_clean_up(short, tmp_p
         closed.append(True)
 
     monkeypatch.setattr(sim.loop.simulation.Simulation, "close", interrupted_close)
-    with pytest.raises(KeyboardInterrupt):
-        run(load_scenario(str(short)), out=tmp_path / "out")
+    # Ctrl-C handled as Python handles it by default, even in a suite started as a background job (which inherits
+    # SIGINT ignored: the run then rightly puts "ignored" back, and the held signal goes nowhere).
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run(load_scenario(str(short)), out=tmp_path / "out")
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert closed, "the clean-up was cut short"
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(OUTPUTS)
 
