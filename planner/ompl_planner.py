@@ -10,6 +10,8 @@ OMPL plans for a wall-clock budget (`time_budget_s`), so its paths are not repro
 random stream is seeded once per process, from the first plan's generator.
 """
 
+import functools
+
 import numpy as np
 
 from planner.config import PlannerConfig
@@ -70,7 +72,7 @@ class OMPLPlanner:
             return bool(np.all(np.hypot(centres[:, 0] - state[0], centres[:, 1] - state[1]) >= radii))
 
         info.setStateValidityChecker(valid)
-        validator = _SegmentValidator(info, centres, radii, base)
+        validator = _segment_validator_class(base)(info, centres, radii)
         info.setMotionValidator(validator)
         info.setup()
         definition = base.ProblemDefinition(info)
@@ -92,7 +94,10 @@ class OMPLPlanner:
         return np.array([[path.getState(i)[0], path.getState(i)[1]] for i in range(path.getStateCount())])
 
 
+@functools.cache
 def _segment_validator_class(base):
+    """Our exact segment check as an OMPL MotionValidator: the class is made once, when OMPL is first used."""
+
     class SegmentValidator(base.MotionValidator):
         """A motion is valid when the whole segment keeps out of every grown circle (touching allowed)."""
 
@@ -108,14 +113,3 @@ def _segment_validator_class(base):
             return bool(np.all(np.hypot(nearest[:, 0], nearest[:, 1]) >= self.radii))
 
     return SegmentValidator
-
-
-_validator_class = None
-
-
-def _SegmentValidator(info, centres: np.ndarray, radii: np.ndarray, base):
-    """Our exact segment check as an OMPL MotionValidator (its class made once, when OMPL is first used)."""
-    global _validator_class
-    if _validator_class is None:
-        _validator_class = _segment_validator_class(base)
-    return _validator_class(info, centres, radii)

@@ -12,10 +12,14 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import sim.gym  # noqa: F401  (registers diffbot/FollowPath-v0)
-from sim.control.samson import PathController
 from sim.gym.env import OBSERVATION_SIZE
 from sim.loop.experiment import run
+from sim.scenario.parse import load_scenario
 from sim.world.state import true_pose
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+import gym_cem  # noqa: E402  (the examples, run as their users run them)
+import gym_samson  # noqa: E402
 
 SHORT = {"goal.x": 1.6, "goal.y": 1.5, "start.x": 1.0, "start.y": 1.5, "obstacles": []}
 
@@ -25,24 +29,6 @@ def short_env(render_mode=None, **overrides):
     return gymnasium.make(
         "diffbot/FollowPath-v0", scenario="open", overrides={**SHORT, **overrides}, render_mode=render_mode
     )
-
-
-def samson_episode(env, seed: int) -> tuple[dict, int]:
-    """The shipped Samson controller as the policy: it reads the estimate back from the observation."""
-    observation, info = env.reset(seed=seed)
-    scenario = env.unwrapped.scenario
-    controller = PathController(scenario.controller)
-    controller.reset(
-        env.unwrapped.sim.plan.path.copy(), np.array([scenario.goal.x, scenario.goal.y, scenario.goal.theta])
-    )
-    steps = 0
-    while True:
-        estimate = np.array([observation[0], observation[1], np.arctan2(observation[3], observation[2])])
-        command = controller.step(estimate, info["t"])
-        observation, _, terminated, truncated, info = env.step(env.unwrapped.action(*command))
-        steps += 1
-        if terminated or truncated:
-            return info, steps
 
 
 def test_gymnasiums_own_checker_passes_with_warnings_as_errors():
@@ -57,12 +43,8 @@ def test_gymnasiums_own_checker_passes_with_warnings_as_errors():
 
 def test_the_samson_controller_through_the_environment_stops_where_sim_run_stops_it():
     """paper_ideal, seed 0: the same final position as `sim.run` to 0.1 mm, the same heading to 0.01 deg."""
-    env = gymnasium.make("diffbot/FollowPath-v0", scenario="paper_ideal")
-    try:
-        info, _ = samson_episode(env, seed=0)
-        scenario = env.unwrapped.scenario
-    finally:
-        env.close()
+    info, _, _ = gym_samson.samson_through_env("paper_ideal", seed=0)
+    scenario = load_scenario("paper_ideal")
     assert info["status"] == "goal reached"
     reference = run(scenario, seed=0, out=None).summary["final_error"]
     final = info["true_pose"]
@@ -161,9 +143,6 @@ def test_without_gymnasium_the_face_says_how_to_install_it(tmp_path):
 
 def test_the_cross_entropy_example_raises_its_return():
     """scripts/gym_cem.py, three small generations on a short world: the elite return rises."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
-    import gym_cem
-
     env = short_env()
     try:
         history = gym_cem.cem(env, generations=3, population=6, elite=2, steps=80, seed=0)

@@ -50,13 +50,11 @@ def observation_space(arena: tuple[float, float], v_max: float, omega_max: float
     """Bounds of the observation: positions within the arena's span either way, unit vectors, speeds within
     SPEED_BOUND of the limits; an observation is clipped to them."""
     span = 2.0 * float(np.hypot(*arena))
-    low = np.full(OBSERVATION_SIZE, -span)
-    low[2:4] = low[8:10] = -1.0
-    low[4], low[5] = -SPEED_BOUND * v_max, -SPEED_BOUND * omega_max
+    high = np.full(OBSERVATION_SIZE, span)  # positions, the goal and the path's points
+    high[2:4] = high[8:10] = high[-1] = 1.0  # unit vectors, and the located flag
+    high[4], high[5] = SPEED_BOUND * v_max, SPEED_BOUND * omega_max
+    low = -high
     low[-1] = 0.0
-    high = -low
-    high[0], high[1], low[0], low[1] = span, span, -span, -span
-    high[-1] = 1.0
     return spaces.Box(low, high, dtype=np.float64)
 
 
