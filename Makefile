@@ -1,6 +1,6 @@
 # Quick start: `make run` (default scenario, writes out/run.rrd and out/summary.json), `make test`.
-# The test environment has the ray, ompl and gym extras: CI runs a small sweep on a local Ray instance, plans with
-# OMPL and checks the Gymnasium environment.
+# The test environment has the ray, ompl, gym and rosbag extras: CI runs a small sweep on a local Ray instance, plans
+# with OMPL, checks the Gymnasium environment and reads back the ROS 2 bags runs write.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -11,7 +11,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e ".[test,ray,ompl,gym]"
+	$(BIN)/pip install --quiet -e ".[test,ray,ompl,gym,rosbag]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -24,7 +24,7 @@ test: $(STAMP)
 
 # The benchmark compares against pyswarms and AprilTag 3 (pupil-apriltags), an optional extra.
 bench: $(STAMP)
-	$(BIN)/pip install --quiet -e ".[bench]"
+	$(BIN)/pip install --quiet -e ".[bench,rosbag]"
 	$(BIN)/diffbot bench
 
 lint: $(STAMP)

@@ -138,6 +138,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         realtime=args.realtime,
         control=args.control,
         control_timeout_s=args.control_timeout,
+        rosbag=args.rosbag,
     )
     print(result_line(result.summary))
     if result.ok:
@@ -182,7 +183,13 @@ time_limit_value = ranged(float, 1.0, 86400.0, " s")
 def cmd_suite(args: argparse.Namespace) -> int:
     from sim.experiments.suite import run_suite, seed_range
 
-    return run_suite(args.paths, seed_range(args.seeds), args.jobs, args.junit)
+    if args.rosbag:
+        from sim.outputs.rosbag import require
+
+        if args.out is None:
+            raise CliError("suite: --rosbag needs --out: without it the runs' folders are thrown away", EXIT_BAD_INPUT)
+        require()  # the extra is there, or the suite is refused before its first run
+    return run_suite(args.paths, seed_range(args.seeds), args.jobs, args.junit, out=args.out, rosbag=args.rosbag)
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -190,11 +197,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     from sim.experiments.suite import seed_range
     from sim.experiments.sweep import connect_ray, execute, plan_sweep
+    from sim.outputs.rosbag import require
     from sim.scenario.overrides import parse_set
 
     sets = [parse_set(option) for option in args.set]
     out = Path(args.out)
-    sweep = plan_sweep(args.scenarios, seed_range(args.seeds), sets, out, args.record, args.time_limit)
+    if args.rosbag:
+        require()  # the extra is there, or the sweep is refused before its first run
+    sweep = plan_sweep(args.scenarios, seed_range(args.seeds), sets, out, args.record, args.time_limit, args.rosbag)
     if args.engine == "ray":
         connect_ray(args.address)
     elif args.address:
@@ -264,6 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--tuio", metavar="HOST:PORT", help="stream the decoded tag as TUIO 1.1 over UDP (as reacTIVision)"
     )
     run.add_argument("--realtime", action="store_true", help="pace the simulation by the wall clock")
+    run.add_argument("--rosbag", action="store_true", help="also write DIR/rosbag/, the run as a ROS 2 bag (MCAP)")
     run.add_argument("--control", metavar="HOST:PORT", help="listen here for an external controller's wheel commands")
     run.add_argument(
         "--control-timeout", type=ranged(float, 0.1, 3600.0, " s"), default=5.0, metavar="S",
@@ -279,6 +290,8 @@ def build_parser() -> argparse.ArgumentParser:
     suite.add_argument("--seeds", default="0", help="A-B or A (default 0)")
     suite.add_argument("--jobs", type=jobs_value, default=1)
     suite.add_argument("--junit", metavar="FILE", help="write JUnit XML here")
+    suite.add_argument("--out", metavar="DIR", help="keep each run's folder here, DIR/<scenario>_s<seed>/")
+    suite.add_argument("--rosbag", action="store_true", help="each run's ROS 2 bag too (needs --out)")
     suite.set_defaults(handler=cmd_suite)
     sweep = commands.add_parser("sweep", help="every scenario x seed x --set values, each in its own process")
     sweep.add_argument("scenarios", nargs="+", metavar="SCENARIO")
@@ -291,6 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument(
         "--record", choices=["summary", "full"], default="summary", help="per run: summary.json only, or all"
     )
+    sweep.add_argument("--rosbag", action="store_true", help="each run's ROS 2 bag too, in runs/<id>/rosbag/")
     sweep.add_argument("--time-limit", type=time_limit_value, default=600.0, help="wall seconds per run (default 600)")
     sweep.set_defaults(handler=cmd_sweep)
     calibrate = commands.add_parser("calibrate", help="calibrate the scenario's camera from a ChArUco board")
@@ -305,7 +319,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench = commands.add_parser("bench", help="run the benchmarks and print their tables")
     bench.add_argument(
         "--only",
-        choices=["planner", "camera", "loop", "controllers", "estimators", "dynamic"],
+        choices=["planner", "camera", "loop", "controllers", "estimators", "dynamic", "rosbag"],
         action="append",
         help="one part (repeatable)",
     )

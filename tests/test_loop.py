@@ -156,7 +156,7 @@ def test_start_on_the_goal_only_turns_to_the_goal_heading():
 
 
 def test_the_position_spread_is_the_root_of_the_position_blocks_larger_eigenvalue():
-    from sim.loop.simulation import position_spread
+    from sim.outputs.recording import position_spread
 
     rng = np.random.default_rng(0)
     for _ in range(200):

@@ -56,11 +56,14 @@ class ResetEstimator:
         self.half_track = half_track
         self.pose: np.ndarray | None = None
         self.covariance: np.ndarray | None = None
+        # The odometry's last (v, omega): the wheels' mean speed and yaw rate over its last step.
+        self.twist: tuple[float, float] = (0.0, 0.0)
         self.rejected = 0
 
     def reset(self, t: float, angles: tuple[float, float]) -> None:
         """Nothing known yet; odometry counts from these encoder angles (rad) at time t (s)."""
         self.pose = None
+        self.twist = (0.0, 0.0)
         self.last_t, self.last_angles = t, angles
 
     def camera(self, exposed_at: float, pose: np.ndarray, t: float, angles: tuple[float, float]) -> None:
@@ -79,6 +82,7 @@ class ResetEstimator:
                 self.half_track,
             )
             self.pose = integrate_odometry(self.pose, v, omega, span)
+            self.twist = (v, omega)
         self.last_t, self.last_angles = t, angles
         return self.pose
 
@@ -104,9 +108,10 @@ class FusedEstimator(ResetEstimator):
         ds, dtheta = r * (d_left + d_right) / 2.0, r * (d_right - d_left) / (2.0 * half)
         self.last_angles = angles
         if t > self.last_t:
-            self.last_t = t
             if self.pose is not None:
+                self.twist = (ds / (t - self.last_t), dtheta / (t - self.last_t))
                 self.pose, self.covariance = self._predict(self.pose, self.covariance, ds, dtheta)
+            self.last_t = t
             self.history.append((t, ds, dtheta, self.pose, self.covariance))
             while self.history and t - self.history[0][0] > self.config.history_s:
                 self.history.popleft()

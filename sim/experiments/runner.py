@@ -29,6 +29,7 @@ class RunSpec:
     out: str
     record: str = "summary"
     time_limit_s: float = 600.0
+    rosbag: bool = False  # also the run's ROS 2 bag, out/rosbag/
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -56,7 +57,7 @@ def toml_literal(value: Any) -> str:
 def command(spec: RunSpec) -> list[str]:
     sets = [f"--set={key}={toml_literal(value)}" for key, value in spec.overrides.items()]
     return [sys.executable, "-m", "sim.cli", "run", spec.scenario, "--seed", str(spec.seed), "--out", spec.out,
-            "--quiet", "--record", spec.record, *sets]  # fmt: skip
+            "--quiet", "--record", spec.record, *(["--rosbag"] if spec.rosbag else []), *sets]  # fmt: skip
 
 
 class Interrupted(Exception):

@@ -77,12 +77,21 @@ def judge(scenario: Scenario, record: RunRecord) -> Verdict:
     return Verdict(scenario, record, expect.failures(figures(record.summary)))
 
 
-def run_suite(paths: list[str], seeds: list[int], jobs: int, junit: str | None, time_limit_s: float = 600.0) -> int:
-    """Run and judge every scenario x seed; print the table; write JUnit XML if asked; the exit code."""
+def run_suite(
+    paths: list[str], seeds: list[int], jobs: int, junit: str | None, time_limit_s: float = 600.0,
+    out: str | None = None, rosbag: bool = False,
+) -> int:  # fmt: skip
+    """Run and judge every scenario x seed; print the table; write JUnit XML if asked; the exit code. out: each
+    run's folder is kept there as <scenario>_s<seed>/ (else in a temporary folder, removed); rosbag: with its bag."""
     if junit:
         check_writable(Path(junit))
     files = scenario_files(paths)
     scenarios = [load_scenario(str(path)) for path in files]  # every file is checked before any run starts
+    if out is not None:
+        names = [scenario.name for scenario in scenarios]
+        if len(set(names)) != len(names):
+            twice = sorted({name for name in names if names.count(name) > 1})
+            raise BadInput(f"--out: two scenarios are named {twice[0]!r}: their runs' folders could not be told apart")
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="diffbot-suite-") as work:
         specs = [
@@ -93,8 +102,9 @@ def run_suite(paths: list[str], seeds: list[int], jobs: int, junit: str | None, 
                     scenario=str(path),
                     seed=seed,
                     overrides={},
-                    out=f"{work}/{i}-{seed}",
+                    out=f"{work}/{i}-{seed}" if out is None else str(Path(out) / f"{scenario.name}_s{seed}"),
                     time_limit_s=time_limit_s,
+                    rosbag=rosbag,
                 ),
             )  # fmt: skip
             for i, (path, scenario) in enumerate(zip(files, scenarios))

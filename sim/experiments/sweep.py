@@ -2,7 +2,7 @@
 
 `DIR/results.csv` gets a row as each run finishes (flushed, so an interrupted sweep loses nothing), and the same
 command skips the runs it already holds. Per-run outputs go to `DIR/runs/<id>/` (summary.json only, unless
---record full). At the end, `DIR/aggregate.csv` (and `aggregate.png` where one swept key is numeric) has,
+--record full; with --rosbag, each run's ROS 2 bag too). At the end, `DIR/aggregate.csv` (and `aggregate.png` where one swept key is numeric) has,
 per combination of --set values, the success rate and the median and 95th percentile of the figures.
 Engines: `local` (N processes here) or `ray` (Ray tasks, one CPU each, on a cluster at --address).
 """
@@ -50,7 +50,13 @@ class Sweep:
 
 
 def plan_sweep(
-    scenarios: list[str], seeds: list[int], sets: list[tuple[str, list[Any]]], out: Path, record: str, limit: float
+    scenarios: list[str],
+    seeds: list[int],
+    sets: list[tuple[str, list[Any]]],
+    out: Path,
+    record: str,
+    limit: float,
+    rosbag: bool = False,
 ) -> Sweep:
     """Every combination, each checked as a scenario before anything runs (ScenarioError: bad input)."""
     keys = [key for key, _ in sets]
@@ -74,7 +80,7 @@ def plan_sweep(
             overrides = dict(zip(keys, combo))
             run_id = run_name(names[path], seed, overrides)
             specs.append(RunSpec(id=run_id, scenario=path, seed=seed, overrides=overrides,
-                                 out=str(out / "runs" / run_id), record=record, time_limit_s=limit))  # fmt: skip
+                                 out=str(out / "runs" / run_id), record=record, time_limit_s=limit, rosbag=rosbag))  # fmt: skip
     ids = [spec.id for spec in specs]
     if len(set(ids)) != len(ids):
         raise ScenarioError("two scenarios of the sweep share a name: their runs could not be told apart (rename one)")

@@ -20,9 +20,10 @@ from sim.loop.outcome import Outcome
 from sim.loop.simulation import Simulation
 from sim.loop.summary import summarise
 from sim.outputs.figure import draw_plan_figure
-from sim.outputs.folder import FIGURE, RECORDING, SUMMARY, OutputDir
+from sim.outputs.folder import FIGURE, INTERRUPTED_ROSBAG, RECORDING, ROSBAG, SUMMARY, OutputDir
 from sim.outputs.recording import (
     RunLog,
+    TeeLog,
     close_recording,
     log_camera,
     log_plan,
@@ -31,6 +32,7 @@ from sim.outputs.recording import (
     log_world,
     open_recording,
 )
+from sim.outputs.rosbag import BagLog, BagWorld
 from sim.scenario.model import Scenario
 
 
@@ -68,6 +70,7 @@ def run(
     realtime: bool = False,
     control: str | None = None,
     control_timeout_s: float = 5.0,
+    rosbag: bool = False,
 ) -> RunResult:
     """Plan and run the closed loop. out=None writes and prints nothing; else out/run.rrd, summary.json, plan.png,
     or summary.json alone with record="summary" (sweeps of hundreds of runs).
@@ -77,17 +80,23 @@ def run(
     a closed recording. realtime: the simulation is paced by the wall clock (sim time never runs ahead of it).
     With [tuio] address set, every frame that reaches the decoder is streamed as TUIO 1.1 (sim/links/tuio.py).
     control: HOST:PORT where an external controller's wheel commands are awaited (sim/links/external.py), in
-    lockstep, or as they come with realtime; it replaces the scenario's controller."""
+    lockstep, or as they come with realtime; it replaces the scenario's controller. rosbag: also out/rosbag/, the
+    run as a ROS 2 bag (sim/outputs/rosbag.py; the rosbags extra), with either `record`."""
+    if rosbag and out is None:
+        raise ValueError("sim.run(rosbag=True) needs out: the bag is written in the run's folder")
+    bag = BagLog() if rosbag else None  # a missing extra is bad input, found before anything is built
     links = Links.open(scenario, control, realtime, control_timeout_s)  # addresses first: they cost nothing to check
     held: tuple[dict, list] | None = None
     recorded = out is not None and record == "full"
     rec, memory = open_recording(scenario.name, seed) if recorded else (None, None)
     log = RunLog(rec, jpeg_quality=scenario.camera.jpeg_quality, raw_images=scenario.camera.raw_images,
                  tag_id=scenario.robot.tag.id) if recorded else None  # fmt: skip
+    logs = [part for part in (log, bag) if part is not None]
     simulation = None
     try:
         simulation = Simulation(
-            scenario, planner=planner, controller=links.controller or controller, log=log,
+            scenario, planner=planner, controller=links.controller or controller,
+            log=None if not logs else logs[0] if len(logs) == 1 else TeeLog(*logs),
             frame_sinks=links.sinks, realtime=realtime,
         )  # fmt: skip
         if out is None:
@@ -96,6 +105,8 @@ def run(
             return RunResult(summarise(scenario, seed, plan, outcome, rrd=None), plan, outcome)
         # Everything that can be refused as bad input was checked above, before the folder is touched.
         with OutputDir(out) as folder:
+            if bag is not None:
+                bag.open(folder.temporary_folder(ROSBAG), bag_world(scenario, simulation))
             try:
                 plan = simulation.reset(seed)
             except KeyboardInterrupt:  # Ctrl-C or SIGTERM while it plans: the folder keeps what was recorded
@@ -103,13 +114,18 @@ def run(
                     log.close()
                     folder.keep_interrupted(close_recording(rec, memory))
                     rec = None
+                _keep_interrupted_bag(bag, folder)
+                raise
+            except BaseException:
+                if bag is not None:
+                    bag.abort()
                 raise
             if log is None:
-                outcome = _drive(simulation, progress)
+                outcome = _bagged(simulation, plan, folder, progress, bag)
                 summary = summarise(scenario, seed, plan, outcome, rrd=None)
             else:
                 recording, rec = (rec, memory), None  # _recorded closes it, whatever ends the run
-                outcome = _recorded(scenario, simulation, plan, folder, progress, *recording, log)
+                outcome = _recorded(scenario, simulation, plan, folder, progress, *recording, log, bag)
                 summary = summarise(scenario, seed, plan, outcome, rrd=RECORDING)
             folder.write(SUMMARY, (json.dumps(summary, indent=2, allow_nan=False) + "\n").encode())
             folder.commit()
@@ -187,22 +203,60 @@ def _release_signals(held: tuple[dict, list]) -> None:
         signal.raise_signal(arrived[0])
 
 
+def _bagged(simulation: Simulation, plan: Plan, folder: OutputDir, progress: bool, bag: BagLog | None) -> Outcome:
+    """The run with no recording: with its ROS 2 bag (opened by the caller, closed here), or with nothing."""
+    if bag is None:
+        return _drive(simulation, progress)
+    try:
+        bag.plan(0.0, plan.path)
+        outcome = _drive(simulation, progress)
+    except KeyboardInterrupt:
+        _keep_interrupted_bag(bag, folder)
+        raise
+    except BaseException:
+        bag.abort()
+        raise
+    bag.close()
+    outcome.timing.rosbag_s += bag.seconds
+    return outcome
+
+
+def _keep_interrupted_bag(bag: BagLog | None, folder: OutputDir) -> None:
+    """Ctrl-C or SIGTERM: the bag closed (its index and metadata written) and kept as rosbag.interrupted/."""
+    if bag is not None:
+        bag.close()
+        folder.keep_interrupted_folder(ROSBAG, INTERRUPTED_ROSBAG)
+
+
 def _recorded(
-    scenario: Scenario, simulation: Simulation, plan: Plan, folder: OutputDir, progress: bool, rec, memory, log: RunLog
-) -> Outcome:
-    """The run with its recording (opened by the caller, closed here) and figure written to the folder, pending its
-    commit."""
-    finished = False
+    scenario: Scenario, simulation: Simulation, plan: Plan, folder: OutputDir, progress: bool, rec, memory,
+    log: RunLog, bag: BagLog | None,
+) -> Outcome:  # fmt: skip
+    """The run with its recording (opened by the caller, closed here), its ROS 2 bag if asked (likewise) and figure
+    written to the folder, pending its commit."""
+    finished = interrupted = False
     try:
         _log_static(rec, scenario, simulation, plan)
+        if bag is not None:
+            bag.plan(0.0, plan.path)
         outcome = _drive(simulation, progress)
         finished = True
+    except KeyboardInterrupt:
+        interrupted = True
+        raise
     finally:
         # Whatever ended the run (done, an error, Ctrl-C, SIGTERM): send what is buffered, write the footer.
         log.close()
         recording = close_recording(rec, memory)
         if not finished:
             folder.keep_interrupted(recording)
+            if interrupted:
+                _keep_interrupted_bag(bag, folder)
+            elif bag is not None:
+                bag.abort()
+    if bag is not None:
+        bag.close()
+        outcome.timing.rosbag_s += bag.seconds
     folder.write(RECORDING, recording)
     if outcome.last_frame is not None:
         start, goal = np.array([scenario.start.x, scenario.start.y]), np.array([scenario.goal.x, scenario.goal.y])
@@ -236,6 +290,19 @@ def _drive(simulation: Simulation, progress: bool) -> Outcome:
     finally:
         if collecting:
             gc.enable()
+
+
+def bag_world(scenario: Scenario, simulation: Simulation) -> BagWorld:
+    """What the run's bag states once: the decoder's camera, the wheels, the obstacles."""
+    camera, robot = simulation.decoder_camera.model, simulation.robot
+    rows = np.flatnonzero([not o.dynamic for o in scenario.obstacles])
+    fixed = np.array([[o.x, o.y, o.radius] for o in scenario.obstacles if not o.dynamic]).reshape(-1, 3)
+    return BagWorld(
+        K=camera.K, distortion=camera.distortion, width=camera.width, height=camera.height,
+        rotation=camera.rotation, position=camera.position, wheel_radius=robot.wheel_radius,
+        half_track=robot.half_track, obstacles=fixed, obstacle_rows=rows,
+        obstacle_height=scenario.sim.obstacle_height,
+    )  # fmt: skip
 
 
 def _log_static(rec, scenario: Scenario, simulation: Simulation, plan: Plan) -> None:

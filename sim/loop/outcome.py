@@ -15,6 +15,7 @@ class Timing:
     physics_s: float = 0.0
     control_s: float = 0.0
     log_s: float = 0.0
+    rosbag_s: float = 0.0  # writing the ROS 2 bag (--rosbag), on the loop's thread; 0 without one
 
 
 @dataclass

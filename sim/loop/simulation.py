@@ -83,15 +83,6 @@ def is_touching(sensors: np.ndarray, address: int | None) -> bool:
     return address is not None and sensors.item(address) > 0
 
 
-def position_spread(covariance: np.ndarray | None) -> float | None:
-    """The 1-sigma position uncertainty (m) of a pose covariance (3, 3): the root of its position block's larger
-    eigenvalue (written out for the 2 x 2 block); None without one."""
-    if covariance is None:
-        return None
-    (a, b), (_, c) = covariance[:2, :2].tolist()
-    return math.sqrt(0.5 * (a + c) + math.hypot(0.5 * (a - c), b))
-
-
 def control_steps(rate_hz: float, timestep: float) -> int:
     """Physics steps per control period; the scenario's validation has made it a whole number."""
     return max(1, round(1.0 / (rate_hz * timestep)))
@@ -143,6 +134,10 @@ class Simulation:
         if controller is not None:
             check_interface(controller, self.controller_name, "controller")
         self.log = log or NullLog()
+        # Whether the log takes the motors at every physics step (the recording does; the ROS 2 bag does not).
+        self.log_motors = self.recording and bool(getattr(self.log, "motors_logged", True))
+        # And whether it takes the truth, the command and the wheels at each control step (the bag does).
+        self.log_control = self.recording and bool(getattr(self.log, "control_logged", True))
         self.frame_sinks = tuple(frame_sinks)
         self.realtime = realtime
         # The camera as the API and the scoring see it (it renders only when asked); the loop's frames are rendered
@@ -452,7 +447,7 @@ class Simulation:
         if record and self.moving is not None and self.recording:
             where = self.data.mocap_pos
             there = where[:, 2] > ABSENT_Z / 2
-            self.log.movers(st.step, now, where[there, :2], self.obstacle_radii[self.mover_rows][there],
+            self.log.movers(st.step, now, self.mover_rows, there, where[:, :2], self.obstacle_radii[self.mover_rows],
                             self.scenario.sim.obstacle_height)  # fmt: skip
         predicted = self.estimator.pose
         at_exposure = self._true_poses_at(np.array([exposed]))[0] if exposure > 0 else None
@@ -511,11 +506,12 @@ class Simulation:
             window = result.window
             log.window(step, now, result.read, self.pinhole.K, (window.x0, window.y0))
         # The recording shows what the decoder saw: the degraded grey frame whenever the camera is not ideal.
-        seen = None
+        seen = delivered = None
         if frame.record and result.full is not None:
             seen = result.full[0] if self.optics_ideal else result.full[1]
+            delivered = result.full[1]
             st.last_frame = result.full[0]
-        log.frame(step, now, seen, None if found is None else found.corners)
+        log.frame(step, now, seen, None if found is None else found.corners, delivered)
         log.truth(step, now, frame.true_pose)
         st.timing.log_s += time.perf_counter() - t0
 
@@ -559,18 +555,35 @@ class Simulation:
             if st.status is not None:
                 return
             st.setpoints = (0.0, 0.0) if st.hold is not None else self._command(estimate, d.time)
-            self.log.fused(st.step, d.time, estimate, position_spread(self.estimator.covariance))
+            self.log.fused(st.step, d.time, estimate, self.estimator.covariance, self.estimator.twist)
         truth = true_pose(d, self.ids)
         self._clearance(truth)
         st.times.append(d.time)
         st.true_poses.append(truth)
         st.estimates.append(estimate if estimate is not None else np.full(3, np.nan))
         velocity = true_velocity(d, self.ids)
+        if self.log_control:
+            t1 = time.perf_counter()
+            self._log_state(truth, velocity)
+            st.timing.rosbag_s += time.perf_counter() - t1
         if math.hypot(velocity[0], velocity[1]) > TRACKING_SPEED and self.scoring_path.length > 0:
             st.path_hint, _, e_y, e_theta, _ = path_errors(self.scoring_path, truth, st.path_hint)
             st.cross_track.append(e_y)
             self.log.errors_tracking(st.step, d.time, e_y, math.degrees(e_theta))
         st.timing.control_s += time.perf_counter() - t0
+
+    def _log_state(self, truth: np.ndarray, velocity: np.ndarray) -> None:
+        """What a control step hands the logs beside the estimate: the true pose and velocity, the wheels' command
+        as (v, omega), and the wheels' angles, speeds and motor torques."""
+        st, d, log, r = self.state, self.data, self.log, self.robot
+        log.ground_truth(st.step, d.time, truth, velocity)
+        left, right = st.setpoints
+        log.command(
+            st.step, d.time, 0.5 * r.wheel_radius * (left + right), r.wheel_radius * (right - left) / (2 * r.half_track)
+        )
+        speeds = tuple(self._sensors.item(address) for address in self.ids.wheel_speeds)
+        torques = tuple(self.motors[wheel].torque_constant * self._current(wheel, speeds[wheel]) for wheel in range(2))
+        log.wheels(st.step, d.time, tuple(d.qpos.item(address) for address in self.ids.wheel_qpos), speeds, torques)
 
     def _command(self, estimate: np.ndarray, t: float) -> tuple[float, float]:
         """The controller's command for this period as (left, right) wheel setpoints (rad/s); PluginFailed, naming
@@ -781,7 +794,7 @@ class Simulation:
             touching = is_touching(sensors, self.touch_sensor)
         else:  # the fixed obstacles' sensor and each mover's
             touching = any(sensors.item(address) > 0 for address in self.touch_sensors)
-        if self.recording:
+        if self.log_motors:
             currents = (self._current(0, left), self._current(1, right))
             self.log.motors(st.step, now, (volts_left, volts_right), currents, (left, right), st.setpoints)
         st.step += 1

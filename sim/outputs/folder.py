@@ -9,14 +9,18 @@ readable, as run.interrupted.rrd, and writes no summary.
 import errno
 import fcntl
 import os
+import shutil
 from pathlib import Path
 
 from sim.errors import BadInput, RunFailed
 
 SUMMARY, RECORDING, FIGURE = "summary.json", "run.rrd", "plan.png"
 INTERRUPTED_RECORDING = "run.interrupted.rrd"
+# The ROS 2 bag is a folder (rosbag2's metadata.yaml beside its MCAP file), published whole as the files are.
+ROSBAG, INTERRUPTED_ROSBAG = "rosbag", "rosbag.interrupted"
 LOCK = ".diffbot.lock"
 OUTPUTS = (SUMMARY, RECORDING, FIGURE, INTERRUPTED_RECORDING)
+FOLDERS = (ROSBAG, INTERRUPTED_ROSBAG)
 
 
 class OutputUnusable(BadInput):
@@ -85,11 +89,13 @@ class OutputDir:
         self.path = Path(path)
         self.lock = FolderLock(self.path, LOCK, "diffbot run")
         self.pending: dict[str, Path] = {}
+        self.staging: list[Path] = []  # the folders' staging folders, removed when the folder is released
 
     def __enter__(self) -> "OutputDir":
         self.lock.acquire()
         try:
             self._remove(OUTPUTS)
+            self._remove_folders(FOLDERS)
         except BaseException:
             self.lock.release()
             raise
@@ -102,6 +108,19 @@ class OutputDir:
         self.pending[name] = path
         return path
 
+    def temporary_folder(self, name: str) -> Path:
+        """Where a folder output `name` is written until commit: `name` itself (not made here, its writer makes it,
+        and may name its files after it) in a hidden staging folder; a leftover of a crashed run is removed first."""
+        staging = self.path / f".{name}.partial"
+        self._remove_folders([staging.name])
+        try:
+            staging.mkdir()
+        except OSError as error:
+            raise OutputError(f"{staging}: cannot write ({error.strerror or error})") from None
+        self.staging.append(staging)
+        self.pending[name] = staging / name
+        return staging / name
+
     def write(self, name: str, data: bytes) -> None:
         """Write a whole file's bytes under its temporary name."""
         try:
@@ -109,7 +128,7 @@ class OutputDir:
         except OSError as error:
             raise OutputError(f"{self.path / name}: cannot write ({error.strerror or error})") from None
 
-    def commit(self, order: tuple[str, ...] = (FIGURE, RECORDING, SUMMARY)) -> None:
+    def commit(self, order: tuple[str, ...] = (FIGURE, RECORDING, ROSBAG, SUMMARY)) -> None:
         """Rename every pending file into place, the summary last."""
         for name in sorted(self.pending, key=lambda n: order.index(n) if n in order else -1):
             self._publish(name, name)
@@ -119,12 +138,18 @@ class OutputDir:
         self.write(INTERRUPTED_RECORDING, recording)
         self._publish(INTERRUPTED_RECORDING, INTERRUPTED_RECORDING)
 
+    def keep_interrupted_folder(self, name: str, final: str) -> None:
+        """An interrupted run's folder output (closed), kept under a name that says so."""
+        if name in self.pending and self.pending[name].exists():
+            self._publish(name, final)
+
     def _publish(self, name: str, final: str) -> None:
         target = self.path / final
         try:
-            if target.is_dir():
+            source = self.pending.pop(name)
+            if target.is_dir() and not source.is_dir():
                 raise OSError(errno.EISDIR, "a directory is in the way")
-            os.replace(self.pending.pop(name), target)
+            os.replace(source, target)
         except OSError as error:
             raise OutputError(f"{target}: cannot write ({error.strerror or error})") from None
 
@@ -138,8 +163,25 @@ class OutputDir:
             except OSError as error:
                 raise OutputError(f"{target}: cannot remove the old run's file ({error.strerror or error})") from None
 
+    def _remove_folders(self, names) -> None:
+        for name in names:
+            target = self.path / name
+            try:
+                if target.is_dir() and not target.is_symlink():
+                    shutil.rmtree(target)
+                else:
+                    target.unlink(missing_ok=True)
+            except OSError as error:
+                raise OutputError(f"{target}: cannot remove the old run's output ({error.strerror or error})") from None
+
     def __exit__(self, *exc) -> None:
         for path in self.pending.values():
-            path.unlink(missing_ok=True)
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
         self.pending.clear()
+        for staging in self.staging:
+            shutil.rmtree(staging, ignore_errors=True)
+        self.staging.clear()
         self.lock.release()

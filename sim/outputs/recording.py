@@ -5,6 +5,7 @@ for the planner; no wall-clock timeline, so the same scenario and seed give the 
 High-rate scalars are buffered and sent as columns; camera frames go out as JPEG.
 """
 
+import math
 import uuid
 from collections import defaultdict
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -176,6 +177,15 @@ def log_robot_shapes(rec: rr.RecordingStream, plate_side: float) -> None:
         )
 
 
+def position_spread(covariance: np.ndarray | None) -> float | None:
+    """The 1-sigma position uncertainty (m) of a pose covariance (3, 3): the root of its position block's larger
+    eigenvalue (written out for the 2 x 2 block); None without one."""
+    if covariance is None:
+        return None
+    (a, b), (_, c) = covariance[:2, :2].tolist()
+    return math.sqrt(0.5 * (a + c) + math.hypot(0.5 * (a - c), b))
+
+
 def nanoseconds(seconds):
     """Sim time as whole nanoseconds, rounded, so rows logged one by one and in columns share timestamps."""
     return np.round(np.asarray(seconds, dtype=float) * 1e9).astype("timedelta64[ns]")
@@ -199,6 +209,9 @@ class RunLog:
     encoder thread, where the encoding (cv2 releases the GIL) overlaps the loop. Every row carries explicit
     times, so the order in which rows are sent does not matter.
     """
+
+    motors_logged = True  # the motors at every physics step, under /motors
+    control_logged = False  # the control step's truth, command and wheels are the bag's (below)
 
     def __init__(
         self, rec: rr.RecordingStream, jpeg_quality: int = 90, raw_images: bool = False, tag_id: int = 0
@@ -251,9 +264,10 @@ class RunLog:
         values.append(np.array(pose, dtype=float))
         self.trails[name].append((pose[0], pose[1], 0.005))
 
-    def frame(self, step: int, time: float, image: np.ndarray | None, corners: np.ndarray | None) -> None:
+    def frame(self, step: int, time: float, image: np.ndarray | None, corners: np.ndarray | None, decoded=None) -> None:
         """One camera frame: the full image (RGB, or grey as the decoder saw it) under the pinhole when one is
-        recorded (image None: not this frame), and every frame the decoded tag outline, or a miss marked."""
+        recorded (image None: not this frame), and every frame the decoded tag outline, or a miss marked. (decoded:
+        the grey frame the camera delivered, even from an ideal one, for the bag.)"""
         if image is not None:
             self._image("/world/camera/image", step, time, image)
         if corners is not None:
@@ -308,11 +322,22 @@ class RunLog:
         self.scalar("/estimate/true_speed", step, time, true[0])
         self.scalar("/estimate/true_yaw_rate", step, time, true[1])
 
-    def fused(self, step: int, time: float, pose: np.ndarray, position_std: float | None) -> None:
-        """The estimate the controller uses (m, rad) and, from a filter, its 1-sigma position uncertainty (m)."""
+    def fused(self, step: int, time: float, pose: np.ndarray, covariance: np.ndarray | None, twist: tuple) -> None:
+        """The estimate the controller uses (m, rad) and, from a filter, its 1-sigma position uncertainty (m) from
+        its covariance (3, 3); the odometry's twist is the bag's."""
         self._pose("fused", step, time, pose)
+        position_std = position_spread(covariance)
         if position_std is not None:
             self.scalar("/estimate/fused_position_std", step, time, position_std)
+
+    def ground_truth(self, *args) -> None:
+        """MuJoCo's pose at each control step: the recording has it at each frame (truth), this is the bag's."""
+
+    def command(self, *args) -> None:
+        """The wheels' command as (v, omega): the recording has the setpoints under /motors, this is the bag's."""
+
+    def wheels(self, *args) -> None:
+        """The wheels' joint states: the recording has them under /motors, this is the bag's."""
 
     def arrival(self, step: int, time: float, exposed: float) -> None:
         """A decoded pose reaching the estimator at `time`: its age (s) since its exposure, the camera's latency."""
@@ -328,8 +353,11 @@ class RunLog:
         self._at(step, time)
         self.rec.log(entity, rr.TextLog(text, level=rr.TextLogLevel.WARN if warn else rr.TextLogLevel.INFO))
 
-    def movers(self, step: int, time: float, centres: np.ndarray, radii: np.ndarray, height: float) -> None:
-        """Where the obstacles that move (or have appeared) are at a recorded frame: centres (k, 2), radii (k,)."""
+    def movers(self, step: int, time: float, rows: np.ndarray, present: np.ndarray, centres: np.ndarray,
+               radii: np.ndarray, height: float) -> None:  # fmt: skip
+        """Where the obstacles that move or appear are at a recorded frame: their scenario rows (k,), whether each is
+        there yet (k,), centres (k, 2), radii (k,); those there are drawn."""
+        centres, radii = centres[present], radii[present]
         self._at(step, time)
         self.rec.log(
             "/world/obstacles/moving",
@@ -434,6 +462,9 @@ class RunLog:
 class NullLog:
     """The RunLog of a run that records nothing (sim.run with out=None): every call is accepted and dropped."""
 
+    motors_logged = False
+    control_logged = False
+
     def motors(self, *args) -> None:
         pass
 
@@ -473,8 +504,36 @@ class NullLog:
     def movers(self, *args) -> None:
         pass
 
+    def ground_truth(self, *args) -> None:
+        pass
+
+    def command(self, *args) -> None:
+        pass
+
+    def wheels(self, *args) -> None:
+        pass
+
     def send(self) -> None:
         pass
 
     def close(self) -> None:
         pass
+
+
+class TeeLog:
+    """Several run logs as one (the recording and the ROS 2 bag): each call is made on every one, in order."""
+
+    def __init__(self, *logs) -> None:
+        self.logs = logs
+        self.motors_logged = any(getattr(log, "motors_logged", True) for log in logs)
+        self.control_logged = any(getattr(log, "control_logged", True) for log in logs)
+
+    def __getattr__(self, name: str):
+        calls = [getattr(log, name) for log in self.logs]
+
+        def every(*args, **kwargs) -> None:
+            for call in calls:
+                call(*args, **kwargs)
+
+        setattr(self, name, every)  # looked up once, then found on the instance
+        return every
