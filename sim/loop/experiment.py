@@ -144,7 +144,7 @@ def run(
         finally:
             # Nothing of the run's may be freed once a held signal is let go: a handler that runs inside a finaliser
             # (the recording stream's) is swallowed there, and the run would end as if no signal had come.
-            simulation = log = rec = memory = recording = None
+            simulation = log = logs = bag = rec = memory = recording = None
             if held is not None:
                 _release_signals(held)
 
