@@ -19,8 +19,9 @@ install: $(STAMP)
 run: $(STAMP)
 	$(BIN)/diffbot run paper --out out
 
+# One worker per core; each test holds itself to its own processes and files, so the order does not matter.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist worksteal
 
 # The benchmark compares against pyswarms and AprilTag 3 (pupil-apriltags), an optional extra.
 bench: $(STAMP)

@@ -118,3 +118,21 @@ camera_position: !!opencv-matrix
    dt: d
    data: [ 2., 1.5, 3. ]
 """
+
+
+@pytest.fixture
+def cli(capsys, monkeypatch, tmp_path):
+    """The `diffbot` command line called in this process (sim.cli.main, as the console script calls it), from
+    tmp_path: cli(*args) -> (exit code, stdout, stderr). For what does not need a process of its own (bad input and
+    its one line); what a process's start and end prove (signals, exit at teardown) is tested through one."""
+    from sim.cli import main
+
+    monkeypatch.chdir(tmp_path)
+
+    def call(*args: str) -> tuple[int, str, str]:
+        capsys.readouterr()
+        code = main(list(args))
+        out, err = capsys.readouterr()
+        return code, out, err
+
+    return call

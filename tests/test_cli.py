@@ -52,22 +52,39 @@ def diffbot(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([*DIFFBOT, *args], capture_output=True, text=True, cwd=cwd, timeout=120)
 
 
-@pytest.mark.parametrize("text,code,message", [b[1:] for b in BAD], ids=[b[0] for b in BAD])
-@pytest.mark.parametrize("command", ["plan", "run"])
-def test_bad_input_gets_its_exit_code_and_a_one_line_error(tmp_path, command, text, code, message):
-    """Documented exit code, the last stderr line names the problem, no traceback, no summary claiming success."""
+def bad_input_args(tmp_path: Path, command: str, text: str | None) -> tuple[list[str], Path]:
+    """The command's arguments for a scenario file holding `text` (None: no file), and its --out."""
     scenario = tmp_path / "scenario.toml"
     if text is not None:
         scenario.write_bytes(text.encode("utf-8", errors="surrogateescape"))
     out = tmp_path / "out"
-    args = [command, str(scenario)] + (["--out", str(out), "--quiet"] if command == "run" else [])
+    return [command, str(scenario)] + (["--out", str(out), "--quiet"] if command == "run" else []), out
+
+
+@pytest.mark.parametrize("text,code,message", [b[1:] for b in BAD], ids=[b[0] for b in BAD])
+@pytest.mark.parametrize("command", ["plan", "run"])
+def test_bad_input_gets_its_exit_code_and_a_one_line_error(cli, tmp_path, command, text, code, message):
+    """Documented exit code, the last stderr line names the problem, no traceback, no summary claiming success
+    (the command line in this process; the next test runs it as the console does)."""
+    args, out = bad_input_args(tmp_path, command, text)
+    returncode, stdout, stderr = cli(*args)
+    assert returncode == code, stderr
+    assert message in stderr.strip().splitlines()[-1]
+    assert "Traceback" not in stderr
+    assert stdout.strip() == ""
+    assert not (out / "summary.json").exists()
+
+
+@pytest.mark.parametrize("case", ["malformed_toml", "goal_near_obstacle", "unreachable_goal"])
+@pytest.mark.parametrize("command", ["plan", "run"])
+def test_bad_input_through_a_process_of_its_own_is_the_same_line(tmp_path, command, case):
+    """Through `python -m sim.cli`, as a user meets it: the same exit code and line, nothing else on stderr."""
+    _, text, code, message = next(b for b in BAD if b[0] == case)
+    args, out = bad_input_args(tmp_path, command, text)
     result = diffbot(*args, cwd=tmp_path)
     assert result.returncode == code, result.stderr
-    last = result.stderr.strip().splitlines()[-1]
-    assert message in last
-    assert "Traceback" not in result.stderr
-    assert result.stdout.strip() == ""
-    assert not (out / "summary.json").exists()
+    assert len(result.stderr.strip().splitlines()) == 1 and message in result.stderr
+    assert result.stdout.strip() == "" and not (out / "summary.json").exists()
 
 
 def test_output_directory_that_cannot_be_made_is_exit_2(tmp_path):

@@ -84,10 +84,10 @@ def test_paper_and_paper_ideal_are_one_world_seen_through_two_chains():
 @pytest.mark.parametrize(
     "args,message", [(["--seeds", "5-2"], "range is empty"), (["--seeds", "x"], "--seeds"), ([], "no scenario")]
 )
-def test_suite_bad_input_is_exit_2_before_any_run(tmp_path, args, message):
+def test_suite_bad_input_is_exit_2_before_any_run(cli, tmp_path, args, message):
     (tmp_path / "empty").mkdir()
-    result = subprocess.run([*DIFFBOT, "suite", str(tmp_path / "empty"), *args], capture_output=True, text=True)
-    assert result.returncode == 2 and message in result.stderr.strip().splitlines()[-1]
+    code, _, stderr = cli("suite", str(tmp_path / "empty"), *args)
+    assert code == 2 and message in stderr.strip().splitlines()[-1]
 
 
 @pytest.mark.slow

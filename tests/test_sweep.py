@@ -96,11 +96,26 @@ def test_a_sweep_stopped_by_sigterm_resumes_with_no_run_lost_or_repeated(short, 
         (["--set", "camera.fps=fast"], "not a TOML value"),
         (["--set", "camera.fps=30,true"], "camera.fps: must be a number"),
         (["--seeds", "3-1"], "range is empty"),
+    ],
+)
+def test_sweep_bad_input_is_exit_2_before_any_run(cli, short, tmp_path, args, message):
+    """In this process (the command line's main): nothing of the sweep's is written."""
+    out = tmp_path / "sweep"
+    code, _, stderr = cli("sweep", str(short), "--out", str(out), *args)
+    assert code == 2, stderr
+    assert message in stderr.strip().splitlines()[-1]
+    assert not (out / "results.csv").exists()
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
         (["--engine", "ray", "--address", "127.0.0.1:9"], "--address 127.0.0.1:9: no Ray cluster answers"),
         (["--engine", "ray", "--address", "nonsense"], "must be HOST:PORT"),
     ],
 )
-def test_sweep_bad_input_is_exit_2_before_any_run(short, tmp_path, args, message):
+def test_a_ray_address_that_is_bad_is_exit_2_before_any_run(short, tmp_path, args, message):
+    """Through a process of its own (Ray is not imported into the test's)."""
     out = tmp_path / "sweep"
     result = sweep(str(short), "--out", str(out), *args)
     assert result.returncode == 2, result.stderr
@@ -191,11 +206,11 @@ def test_sweep_inputs_that_every_run_would_refuse_are_refused_up_front(tmp_path)
         (["--address", "127.0.0.1:9", "--out", "OUT"], "--address is for --engine ray"),
     ],
 )
-def test_sweep_option_misuse_is_exit_2(short, tmp_path, args, message):
+def test_sweep_option_misuse_is_exit_2(cli, short, tmp_path, args, message):
     args = [str(tmp_path / "out") if a == "OUT" else a for a in args]
-    result = sweep(str(short), *args)
-    assert result.returncode == 2 and message in result.stderr.strip().splitlines()[-1]
-    assert "internal error" not in result.stderr
+    code, _, stderr = cli("sweep", str(short), *args)
+    assert code == 2 and message in stderr.strip().splitlines()[-1]
+    assert "internal error" not in stderr
 
 
 def test_run_takes_one_value_per_set_and_suite_checks_its_junit_path_first(short, tmp_path):
