@@ -337,6 +337,8 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
     sigint = signal.getsignal(signal.SIGINT)
     if sigint is signal.default_int_handler:  # an ignored SIGINT (a shell's background job) stays ignored
         signal.signal(signal.SIGINT, _on_sigint)
+    unraisable = sys.unraisablehook
+    sys.unraisablehook = _signal_unraisable(unraisable)
     try:
         args = build_parser().parse_args(argv)
         handler: Callable[[argparse.Namespace], int] = args.handler
@@ -349,6 +351,21 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
         return _fail("interrupted", EXIT_INTERRUPTED)
     finally:
         _restore_signals(sigint, exiting)
+        if not exiting:  # a process that is ending keeps it through its teardown's finalisers
+            sys.unraisablehook = unraisable
+
+
+def _signal_unraisable(previous):
+    """sys.unraisablehook while the command runs: our own signal's exception, raised by its handler inside a
+    finaliser or an import's weakref callback (where Python can only report it, "Exception ignored in ..."), is
+    dropped: the signal was noted (_SIGNALLED) and ends the run where it can. Anything else goes to `previous`."""
+
+    def hook(unraisable) -> None:
+        if isinstance(unraisable.exc_value, (Interrupted, Terminated)):
+            return
+        previous(unraisable)
+
+    return hook
 
 
 def _restore_signals(sigint, exiting: bool) -> None:

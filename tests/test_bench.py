@@ -49,3 +49,19 @@ def test_the_quick_planner_bench_writes_its_table_as_json_and_markdown(tmp_path,
     assert any(row["planner"].startswith("OMPL BITstar") for row in dense["rows"])
     assert all(row["violations"] == 0 for table in (sparse, dense, halls) for row in table["rows"])
     assert [row["obstacles"] for row in growth["rows"]] == [5, 10, 20, 50]
+
+
+@pytest.mark.slow
+def test_the_quick_rosbag_bench_measures_the_bag_beside_the_same_runs_without(capsys):
+    """`diffbot bench --only rosbag --quick` (a minute): a row per scenario and record, the bag's own time a share of
+    the run that is neither nothing nor all of it, and the bags' messages and size as a run writes them."""
+    from sim.experiments.bench_rosbag import bench_rosbag
+
+    (table,) = bench_rosbag(quick=True)
+    rows = table.json()["rows"]
+    assert [(row["scenario"], row["record"]) for row in rows] == [
+        ("paper", "full"), ("paper_ideal", "full"), ("paper", "summary"), ("paper_ideal", "summary")
+    ]  # fmt: skip
+    for row in rows:
+        assert 0.5 < row["bag's own time %"] <= row["max %"] < 60
+        assert row["messages"] > 5000 and 5 < row["bag MB"] < 30

@@ -202,3 +202,20 @@ def test_a_bad_tuio_option_is_named_as_the_option(capsys):
     assert main(["run", "paper", "--tuio", "nonsense", "--out", "unused"]) == 2
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert line.startswith("diffbot: --tuio 'nonsense': must be HOST:PORT") and ".toml" not in line
+
+
+def test_our_signal_raised_in_a_finaliser_is_not_reported_but_other_errors_are():
+    """A Ctrl-C whose handler raises inside a finaliser or an import's weakref callback is noted and ends the run
+    where it can; Python's "Exception ignored in ..." report of it is dropped, anything else's is kept."""
+    from types import SimpleNamespace
+
+    from sim.cli import Interrupted, Terminated, _signal_unraisable
+
+    reported = []
+    hook = _signal_unraisable(reported.append)
+    for error in (Interrupted(), Terminated()):
+        hook(SimpleNamespace(exc_value=error))
+    assert reported == []
+    other = SimpleNamespace(exc_value=ValueError("a finaliser's own fault"))
+    hook(other)
+    assert reported == [other]
