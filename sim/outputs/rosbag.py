@@ -32,6 +32,7 @@ import numpy as np
 from sim.errors import BadInput
 from sim.outputs import cdr
 from sim.outputs.folder import OutputError
+from sim.outputs.recording import NullLog
 
 INSTALL = "pip install -e '.[rosbag]'"
 FRAMES = {"map": "map", "odom": "odom", "base": "base_link", "camera": "camera"}
@@ -98,8 +99,9 @@ def _timed(method):
     return timed
 
 
-class BagLog:
-    """The run's ROS 2 bag, fed by the loop's log calls (the RunLog's names; those with no ROS topic are dropped).
+class BagLog(NullLog):
+    """The run's ROS 2 bag, fed by the loop's log calls (the RunLog's names; those with no ROS topic are the
+    NullLog's, dropped).
 
     Made before the run's folder is taken (so a missing extra is bad input before anything is written), opened in
     the folder, closed whatever ends the run. A write that fails is an OutputError naming the bag."""
@@ -270,36 +272,6 @@ class BagLog:
         removed = self._markers(time, rows[~present], obstacles[~present], MARKER_DELETE)
         added.markers.extend(removed.markers)
         self._write("/obstacles", time, added)
-
-    def motors(self, *args) -> None:
-        pass
-
-    def truth(self, *args) -> None:
-        pass
-
-    def decoded(self, *args) -> None:
-        pass
-
-    def window(self, *args) -> None:
-        pass
-
-    def errors_estimate(self, *args) -> None:
-        pass
-
-    def velocity(self, *args) -> None:
-        pass
-
-    def arrival(self, *args) -> None:
-        pass
-
-    def errors_tracking(self, *args) -> None:
-        pass
-
-    def event(self, *args, **kwargs) -> None:
-        pass
-
-    def send(self) -> None:
-        pass
 
     @_timed
     def close(self) -> None:
