@@ -321,3 +321,11 @@ def test_each_packed_message_is_byte_for_byte_what_rosbags_serializes():
     assert packed == STORE.serialize_cdr(message, "sensor_msgs/msg/Image")
     with pytest.raises(ValueError, match="takes 2 values"):
         cdr.clock().pack([1])
+
+
+def test_a_suite_kept_in_one_folder_refuses_two_scenarios_of_one_name(cli, tmp_path):
+    for copy in ("a.toml", "b.toml"):
+        (tmp_path / copy).write_text(OPEN.read_text())
+    code, _, stderr = cli("suite", str(tmp_path / "a.toml"), str(tmp_path / "b.toml"), "--out", str(tmp_path / "o"))
+    assert code == 2 and "two scenarios are named as 'open'" in stderr.strip().splitlines()[-1]
+    assert not (tmp_path / "o").exists()

@@ -6,6 +6,7 @@ inline, so N jobs at once take a core each and never start a thread or a process
 """
 
 import json
+import re
 import subprocess
 import sys
 import threading
@@ -41,6 +42,12 @@ class RunRecord:
     summary: dict | None
     reason: str
     wall_s: float
+
+
+def run_name(scenario: str, seed: int, overrides: dict[str, Any]) -> str:
+    """A run's id, readable and safe as a folder name: paper_s3_camera.fps=60."""
+    parts = [scenario, f"s{seed}"] + [f"{key}={value}" for key, value in overrides.items()]
+    return re.sub(r"[^A-Za-z0-9_.=+-]", "_", "_".join(parts))[:200]
 
 
 def toml_literal(value: Any) -> str:

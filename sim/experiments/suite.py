@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sim.errors import BadInput
-from sim.experiments.runner import RunRecord, RunSpec, run_one
+from sim.experiments.runner import RunRecord, RunSpec, run_name, run_one
 from sim.loop.summary import figures
 from sim.scenario.model import Expectations, Scenario, ScenarioError
 from sim.scenario.parse import load_scenario
@@ -88,10 +88,10 @@ def run_suite(
     files = scenario_files(paths)
     scenarios = [load_scenario(str(path)) for path in files]  # every file is checked before any run starts
     if out is not None:
-        names = [scenario.name for scenario in scenarios]
-        if len(set(names)) != len(names):
-            twice = sorted({name for name in names if names.count(name) > 1})
-            raise BadInput(f"--out: two scenarios are named {twice[0]!r}: their runs' folders could not be told apart")
+        folders = [run_name(scenario.name, 0, {}) for scenario in scenarios]
+        if len(set(folders)) != len(folders):
+            first = next(s.name for s, folder in zip(scenarios, folders) if folders.count(folder) > 1)
+            raise BadInput(f"--out: two scenarios are named as {first!r}: their runs' folders could not be told apart")
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="diffbot-suite-") as work:
         specs = [
@@ -102,7 +102,7 @@ def run_suite(
                     scenario=str(path),
                     seed=seed,
                     overrides={},
-                    out=f"{work}/{i}-{seed}" if out is None else str(Path(out) / f"{scenario.name}_s{seed}"),
+                    out=f"{work}/{i}-{seed}" if out is None else str(Path(out) / run_name(scenario.name, seed, {})),
                     time_limit_s=time_limit_s,
                     rosbag=rosbag,
                 ),

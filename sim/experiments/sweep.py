@@ -11,7 +11,6 @@ import csv
 import itertools
 import math
 import os
-import re
 import socket
 import sys
 import time
@@ -24,7 +23,7 @@ import numpy as np
 
 from sim.env import run_env
 from sim.errors import BadInput
-from sim.experiments.runner import Children, Interrupted, RunRecord, RunSpec, run_one
+from sim.experiments.runner import Children, Interrupted, RunRecord, RunSpec, run_name, run_one
 from sim.experiments.sweep_plot import plot_aggregate
 from sim.loop.summary import figures
 from sim.outputs.folder import FolderLock
@@ -85,12 +84,6 @@ def plan_sweep(
     if len(set(ids)) != len(ids):
         raise ScenarioError("two scenarios of the sweep share a name: their runs could not be told apart (rename one)")
     return Sweep(keys=keys, specs=specs, scenario_names=names)
-
-
-def run_name(scenario: str, seed: int, overrides: dict[str, Any]) -> str:
-    """A run's id, readable and safe as a folder name: paper_s3_camera.fps=60."""
-    parts = [scenario, f"s{seed}"] + [f"{key}={value}" for key, value in overrides.items()]
-    return re.sub(r"[^A-Za-z0-9_.=+-]", "_", "_".join(parts))[:200]
 
 
 def row(record: RunRecord, sweep: Sweep) -> dict[str, Any]:
