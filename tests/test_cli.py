@@ -103,6 +103,27 @@ def test_camera_too_coarse_for_the_tag_is_bad_input(tmp_path):
     assert not (tmp_path / "out" / "summary.json").exists() and not (tmp_path / "out" / "run.rrd").exists()
 
 
+def test_a_lens_too_blurred_for_the_tag_is_bad_input_naming_the_keys(cli, tmp_path):
+    """Defocus 2 px at 640 x 480 leaves the tag's 2.7 px cells 7 % of their contrast, where no decoder reads them:
+    refused before anything is written, by plan as by run; 1.5 px (57 % of frames decoded) is not refused."""
+    from sim.scenario.validate import MIN_CELL_CONTRAST, cell_contrast, max_defocus_px
+
+    assert cell_contrast(2.7, 2.0) == pytest.approx(0.067, abs=0.001) and cell_contrast(2.7, 0.0) == 1.0
+    assert cell_contrast(2.7, max_defocus_px(2.7)) == pytest.approx(MIN_CELL_CONTRAST)
+    assert 1.5 < max_defocus_px(2.7) < 1.75  # between the defocus decoded in 57 % of frames and in 2.5 %
+    scenario = tmp_path / "blurred.toml"
+    for defocus, refused in ((2.0, True), (1.5, False)):
+        scenario.write_text(VALID + f"[camera]\ndefocus_px = {defocus}\n")
+        code, _, stderr = cli("plan", str(scenario))
+        last = stderr.strip().splitlines()[-1] if stderr.strip() else ""
+        assert (code == 2) == refused, stderr
+        if refused:
+            assert "camera: a defocus of 2 px keeps 7 % of the contrast" in last and "camera.defocus_px" in last
+    scenario.write_text(VALID + "[camera]\ndefocus_px = 2.0\n")
+    code, _, stderr = cli("run", str(scenario), "--out", str(tmp_path / "out"), "--quiet")
+    assert code == 2 and "camera.defocus_px" in stderr and not (tmp_path / "out" / "summary.json").exists()
+
+
 @pytest.mark.parametrize("seed", ["many", "-1", "1.5"])
 def test_bad_seed_is_exit_2(tmp_path, seed):
     result = diffbot("plan", "paper", "--seed", seed, cwd=tmp_path)

@@ -12,6 +12,22 @@ from sim.world.robot import RobotParams
 # Narrowest tag cell (px) the decoder is trusted with: measured to decode every pose at 1.35 px
 # (1.7 mm RMS there), against 2.7 px at the default 640 x 480 over a 4 x 3 m arena.
 MIN_CELL_PX = 1.4
+# The least share of its contrast the tag's finest pattern (cells alternating, 1 / (2 cell) cycles a pixel) may keep
+# under the lens's Gaussian blur (camera.defocus_px, its sigma). Measured, no prediction, 40 random poses each: 0.35
+# kept decodes 92-100 % of frames (defocus 1.25 px at 640 x 480, 2.5 px at 1280 x 960), 0.22 kept 57-72 %, 0.13 kept
+# 0-2.5 %, 0.07 nothing; the same share gives the same reading at both sizes.
+MIN_CELL_CONTRAST = 0.15
+
+
+def cell_contrast(cell_px: float, defocus_px: float) -> float:
+    """The share of contrast a pattern of alternating cells `cell_px` wide keeps under a Gaussian blur of
+    `defocus_px` sigma: the blur's transfer function, exp(-2 (pi sigma f)^2), at f = 1 / (2 cell)."""
+    return math.exp(-2.0 * (math.pi * defocus_px / (2.0 * cell_px)) ** 2)
+
+
+def max_defocus_px(cell_px: float) -> float:
+    """The defocus (sigma, px) at which cells `cell_px` wide keep MIN_CELL_CONTRAST."""
+    return 2.0 * cell_px / math.pi * math.sqrt(-math.log(MIN_CELL_CONTRAST) / 2.0)
 
 
 def tag_cell_px(scenario: Scenario, model: mujoco.MjModel, robot: RobotParams) -> float:
@@ -23,7 +39,8 @@ def tag_cell_px(scenario: Scenario, model: mujoco.MjModel, robot: RobotParams) -
 
 
 def check_world(scenario: Scenario, model: mujoco.MjModel, robot: RobotParams) -> None:
-    """Refuse a camera that would see the tag's cells narrower than MIN_CELL_PX (ScenarioError, exit 2)."""
+    """Refuse a camera that would see the tag's cells narrower than MIN_CELL_PX, or blurred by its lens past
+    MIN_CELL_CONTRAST (ScenarioError, exit 2): no decoder reads them, and the run would end "never decoded"."""
     cell_px = tag_cell_px(scenario, model, robot)
     if cell_px <= 0:
         raise ScenarioError(
@@ -35,6 +52,15 @@ def check_world(scenario: Scenario, model: mujoco.MjModel, robot: RobotParams) -
             f"{scenario.source}: camera: the tag's cells would be {cell_px:.2f} px wide over this arena; decoding "
             f"needs {MIN_CELL_PX} px: raise camera.width and camera.height, lower camera.height_m, or raise "
             f"robot.tag_size_m"
+        )
+    defocus = scenario.camera.defocus_px
+    kept = cell_contrast(cell_px, defocus)
+    if kept < MIN_CELL_CONTRAST:
+        raise ScenarioError(
+            f"{scenario.source}: camera: a defocus of {defocus:g} px keeps {100 * kept:.0f} % of the contrast of the "
+            f"tag's {cell_px:.2f} px cells; decoding needs {100 * MIN_CELL_CONTRAST:.0f} % (camera.defocus_px at most "
+            f"{max_defocus_px(cell_px):.2f} here): lower camera.defocus_px, raise camera.width and camera.height, or "
+            f"raise robot.tag_size_m"
         )
 
 
