@@ -43,6 +43,13 @@ CONDITIONS = (
     ("distortion k1 -0.2, truth", {"distortion": (-0.2, 0.0, 0.0, 0.0, 0.0)}, None),
     ("distortion k1 -0.2, decoder not told", {"distortion": (-0.2, 0.0, 0.0, 0.0, 0.0)}, "untold"),
 )
+# The same decoder on a camera of twice the resolution (the tag's cells 5.4 px wide): each blur alone.
+LARGE = {"width": 1280, "height": 960}
+LARGE_CONDITIONS = (
+    ("1280 x 960: ideal", LARGE, None),
+    ("1280 x 960: motion blur 30 ms, 0.35 m/s + 1 rad/s", {**LARGE, "exposure_s": 0.03}, BLUR_MOTION),
+    ("1280 x 960: defocus 1 px", {**LARGE, "defocus_px": 1.0}, None),
+)
 RENDERS_PER_EXPOSURE = 6
 PREDICTION_OFF_M, TRACK_OFF_M, TRACK_OFF_RAD = 0.01, 0.002, math.radians(0.5)
 # pupil-apriltags lists the corners the other way round from OpenCV's ArUco (found on a rendered frame: its
@@ -53,12 +60,19 @@ APRILTAG3_ORDER = (1, 0, 3, 2)
 def bench_camera(quick: bool) -> list[Table]:
     count = 40 if quick else 150
     theirs = _apriltag3()
-    rows = [_condition(label, settings, motion, count, theirs) for label, settings, motion in CONDITIONS]
+    # The paper's own chain (models/scenarios/paper.toml's [camera]: every imperfection at once, the board's
+    # calibration), the robot moving as in the motion-blur row.
+    paper = ("the paper's chain (`paper`'s camera)", dataclasses.asdict(load_scenario("paper").camera), BLUR_MOTION)
+    conditions = (*CONDITIONS, paper, *LARGE_CONDITIONS)
+    rows = [_condition(label, settings, motion, count, theirs) for label, settings, motion in conditions]
     header = ["condition", "poses", "decoded % (predicted)", "decoded % (none)", "tracked %", "decoded % (window)",
               "RMS mm (predicted)", "RMS mm (none)", "RMS mm (tracked)", "RMS mm (window)", "max mm", "heading RMS deg",
               "AprilTag 3 decoded %", "AprilTag 3 RMS mm", "decode ms", "AprilTag 3 ms"]  # fmt: skip
     note = "" if theirs else "(pupil-apriltags not installed: pip install -e '.[bench]' for the AprilTag 3 columns)"
-    title = "Camera: random poses over the 4 x 3 m arena, 640 x 480, 3 m up; each imperfection alone, against MuJoCo's truth"
+    title = (
+        "Camera: random poses over the 4 x 3 m arena, 3 m up; 640 x 480 unless the row says otherwise; each "
+        "imperfection alone, then the paper's chain (all of its at once), against MuJoCo's truth"
+    )
     return [Table(title, header, rows, note)]
 
 
