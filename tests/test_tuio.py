@@ -1,6 +1,7 @@
 """TUIO 1.1 out: a third-party client (python-tuio) reads the run's stream as it would reacTIVision's."""
 
 import math
+import socket
 import subprocess
 import sys
 import threading
@@ -64,6 +65,10 @@ def streamed(tmp_path_factory):
     fseq: list[int] = []
     client.map("/tuio/2Dobj", lambda address, kind, *args: fseq.append(args[0]) if kind == "fseq" else None)
     BlockingOSCUDPServer.__init__(client, ("127.0.0.1", 0), client)
+    # The client's thread shares this process's GIL with the run it listens to, and under load falls behind it: a
+    # bundle lost to a full receive buffer would be the test's loss, not the stream's. Room for every bundle of the
+    # run (about 220, under 1 kB each as the kernel counts them; Linux caps this at net.core.rmem_max).
+    client.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
     serving = threading.Thread(target=client.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
     serving.start()
     port = client.server_address[1]
