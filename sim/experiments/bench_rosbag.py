@@ -13,14 +13,19 @@ from pathlib import Path
 
 from sim.experiments.tables import Table
 from sim.loop.experiment import run
+from sim.outputs.rosbag import require
 from sim.scenario.parse import load_scenario
 
-# The paper's chain (grey frames), the ideal camera (RGB frames) and a world whose obstacles move (markers as they go).
+# The paper's chain, the ideal camera (the fastest runs, where the bag's share is largest) and a world whose obstacles
+# move (markers as they go).
 SCENARIOS = ("paper", "paper_ideal", "crossing")
 SEEDS = (0, 1, 2)
 
 
 def bench_rosbag(quick: bool) -> list[Table]:
+    require()
+    from rosbags.rosbag2 import Reader  # the rosbag extra: `diffbot bench` without it runs the other parts
+
     rows = []
     seeds = SEEDS[:1] if quick else SEEDS
     for record in ("full", "summary"):
@@ -38,7 +43,8 @@ def bench_rosbag(quick: bool) -> list[Table]:
                             spent = result.summary["timing"]["rosbag_s"]
                             shares.append(100.0 * spent / (wall - spent))
                             sizes.append(sum(p.stat().st_size for p in (Path(out) / "rosbag").iterdir()))
-                            messages.append(_message_count(Path(out) / "rosbag" / "metadata.yaml"))
+                            with Reader(Path(out) / "rosbag") as reader:
+                                messages.append(reader.message_count)
                 sim_s.append(result.summary["sim_time_s"])
             without, with_bag = statistics.median(plain), statistics.median(bagged)
             rows.append([
@@ -50,12 +56,3 @@ def bench_rosbag(quick: bool) -> list[Table]:
               "wall s, with bag", "difference %", "messages", "bag MB"]  # fmt: skip
     title = "Writing the ROS 2 bag (--rosbag): the same runs without and with it, ABBA order, medians"
     return [Table(title, header, rows)]
-
-
-def _message_count(metadata: Path) -> int:
-    """The bag's message count as its metadata.yaml states it (the first `message_count` is the file's, the bag's
-    own is at the top level)."""
-    for line in metadata.read_text().splitlines():
-        if line.startswith("  message_count:"):
-            return int(line.split(":")[1])
-    raise ValueError(f"{metadata}: no message_count")

@@ -1,5 +1,6 @@
 """`sim.run`: one experiment from a scenario and a seed, in memory or into an output folder (contract's Python API)."""
 
+import contextlib
 import gc
 import json
 import signal
@@ -91,12 +92,11 @@ def run(
     rec, memory = open_recording(scenario.name, seed) if recorded else (None, None)
     log = RunLog(rec, jpeg_quality=scenario.camera.jpeg_quality, raw_images=scenario.camera.raw_images,
                  tag_id=scenario.robot.tag.id) if recorded else None  # fmt: skip
-    logs = [part for part in (log, bag) if part is not None]
     simulation = None
     try:
         simulation = Simulation(
             scenario, planner=planner, controller=links.controller or controller,
-            log=None if not logs else logs[0] if len(logs) == 1 else TeeLog(*logs),
+            log=TeeLog(log, bag) if log is not None and bag is not None else log or bag,
             frame_sinks=links.sinks, realtime=realtime,
         )  # fmt: skip
         if out is None:
@@ -105,28 +105,25 @@ def run(
             return RunResult(summarise(scenario, seed, plan, outcome, rrd=None), plan, outcome)
         # Everything that can be refused as bad input was checked above, before the folder is touched.
         with OutputDir(out) as folder:
-            if bag is not None:
-                bag.open(folder.temporary_folder(ROSBAG), bag_world(scenario, simulation))
-            try:
-                plan = simulation.reset(seed)
-            except KeyboardInterrupt:  # Ctrl-C or SIGTERM while it plans: the folder keeps what was recorded
-                if rec is not None:
-                    log.close()
-                    folder.keep_interrupted(close_recording(rec, memory))
-                    rec = None
-                _keep_interrupted_bag(bag, folder)
-                raise
-            except BaseException:
+            with _bag_of_run(bag, folder, scenario, simulation):
+                try:
+                    plan = simulation.reset(seed)
+                except KeyboardInterrupt:  # Ctrl-C or SIGTERM while it plans: the folder keeps what was recorded
+                    if rec is not None:
+                        log.close()
+                        folder.keep_interrupted(close_recording(rec, memory))
+                        rec = None
+                    raise
                 if bag is not None:
-                    bag.abort()
-                raise
-            if log is None:
-                outcome = _bagged(simulation, plan, folder, progress, bag)
-                summary = summarise(scenario, seed, plan, outcome, rrd=None)
-            else:
-                recording, rec = (rec, memory), None  # _recorded closes it, whatever ends the run
-                outcome = _recorded(scenario, simulation, plan, folder, progress, *recording, log, bag)
-                summary = summarise(scenario, seed, plan, outcome, rrd=RECORDING)
+                    bag.plan(0.0, plan.path)
+                if log is None:
+                    outcome = _drive(simulation, progress)
+                else:
+                    recording, rec = (rec, memory), None  # _recorded closes it, whatever ends the run
+                    outcome = _recorded(scenario, simulation, plan, folder, progress, *recording, log)
+            if bag is not None:
+                outcome.timing.rosbag_s += bag.seconds
+            summary = summarise(scenario, seed, plan, outcome, rrd=None if log is None else RECORDING)
             folder.write(SUMMARY, (json.dumps(summary, indent=2, allow_nan=False) + "\n").encode())
             folder.commit()
             # The outputs are whole: releasing the folder, the renderers and the capture process is not to be cut
@@ -144,7 +141,7 @@ def run(
         finally:
             # Nothing of the run's may be freed once a held signal is let go: a handler that runs inside a finaliser
             # (the recording stream's) is swallowed there, and the run would end as if no signal had come.
-            simulation = log = logs = bag = rec = memory = recording = None
+            simulation = log = bag = rec = memory = recording = None
             if held is not None:
                 _release_signals(held)
 
@@ -203,60 +200,43 @@ def _release_signals(held: tuple[dict, list]) -> None:
         signal.raise_signal(arrived[0])
 
 
-def _bagged(simulation: Simulation, plan: Plan, folder: OutputDir, progress: bool, bag: BagLog | None) -> Outcome:
-    """The run with no recording: with its ROS 2 bag (opened by the caller, closed here), or with nothing."""
+@contextlib.contextmanager
+def _bag_of_run(bag: BagLog | None, folder: OutputDir, scenario: Scenario, simulation: Simulation):
+    """The run's ROS 2 bag, if asked, around its plan and its loop: opened in the folder; closed whole when they
+    end; on Ctrl-C or SIGTERM closed (its index and metadata written) and kept as rosbag.interrupted/; on an error
+    let go (the folder removes it)."""
     if bag is None:
-        return _drive(simulation, progress)
+        yield
+        return
+    bag.open(folder.temporary_folder(ROSBAG), bag_world(scenario, simulation))
     try:
-        bag.plan(0.0, plan.path)
-        outcome = _drive(simulation, progress)
+        yield
     except KeyboardInterrupt:
-        _keep_interrupted_bag(bag, folder)
+        bag.close()
+        folder.keep_interrupted_folder(ROSBAG, INTERRUPTED_ROSBAG)
         raise
     except BaseException:
         bag.abort()
         raise
     bag.close()
-    outcome.timing.rosbag_s += bag.seconds
-    return outcome
-
-
-def _keep_interrupted_bag(bag: BagLog | None, folder: OutputDir) -> None:
-    """Ctrl-C or SIGTERM: the bag closed (its index and metadata written) and kept as rosbag.interrupted/."""
-    if bag is not None:
-        bag.close()
-        folder.keep_interrupted_folder(ROSBAG, INTERRUPTED_ROSBAG)
 
 
 def _recorded(
-    scenario: Scenario, simulation: Simulation, plan: Plan, folder: OutputDir, progress: bool, rec, memory,
-    log: RunLog, bag: BagLog | None,
-) -> Outcome:  # fmt: skip
-    """The run with its recording (opened by the caller, closed here), its ROS 2 bag if asked (likewise) and figure
-    written to the folder, pending its commit."""
-    finished = interrupted = False
+    scenario: Scenario, simulation: Simulation, plan: Plan, folder: OutputDir, progress: bool, rec, memory, log: RunLog
+) -> Outcome:
+    """The run with its recording (opened by the caller, closed here) and figure written to the folder, pending its
+    commit."""
+    finished = False
     try:
         _log_static(rec, scenario, simulation, plan)
-        if bag is not None:
-            bag.plan(0.0, plan.path)
         outcome = _drive(simulation, progress)
         finished = True
-    except KeyboardInterrupt:
-        interrupted = True
-        raise
     finally:
         # Whatever ended the run (done, an error, Ctrl-C, SIGTERM): send what is buffered, write the footer.
         log.close()
         recording = close_recording(rec, memory)
         if not finished:
             folder.keep_interrupted(recording)
-            if interrupted:
-                _keep_interrupted_bag(bag, folder)
-            elif bag is not None:
-                bag.abort()
-    if bag is not None:
-        bag.close()
-        outcome.timing.rosbag_s += bag.seconds
     folder.write(RECORDING, recording)
     if outcome.last_frame is not None:
         start, goal = np.array([scenario.start.x, scenario.start.y]), np.array([scenario.goal.x, scenario.goal.y])

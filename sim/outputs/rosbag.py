@@ -22,7 +22,6 @@ z along the view), placed where the decoder believes the camera is.
 
 import functools
 import math
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -144,11 +143,9 @@ class BagLog(NullLog):
 
     @_timed
     def open(self, path: Path, world: BagWorld) -> None:
-        """Start the bag in `path` (a folder the writer makes), with what never changes."""
+        """Start the bag in `path` (a new folder the writer makes), with what never changes."""
         from rosbags.rosbag2 import StoragePlugin, Writer
 
-        if path.exists():
-            shutil.rmtree(path)
         self.path, self.world = path, world
         try:
             self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
