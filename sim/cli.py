@@ -107,6 +107,19 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from sim.world.robot import robot_params
 
     scenario = load_scenario(args.scenario)
+    if scenario.is_fleet:
+        from sim.loop.fleet import Fleet
+
+        # A fleet's robots plan in turn, each round those before it: as its run plans them.
+        with Fleet(scenario) as fleet:
+            plans = fleet.reset(args.seed)
+        robots = [
+            {"name": r.name, **plan_json(scenario.lane(i), args.seed, plans[r.name])}
+            for i, r in enumerate(scenario.robots)
+        ]
+        document = {"scenario": scenario.name, "seed": args.seed, "coordination": scenario.fleet.coordination}
+        print(json.dumps({**document, "robots": robots}, allow_nan=False))
+        return EXIT_OK
     model = build_model(scenario.world)
     robot = robot_params(model)
     # The same world checks as `run`, so the two agree on what is valid.

@@ -60,12 +60,14 @@ class FrameResult:
 @dataclass(frozen=True)
 class CameraChain:
     """What a capture renders and decodes with: the camera, the robot's tag, the decoder's settings, and what the
-    decoder believes of the camera."""
+    decoder believes of the camera; alone: whether the robot is the only one under the camera (a fleet's frames
+    to record are rendered whole: the backdrop drawn once would hold the other robots where they stood)."""
 
     camera: CameraConfig
     tag: TagConfig
     detector: DetectorConfig
     decoder: DecoderCamera
+    alone: bool = True
 
 
 class Capture:
@@ -93,11 +95,11 @@ class Capture:
         # renderer's shaders are compiled here (15 ms under llvmpipe) rather than in the run.
         self.backdrop.prepare(self.data)
 
-    def reset(self, seed: int) -> None:
-        """A new run: the read noise's own stream from the seed (so it never shifts the planner's draws), a decoder
-        that has seen nothing."""
+    def reset(self, seed: int, stream: tuple[int, ...] = ()) -> None:
+        """A new run: the read noise's own stream from the seed (so it never shifts the planner's draws; a fleet's
+        robot after the first draws its `stream` of it), a decoder that has seen nothing."""
         chain, c = self.chain, self.chain.camera
-        self.noise = SensorNoise(c.noise_std, c.height, c.width, np.random.default_rng([seed, 1]))
+        self.noise = SensorNoise(c.noise_std, c.height, c.width, np.random.default_rng([seed, 1, *stream]))
         self.detector = TagDetector(self.decoder.model, chain.tag, self.plate_height, chain.detector)
         self.window_frame[:] = 0
         self.last_window = None
@@ -193,9 +195,10 @@ class Capture:
         """One full frame with the robot at mid-exposure, for the recording: the static scene with the robot's window
         rendered over it (sim/aoi.py's Backdrop). With no exposure, the decoder's window `piece` (its RGB render)
         shows the same instant: when it holds the robot's window, it is pasted instead, and nothing is rendered."""
-        if job.mocap is not None:  # obstacles move: the backdrop rendered once does not hold them, render it all
+        if job.mocap is not None or not self.chain.alone:  # things move that the backdrop drawn once does not hold
             self.data.qpos[:] = job.qpos
-            self.data.mocap_pos[:] = job.mocap
+            if job.mocap is not None:
+                self.data.mocap_pos[:] = job.mocap
             if job.still_pose is not None:
                 return self.camera.render_exposure(self.data, self.root, job.still_pose[None, :], self.camera).copy()
             mujoco.mj_kinematics(self.model, self.data)

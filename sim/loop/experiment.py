@@ -15,14 +15,17 @@ import numpy as np
 
 from planner.pso_planner import Plan
 from sim.control.plugins import Controller, Planner
+from sim.errors import BadInput
 from sim.links.external import ExternalController
 from sim.links.tuio import TuioStream, parse_address
+from sim.loop.fleet import Fleet, FleetOutcome
 from sim.loop.outcome import Outcome
 from sim.loop.simulation import Simulation
-from sim.loop.summary import summarise
-from sim.outputs.figure import draw_plan_figure
+from sim.loop.summary import summarise, summarise_fleet
+from sim.outputs.figure import Route, draw_routes
 from sim.outputs.folder import FIGURE, INTERRUPTED_ROSBAG, RECORDING, ROSBAG, SUMMARY, OutputDir
 from sim.outputs.recording import (
+    EntityPaths,
     RunLog,
     TeeLog,
     close_recording,
@@ -85,24 +88,31 @@ def run(
     run as a ROS 2 bag (sim/outputs/rosbag.py; the rosbags extra), with either `record`."""
     if rosbag and out is None:
         raise ValueError("sim.run(rosbag=True) needs out: the bag is written in the run's folder")
+    if scenario.is_fleet:
+        _refuse_for_fleet(scenario, planner, controller, control, rosbag)
     bag = BagLog() if rosbag else None  # a missing extra is bad input, found before anything is built
     links = Links.open(scenario, control, realtime, control_timeout_s)  # addresses first: they cost nothing to check
     held: tuple[dict, list] | None = None
     recorded = out is not None and record == "full"
-    rec, memory = open_recording(scenario.name, seed) if recorded else (None, None)
-    log = RunLog(rec, jpeg_quality=scenario.camera.jpeg_quality, raw_images=scenario.camera.raw_images,
-                 tag_id=scenario.robot.tag.id) if recorded else None  # fmt: skip
+    rec, memory = (
+        open_recording(scenario.name, seed, tuple(r.name for r in scenario.robots)) if recorded else (None, None)
+    )
+    log = _run_log(rec, scenario) if recorded else None
     simulation = None
     try:
-        simulation = Simulation(
-            scenario, planner=planner, controller=links.controller or controller,
-            log=TeeLog(log, bag) if log is not None and bag is not None else log or bag,
-            frame_sinks=links.sinks, realtime=realtime,
-        )  # fmt: skip
+        if scenario.is_fleet:
+            simulation = Fleet(scenario, logs=log.logs if log is not None else None, frame_sinks=links.sinks,
+                               realtime=realtime)  # fmt: skip
+        else:
+            simulation = Simulation(
+                scenario, planner=planner, controller=links.controller or controller,
+                log=TeeLog(log, bag) if log is not None and bag is not None else log or bag,
+                frame_sinks=links.sinks, realtime=realtime,
+            )  # fmt: skip
         if out is None:
             plan = simulation.reset(seed)
             outcome = _drive(simulation, progress)
-            return RunResult(summarise(scenario, seed, plan, outcome, rrd=None), plan, outcome)
+            return _result(scenario, seed, plan, outcome, rrd=None)
         # Everything that can be refused as bad input was checked above, before the folder is touched.
         with OutputDir(out) as folder:
             with _bag_of_run(bag, folder, scenario, simulation):
@@ -123,13 +133,13 @@ def run(
                     outcome = _recorded(scenario, simulation, plan, folder, progress, *recording, log)
             if bag is not None:
                 outcome.timing.rosbag_s += bag.seconds
-            summary = summarise(scenario, seed, plan, outcome, rrd=None if log is None else RECORDING)
-            folder.write(SUMMARY, (json.dumps(summary, indent=2, allow_nan=False) + "\n").encode())
+            result = _result(scenario, seed, plan, outcome, rrd=None if log is None else RECORDING)
+            folder.write(SUMMARY, (json.dumps(result.summary, indent=2, allow_nan=False) + "\n").encode())
             folder.commit()
             # The outputs are whole: releasing the folder, the renderers and the capture process is not to be cut
             # short (a GL context half freed fails again at exit), so a Ctrl-C or SIGTERM waits until it is done.
             held = _hold_signals()
-            return RunResult(summary, plan, outcome)
+            return result
     finally:
         try:
             if rec is not None:  # a run that never reached its loop: nothing of its recording is kept
@@ -144,6 +154,66 @@ def run(
             simulation = log = bag = rec = memory = recording = None
             if held is not None:
                 _release_signals(held)
+
+
+@dataclass(frozen=True)
+class FleetResult:
+    """A fleet's run ([[robots]]): `summary` is summary.json's dict; `robots` each robot's own RunResult (its
+    summary as summary.json's `robots` has it, its plan, its outcome) by name; `outcome` the fleet's."""
+
+    summary: dict
+    robots: dict[str, RunResult]
+    outcome: FleetOutcome
+
+    @property
+    def ok(self) -> bool:
+        return self.outcome.reached_goal
+
+
+def _result(scenario: Scenario, seed: int, plan, outcome, rrd: str | None) -> "RunResult | FleetResult":
+    """The run's result and summary: one robot's, or a fleet's (plan: each robot's by name)."""
+    if not scenario.is_fleet:
+        return RunResult(summarise(scenario, seed, plan, outcome, rrd=rrd), plan, outcome)
+    summary = summarise_fleet(scenario, seed, plan, outcome, rrd=rrd)
+    robots = {name: RunResult(part, plan[name], outcome.robots[name]) for name, part in zip(plan, summary["robots"])}
+    return FleetResult(summary, robots, outcome)
+
+
+def _refuse_for_fleet(scenario: Scenario, planner, controller, control: str | None, rosbag: bool) -> None:
+    """What a fleet's run does not take, refused before anything is built."""
+    if planner is not None or controller is not None:
+        raise ValueError(
+            "sim.run(planner=..., controller=...) replaces one robot's; a scenario with [[robots]] names each "
+            'robot\'s own: planner = {kind = "..."} in its table'
+        )
+    if control is not None:
+        raise BadInput("--control: an external controller drives one robot, and this scenario has [[robots]]")
+    if rosbag:
+        raise BadInput(
+            "--rosbag: a scenario with [[robots]] is not written as a ROS 2 bag yet; run it without --rosbag"
+        )
+
+
+class _FleetLog:
+    """A fleet's recording: a RunLog per robot on one stream (each under its own entities), closed together."""
+
+    def __init__(self, logs: list[RunLog]) -> None:
+        self.logs = logs
+
+    def close(self) -> None:
+        for log in self.logs:
+            log.close()
+
+
+def _run_log(rec, scenario: Scenario) -> "RunLog | _FleetLog":
+    """The run's recording log: the robot's, or each of a fleet's."""
+    c = scenario.camera
+    if not scenario.is_fleet:
+        return RunLog(rec, jpeg_quality=c.jpeg_quality, raw_images=c.raw_images, tag_id=scenario.robot.tag.id)
+    return _FleetLog([
+        RunLog(rec, jpeg_quality=c.jpeg_quality, raw_images=c.raw_images, tag_id=r.tag_id, robot=r.name)
+        for r in scenario.robots
+    ])  # fmt: skip
 
 
 @dataclass
@@ -239,11 +309,15 @@ def _recorded(
             folder.keep_interrupted(recording)
     folder.write(RECORDING, recording)
     if outcome.last_frame is not None:
-        start, goal = np.array([scenario.start.x, scenario.start.y]), np.array([scenario.goal.x, scenario.goal.y])
-        folder.write(
-            FIGURE, draw_plan_figure(outcome.last_frame, simulation.pinhole, plan.path, outcome.driven, start, goal)
-        )
+        folder.write(FIGURE, draw_routes(outcome.last_frame, simulation.pinhole, _routes(scenario, plan, outcome)))
     return outcome
+
+
+def _routes(scenario: Scenario, plan, outcome) -> list[Route]:
+    """What plan.png draws: the robot's plan and drive, or each of a fleet's."""
+    if not scenario.is_fleet:
+        return [Route(plan.path, outcome.driven, scenario.start, scenario.goal)]
+    return [Route(plan[r.name].path, outcome.robots[r.name].driven, r.start, r.goal, r.name) for r in scenario.robots]
 
 
 def _drive(simulation: Simulation, progress: bool) -> Outcome:
@@ -285,19 +359,25 @@ def bag_world(scenario: Scenario, simulation: Simulation) -> BagWorld:
     )  # fmt: skip
 
 
-def _log_static(rec, scenario: Scenario, simulation: Simulation, plan: Plan) -> None:
-    """What does not change over the run: the arena, the obstacles, the plan, the PSO history, the camera."""
+def _log_static(rec, scenario: Scenario, simulation, plan) -> None:
+    """What does not change over the run: the arena, the obstacles, the plan, the PSO history, the camera; in a fleet
+    each robot's plan, history and shapes under its own entities."""
     obstacles = np.array([[o.x, o.y, o.radius] for o in scenario.obstacles if not o.dynamic]).reshape(-1, 3)
     log_world(rec, scenario.arena_size, obstacles, scenario.sim.obstacle_height)
-    log_plan(
-        rec,
-        plan.path,
-        np.array([scenario.start.x, scenario.start.y]),
-        np.array([scenario.goal.x, scenario.goal.y]),
-        static=not scenario.dynamic,
-    )
-    if plan.swarm is not None and len(plan.cost_history):
-        log_pso(rec, plan.cost_history, plan.swarm)
+    robots = [(None, scenario.start, scenario.goal, plan)] if not scenario.is_fleet else [
+        (r.name, r.start, r.goal, plan[r.name]) for r in scenario.robots
+    ]  # fmt: skip
+    for name, start, goal, robot_plan in robots:
+        paths = EntityPaths.of(name)
+        log_plan(rec, robot_plan.path, np.array([start.x, start.y]), np.array([goal.x, goal.y]),
+                 static=not scenario.dynamic and name is None, entity=paths.plan)  # fmt: skip
+        if robot_plan.swarm is not None and len(robot_plan.cost_history):
+            log_pso(
+                rec,
+                robot_plan.cost_history,
+                robot_plan.swarm,
+                "/planner/pso" if name is None else f"/planner/{name}/pso",
+            )
+        log_robot_shapes(rec, scenario.robot.tag.plate_side_m, paths.robot)
     p = simulation.pinhole
     log_camera(rec, p.K, p.width, p.height, p.rotation, p.position)
-    log_robot_shapes(rec, scenario.robot.tag.plate_side_m)

@@ -8,6 +8,7 @@ it from where the obstacle will be while the robot passes, as long as it keeps i
 """
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,21 +44,45 @@ START_RELIEF_M = 1e-3
 
 
 @dataclass(frozen=True)
+class Others:
+    """A fleet's other robots as one of them knows them at an instant (sim/loop/fleet.py): centres (m, 2),
+    velocities (m, 2) and radii (m,) from their estimates; for each, where it is going over the horizon (a track
+    (k, 2) of points PREDICTION_HORIZON_S / (k - 1) apart, from its path; None: swept at its velocity); whether it is
+    planned around (m,) and whether the safety layer stops for it (m,)."""
+
+    centres: np.ndarray
+    velocities: np.ndarray
+    radii: np.ndarray
+    tracks: tuple[np.ndarray | None, ...]
+    planned: np.ndarray
+    guarded: np.ndarray
+
+
+@dataclass(frozen=True)
 class Known:
     """The obstacles as the planner knows them at a sim time: centres (n, 2), velocities (n, 2), radii (n,), and
-    which are there (n,) bool; all as the truth was camera.latency_s before."""
+    which are there (n,) bool; all as the truth was camera.latency_s before. In a fleet, the other robots follow the
+    scenario's obstacles (rows n and on): `guarded` (rows,) says which the safety layer stops for (the obstacles that
+    move), `tracks` where each robot is going (None: swept at its velocity) and `robots` how many rows are robots."""
 
     centres: np.ndarray
     velocities: np.ndarray
     radii: np.ndarray
     present: np.ndarray
+    guarded: np.ndarray
+    tracks: tuple[np.ndarray | None, ...] = ()
+    robots: int = 0
+    obstacles: int = 0
 
 
 class MovingWorld:
     """One scenario's moving obstacles as the loop plans, checks and guards against them."""
 
-    def __init__(self, scenario: Scenario, robot: RobotParams, inflation: float) -> None:
-        self.scenario, self.robot = scenario, robot
+    def __init__(
+        self, scenario: Scenario, robot: RobotParams, inflation: float, others: Callable[[float], Others] | None = None
+    ) -> None:
+        """others: a fleet's other robots as this one knows them at a sim time (None: a robot alone)."""
+        self.scenario, self.robot, self.others = scenario, robot, others
         self.movers = Movers(scenario.obstacles)
         self.latency = scenario.camera.latency_s
         self.inflation = inflation
@@ -71,8 +96,21 @@ class MovingWorld:
         last answer is kept: a control step asks several times at one instant."""
         if self._known is None or self._known[0] != t:
             centres, velocities, present = self.movers.at(max(t - self.latency, 0.0))
-            self._known = t, Known(centres, velocities, self.movers.radii, present)
+            n = len(present)
+            known = Known(centres, velocities, self.movers.radii, present, self.movers.dynamic, (None,) * n, 0, n)
+            if self.others is not None:
+                o = self.others(t)
+                known = Known(
+                    np.vstack([centres, o.centres]), np.vstack([velocities, o.velocities]),
+                    np.concatenate([self.movers.radii, o.radii]), np.concatenate([present, o.planned]),
+                    np.concatenate([self.movers.dynamic, o.guarded]), (None,) * n + o.tracks, len(o.radii), n,
+                )  # fmt: skip
+            self._known = t, known
         return self._known[1]
+
+    def forget(self) -> None:
+        """Drop the last answer of known(): the other robots it holds have moved on (a fleet's new run)."""
+        self._known = None
 
     def circles(self, known: Known, start: np.ndarray) -> np.ndarray:
         """The circles (m, 3) the planner keeps its clearance from, the robot at `start` (2,): every obstacle there,
@@ -86,9 +124,14 @@ class MovingWorld:
         rows = []
         for i in np.flatnonzero(known.present):
             centre, velocity, radius = known.centres[i], known.velocities[i], float(known.radii[i])
+            robot = i >= known.obstacles
+            track = known.tracks[i] if robot else None
+            if track is not None:  # a robot of the fleet: along where its path takes it
+                rows += _track_circles(centre, track, radius)
+                continue
             speed = math.hypot(*velocity)
             if speed == 0.0:
-                rows.append((centre[0], centre[1], radius, 0.0))
+                rows.append((centre[0], centre[1], radius, -1.0 if robot else 0.0))
                 continue
             travel = speed * self.horizon
             count = min(SWEEP_CIRCLES_MAX, max(2, math.ceil(travel / radius) + 1))
@@ -97,7 +140,7 @@ class MovingWorld:
             grown = math.sqrt(radius**2 + (0.5 * spacing) ** 2)
             for k in range(count):
                 c = centre + velocity * (self.horizon * k / (count - 1))
-                rows.append((c[0], c[1], radius if k == 0 else grown, float(k)))
+                rows.append((c[0], c[1], radius if k == 0 else grown, -(k + 1.0) if robot else float(k)))
         if not rows:
             return np.zeros((0, 3))
         table = np.array(rows)
@@ -105,7 +148,8 @@ class MovingWorld:
         to_start = np.hypot(*(table[:, :2] - start).T)
         to_goal = np.hypot(*(table[:, :2] - goal).T)
         swept = table[:, 3] > 0
-        keep = ~(swept & (to_goal < reach))
+        # A robot of the fleet (marked negative) on the goal is left out too: the robot waits for it to go.
+        keep = ~((swept | (table[:, 3] < 0)) & (to_goal < reach))
         table = table[keep]
         to_start = to_start[keep]
         inside = to_start < table[:, 2] + self.inflation
@@ -148,7 +192,8 @@ class MovingWorld:
     def planned_velocities(self, t: float) -> np.ndarray:
         """The known velocities (n, 2) a plan made now is made with; NaN rows for obstacles not there."""
         known = self.known(t)
-        return np.where(known.present[:, None], known.velocities, np.nan)
+        n = known.obstacles  # a fleet's robots are checked by where they go (path_blocked), not by their speed
+        return np.where(known.present[:n, None], known.velocities[:n], np.nan)
 
     def danger(
         self, t: float, path: PathGeometry, s_now: float, speed: float, period_s: float, look_s: float = 0.0
@@ -159,7 +204,7 @@ class MovingWorld:
         reach); None when no moving obstacle is known. look_s: how far ahead (s) it looks at least (a robot at rest
         looks only as long as it would react, unless told to look further)."""
         known = self.known(t)
-        moving = np.flatnonzero(known.present & self.movers.dynamic)
+        moving = np.flatnonzero(known.present & known.guarded)
         if not len(moving):
             return None
         speed = max(speed, 0.0)
@@ -187,6 +232,18 @@ class MovingWorld:
         gaps -= self.robot.circumscribed_radius
         k = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
         return float(gaps[k]), int(moving[k[0]])
+
+
+def _track_circles(centre: np.ndarray, track: np.ndarray, radius: float) -> list[tuple]:
+    """A fleet robot's circles: where it is, and along its track (k, 2), each circle grown to cover the way to the
+    next; marked -1, -2, ... (robot rows, the first where it is)."""
+    rows = [(centre[0], centre[1], radius, -1.0)]
+    if len(track) < 2:
+        return rows
+    steps = np.hypot(*np.diff(track, axis=0).T)
+    grown = math.sqrt(radius**2 + (0.5 * float(steps.max())) ** 2)
+    rows += [(x, y, grown, -(k + 2.0)) for k, (x, y) in enumerate(track.tolist())]
+    return rows
 
 
 def look_s(speed: float, period_s: float, latency_s: float) -> float:

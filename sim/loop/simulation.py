@@ -10,7 +10,7 @@ import bisect
 import math
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import mujoco
@@ -52,19 +52,20 @@ from sim.loop.replanning import (
     NO_REPLAN_M,
     SAFETY_PERIOD_S,
     MovingWorld,
+    Others,
     footprint_clearance,
     look_s,
 )
 from sim.loop.transport import InlineCapture, Ticket, open_capture
 from sim.outputs.recording import NullLog, RunLog
-from sim.scenario.model import Scenario
+from sim.scenario.model import Scenario, ScenarioError
 from sim.scenario.validate import check_world
 from sim.world.build import TOUCH_SENSOR, build_model, touch_sensors
 from sim.world.config import SimConfig
 from sim.world.kinematics import wheel_speeds
 from sim.world.motion import ABSENT_Z
 from sim.world.motor import motor_params
-from sim.world.robot import RobotIds, resolve_ids, robot_params
+from sim.world.robot import RobotIds, RobotParams, resolve_ids, robot_params
 from sim.world.state import true_pose, true_velocity
 
 # Stopped means slower than this at the axle centre (m/s) and in yaw (rad/s).
@@ -99,8 +100,26 @@ def run_timeout(sim: SimConfig, controller: ControllerConfig, length: float) -> 
     return sim.timeout_base_s + per_m * length
 
 
+@dataclass(frozen=True)
+class Lane:
+    """What one robot of a fleet shares with the others (sim/loop/fleet.py makes it): the world's model and state,
+    the robot's body, its place in the fleet (its index, its names' prefix in the model), the others as it knows
+    them at a sim time, and whether it is the lane that records the camera's full frames."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    robot: RobotParams
+    index: int
+    prefix: str
+    others: Callable[[float], Others]
+    records_frames: bool
+
+
 class Simulation:
-    """One scenario's world, run after run: reset(seed), then step() until done, then result()."""
+    """One scenario's world, run after run: reset(seed), then step() until done, then result().
+
+    In a fleet (sim/loop/fleet.py), one robot's lane of the loop: the fleet steps the shared physics and calls each
+    lane's phases of a step in turn."""
 
     def __init__(
         self,
@@ -112,17 +131,33 @@ class Simulation:
         frame_sinks: Sequence[FrameSink] = (),
         realtime: bool = False,
         inline_capture: bool = False,
+        lane: Lane | None = None,
     ) -> None:
         """planner, controller: objects in place of the scenario's `kind`s; log: the run's recording (the caller opens
         and closes it); frame_sinks: observers of each frame as it reaches the estimator (the TUIO stream, an
         external controller); realtime: paced by the wall clock; inline_capture: every frame captured on this
-        thread even where the camera's latency would put it in a process of its own (the same numbers: one core)."""
+        thread even where the camera's latency would put it in a process of its own (the same numbers: one core);
+        lane: this is one robot of a fleet (`scenario` is its Scenario.lane), its frames captured inline."""
+        if scenario.is_fleet and lane is None:
+            raise ScenarioError(
+                f"{scenario.source}: robots: a scenario with [[robots]] runs as a fleet: sim.loop.fleet.Fleet, or sim.run"
+            )
         self.scenario = scenario
-        self.model = build_model(scenario.world)
-        self.data = mujoco.MjData(self.model)
-        mujoco.mj_forward(self.model, self.data)
-        self.ids: RobotIds = resolve_ids(self.model)
-        self.robot = robot_params(self.model)
+        self.lane = lane
+        if lane is None:
+            self.model = build_model(scenario.world)
+            self.data = mujoco.MjData(self.model)
+            mujoco.mj_forward(self.model, self.data)
+            self.ids: RobotIds = resolve_ids(self.model)
+            self.robot = robot_params(self.model)
+        else:
+            self.model, self.data, self.robot = lane.model, lane.data, lane.robot
+            self.ids = resolve_ids(self.model, lane.prefix)
+        # A fleet's robots after the first draw their own streams of the seed (the camera's dropout is the camera's,
+        # so it is drawn alike for all); the first draws the seed's as a robot alone does.
+        self.stream: tuple[int, ...] = () if lane is None or lane.index == 0 else (1000 + lane.index,)
+        # Whether this loop's frames are recorded whole (a fleet's first lane records the camera for all).
+        self.records_frames = lane is None or lane.records_frames
         check_world(scenario, self.model, self.robot)
         self.planner_name = plugin_name(planner, scenario.planner.kind)
         self.controller_name = plugin_name(controller, scenario.controller.kind)
@@ -148,12 +183,13 @@ class Simulation:
         # How far the plate's corners are from the axle centre: a turn moves them by this times the angle.
         self.tag_reach_m = scenario.robot.tag.plate_side_m / math.sqrt(2)
         # A process of its own starts now, while the board is calibrated.
-        self.capture = InlineCapture() if inline_capture else open_capture(scenario.camera)
+        self.capture = InlineCapture() if inline_capture or lane is not None else open_capture(scenario.camera)
         try:
             self.decoder_camera = decoder_camera(scenario.world, self.pinhole)
             chain = CameraChain(
-                camera=scenario.camera, tag=scenario.robot.tag, detector=scenario.detector, decoder=self.decoder_camera
-            )
+                camera=scenario.camera, tag=scenario.robot.tag, detector=scenario.detector, decoder=self.decoder_camera,
+                alone=lane is None,
+            )  # fmt: skip
             self.capture.setup(self.model, scenario.world, chain, self.robot, self.ids.qpos_root)
         except BaseException:
             self.capture.close()
@@ -162,14 +198,19 @@ class Simulation:
         self.motors = [motor_params(self.model, a) for a in self.ids.motors]
         self.max_wheel_speed = WHEEL_SPEED_MARGIN * min(m.no_load_speed(m.supply_voltage) for m in self.motors)
         fixed = any(not o.dynamic for o in scenario.obstacles)
-        self.touch_sensor = int(self.model.sensor(TOUCH_SENSOR).adr[0]) if fixed else None
+        prefix = "" if lane is None else lane.prefix
+        self.touch_sensor = int(self.model.sensor(prefix + TOUCH_SENSOR).adr[0]) if fixed else None
         # A world that moves: its mocap bodies set every physics step, each touch sensor read, replans and the safety
-        # layer at each control step (sim/loop/replanning.py). None where nothing moves: the loop is as it was.
+        # layer at each control step (sim/loop/replanning.py). None where nothing moves: the loop is as it was. A
+        # fleet's robot always has one: the others move.
+        clearance = inflation(self.robot, scenario.planner)
         self.moving = (
-            MovingWorld(scenario, self.robot, inflation(self.robot, scenario.planner)) if scenario.dynamic else None
+            MovingWorld(scenario, self.robot, clearance, None if lane is None else lane.others)
+            if scenario.dynamic or lane is not None
+            else None
         )
-        self.touch_sensors = touch_sensors(self.model)
-        self.replan_mode = scenario.replan
+        self.touch_sensors = touch_sensors(self.model, prefix)
+        self.replan_mode = scenario.replan if lane is None else scenario.planner.replan or "on_change"
         # The obstacles' true centres (n, 2) and radii, for the smallest clearance the robot keeps (min_clearance_m).
         self.obstacle_centres = np.array([[o.x, o.y] for o in scenario.obstacles], dtype=float).reshape(-1, 2)
         self.obstacle_radii = np.array([o.radius for o in scenario.obstacles], dtype=float)
@@ -197,20 +238,24 @@ class Simulation:
 
     def reset(self, seed: int = 0) -> Plan:
         """Plan from this seed and put the robot back on its start; raises NoPathError or InvalidPathError."""
-        s, model, d = self.scenario, self.model, self.data
-        mujoco.mj_resetData(model, d)
-        mujoco.mj_forward(model, d)
+        s, model, d, key = self.scenario, self.model, self.data, self.stream
+        if self.lane is None:  # a fleet resets the world it shares, and places its movers, before its lanes
+            mujoco.mj_resetData(model, d)
+            mujoco.mj_forward(model, d)
         problem = problem_for(s, self.robot)
         if self.moving is not None:  # planned around the world as known at the start, each mover swept ahead
-            self.data.mocap_pos[:] = self.moving.movers.mocap(0.0)
-            mujoco.mj_forward(model, d)
+            if self.lane is None:
+                self.data.mocap_pos[:] = self.moving.movers.mocap(0.0)
+                mujoco.mj_forward(model, d)
+            self.moving.forget()
             problem = self.moving.problem(0.0, problem.start)
         self.plan = make_plan(
-            self.planner, problem, np.random.default_rng(seed), s.planner.spacing_m, self.planner_name
-        )
-        self.replan_rng = np.random.default_rng([seed, 3])
+            self.planner, problem, np.random.default_rng([seed, *key] if key else seed), s.planner.spacing_m,
+            self.planner_name,
+        )  # fmt: skip
+        self.replan_rng = np.random.default_rng([seed, 3, *key])
         self._settle_all()  # a run stopped early leaves no frame behind in the capture
-        self.capture.reset(seed)
+        self.capture.reset(seed, key)
         self.dropout = FrameDropout(s.camera.dropout, s.camera.dropout_burst_frames, np.random.default_rng([seed, 2]))
         self.tracker = PoseTracker(s.estimator, max_gap_s=5.0 / s.camera.fps)
         self.encoders = Encoders(s.odometry, self.robot.wheel_radius, self.robot.half_track)
@@ -251,37 +296,59 @@ class Simulation:
             return
         started = time.perf_counter()
         for k in range(self.control_every):
-            self._arrivals()
-            if k == 0:
-                self._deliver()
-                try:
-                    self._control()
-                except (PluginFailed, ControllerSilent) as error:  # the run ends, and says so in its summary
-                    st.status, st.failure = "controller failed", str(error)
-                    break
-                if st.status is not None:  # a replan that failed
-                    break
-                if self.controller.done and self._stopped() and st.hold is None:
-                    st.status = self._judge()
-                    break
-                if self.moving is not None:
-                    st.mover_steps = self._mover_steps()
+            if not self._begin_physics_step(k):
+                break
             if st.mover_steps is not None:
                 self.data.mocap_pos[:] = st.mover_steps[k]
-            if self._physics_step():
-                st.status = "collision"
-                self._clearance(true_pose(d, self.ids))  # the touch itself: the smallest gap is at most zero
-                st.min_clearance = min(st.min_clearance, 0.0)
+            self._drive_wheels()
+            t0 = time.perf_counter()
+            mujoco.mj_step(self.model, d)
+            st.timing.physics_s += time.perf_counter() - t0
+            if self._after_physics_step():
+                self._collided()
                 break
-        self._deliver()
-        if st.status is None and d.time > self.timeout:
-            self._settle_all()
-            st.status = "timeout" if st.detected else "never decoded"
+        self._end_period()
         if self.realtime:  # sim time never runs ahead of the wall clock's since the run began
             ahead = d.time - (st.wall_s + time.perf_counter() - started)
             if ahead > 0:
                 time.sleep(ahead)
         st.wall_s += time.perf_counter() - started
+
+    def _begin_physics_step(self, k: int) -> bool:
+        """What comes before the k-th physics step of a control period: frames and poses due, and at the period's
+        start the controller; whether the run goes on to the physics step (False: it has ended)."""
+        st = self.state
+        self._arrivals()
+        if k == 0:
+            self._deliver()
+            try:
+                self._control()
+            except (PluginFailed, ControllerSilent) as error:  # the run ends, and says so in its summary
+                st.status, st.failure = "controller failed", str(error)
+                return False
+            if st.status is not None:  # a replan that failed
+                return False
+            if self.controller.done and self._stopped() and st.hold is None:
+                st.status = self._judge()
+                return False
+            if self.lane is None and self.moving is not None:  # a fleet moves its obstacles itself
+                st.mover_steps = self._mover_steps()
+        return True
+
+    def _collided(self) -> None:
+        """The run ends on a touch: the smallest gap is at most zero."""
+        st = self.state
+        st.status = "collision"
+        self._clearance(true_pose(self.data, self.ids))
+        st.min_clearance = min(st.min_clearance, 0.0)
+
+    def _end_period(self) -> None:
+        """A control period's end: the poses due delivered; the run timed out if it has gone on too long."""
+        st = self.state
+        self._deliver()
+        if st.status is None and self.data.time > self.timeout:
+            self._settle_all()
+            st.status = "timeout" if st.detected else "never decoded"
 
     def _arrivals(self) -> None:
         """What each physics step begins with: the frame that is due handed to the capture, and the poses whose
@@ -444,7 +511,8 @@ class Simulation:
         record = now + 1e-9 >= st.next_record
         if record:
             st.next_record += 1.0 / min(c.record_fps, c.fps)
-        if record and self.moving is not None and self.recording:
+            record = self.records_frames
+        if record and self.moving is not None and self.moving.movers.any and self.recording:
             where = self.data.mocap_pos
             there = where[:, 2] > ABSENT_Z / 2
             self.log.movers(st.step, now, self.mover_rows, there, where[:, :2], self.obstacle_radii[self.mover_rows],
@@ -776,31 +844,35 @@ class Simulation:
         velocity = true_velocity(self.data, self.ids)
         return math.hypot(velocity[0], velocity[1]) < STOPPED_SPEED and abs(velocity[2]) < STOPPED_YAW
 
-    def _physics_step(self) -> bool:
-        """Wheel PI to voltages, one physics step, the motors logged; whether a robot geom touched an obstacle."""
-        st, d = self.state, self.data
+    def _drive_wheels(self) -> None:
+        """Before a physics step: the wheel PIs from the wheels' speeds to the motors' voltages."""
+        st = self.state
         (motor_left, motor_right), (speed_left, speed_right) = self.ids.motors, self.ids.wheel_speeds
-        sensors, ctrl, now = self._sensors, self._ctrl, d.time
+        sensors, ctrl = self._sensors, self._ctrl
         t0 = time.perf_counter()
         left, right = sensors.item(speed_left), sensors.item(speed_right)
         volts_left = self.wheel_loops[0].step(st.setpoints[0], left, self.timestep)
         volts_right = self.wheel_loops[1].step(st.setpoints[1], right, self.timestep)
         ctrl[motor_left], ctrl[motor_right] = volts_left, volts_right
         st.voltages.append((volts_left, volts_right))
-        t1 = time.perf_counter()
-        mujoco.mj_step(self.model, d)
-        t2 = time.perf_counter()
+        st.wheels_at = self.data.time, left, right, volts_left, volts_right
+        st.timing.control_s += time.perf_counter() - t0
+
+    def _after_physics_step(self) -> bool:
+        """After a physics step: the motors logged (as they were driven into it); whether a robot geom touched an
+        obstacle."""
+        st, sensors = self.state, self._sensors
+        t0 = time.perf_counter()
         if self.moving is None:
             touching = is_touching(sensors, self.touch_sensor)
         else:  # the fixed obstacles' sensor and each mover's
             touching = any(sensors.item(address) > 0 for address in self.touch_sensors)
         if self.log_motors:
+            now, left, right, volts_left, volts_right = st.wheels_at
             currents = (self._current(0, left), self._current(1, right))
             self.log.motors(st.step, now, (volts_left, volts_right), currents, (left, right), st.setpoints)
         st.step += 1
-        st.timing.control_s += t1 - t0
-        st.timing.physics_s += t2 - t1
-        st.timing.log_s += time.perf_counter() - t2
+        st.timing.log_s += time.perf_counter() - t0
         return touching
 
     def _current(self, wheel: int, speed: float) -> float:
@@ -853,6 +925,8 @@ class _RunState:
     voltages: list = field(default_factory=list)
     timing: Timing = field(default_factory=Timing)
     last_frame: np.ndarray | None = None
+    # The wheels as the last physics step was driven: (sim time, left and right speed, left and right voltage).
+    wheels_at: tuple = (0.0, 0.0, 0.0, 0.0, 0.0)
     # A world that moves: where each mover is over this control period, replans, holds and the safety layer.
     mover_steps: np.ndarray | None = None
     mover_end: tuple[float, np.ndarray] | None = None  # (sim time, mocap positions) at the end of the period

@@ -84,9 +84,50 @@ def summarise(scenario: Scenario, seed: int, plan: Plan, outcome: Outcome, rrd: 
     }
 
 
+# What a fleet's summary keeps at its top, not in each robot's object.
+FLEET_WIDE = ("scenario", "seed", "camera", "calibration", "rrd", "wall_time_s", "real_time_factor")
+
+
+def summarise_fleet(scenario: Scenario, seed: int, plans: dict, outcome, rrd: str | None) -> dict:
+    """The contract's summary.json for a fleet's run (sim/loop/fleet.py's FleetOutcome): the fleet's verdict, the
+    smallest gap between two robots, the makespan, and each robot's summary as one robot's run has it."""
+    robots = []
+    for i, r in enumerate(scenario.robots):
+        own = summarise(scenario.lane(i), seed, plans[r.name], outcome.robots[r.name], rrd=None)
+        robots.append({"name": r.name, "tag_id": r.tag_id, **{k: v for k, v in own.items() if k not in FLEET_WIDE}})
+    wall = outcome.wall_time_s
+    return {
+        "scenario": scenario.name,
+        "seed": seed,
+        "status": outcome.status,
+        "reached_goal": outcome.reached_goal,
+        "collision": outcome.collision,
+        "coordination": scenario.fleet.coordination,
+        "min_separation_m": rounded(outcome.min_separation, 6),
+        "makespan_s": rounded(outcome.makespan_s, 4),
+        "sim_time_s": round(outcome.sim_time_s, 4),
+        "wall_time_s": round(wall, 3),
+        "real_time_factor": rounded(outcome.sim_time_s / wall if wall > 0 else None, 2),
+        "camera": camera_settings(scenario),
+        "calibration": robots
+        and {
+            "source": outcome.robots[scenario.robots[0].name].calibration["source"],
+            "reprojection_rms_px": rounded(
+                outcome.robots[scenario.robots[0].name].calibration["reprojection_rms_px"], 4
+            ),
+        },
+        "timing": {key: round(value, 3) for key, value in vars(outcome.timing).items()},
+        "robots": robots,
+        "rrd": rrd,
+    }
+
+
 def figures(summary: dict) -> dict:
     """The figures runs are compared by, flat, from a summary.json: results.csv's columns, [expect]'s quantities
-    and the benchmarks' rows all read them here."""
+    and the benchmarks' rows all read them here. A fleet's are its robots' at their worst (the largest error, the
+    smallest share decoded), beside its own (min_separation_m, makespan_s)."""
+    if "robots" in summary:
+        return fleet_figures(summary)
     pose, final = summary["pose_estimate"], summary["final_error"]
     return {
         "reached_goal": summary["reached_goal"],
@@ -105,6 +146,38 @@ def figures(summary: dict) -> dict:
         "min_clearance_m": summary["min_clearance_m"],
         "replans": summary["replans"],
         "safety_stops": summary["safety_stops"],
+        "min_separation_m": None,  # a fleet's: no other robot to keep from
+        "makespan_s": None,
+    }
+
+
+def fleet_figures(summary: dict) -> dict:
+    """figures() of a fleet's summary: each figure at its worst over the robots (None where no robot measured it)."""
+    each = [figures({**robot, "real_time_factor": None}) for robot in summary["robots"]]
+
+    def worst(key: str, pick=max):
+        values = [f[key] for f in each if f[key] is not None]
+        return pick(values) if values else None
+
+    return {
+        "reached_goal": summary["reached_goal"],
+        "collision": summary["collision"],
+        "final_position_m": worst("final_position_m"),
+        "final_heading_deg": worst("final_heading_deg"),
+        "cross_track_rms_m": worst("cross_track_rms_m"),
+        "cross_track_max_m": worst("cross_track_max_m"),
+        "plan_length_m": sum(f["plan_length_m"] for f in each),
+        "fused_position_rms_m": worst("fused_position_rms_m"),
+        "detected": sum(f["detected"] for f in each),
+        "frames": sum(f["frames"] for f in each),
+        "detected_fraction": worst("detected_fraction", min),
+        "sim_time_s": summary["sim_time_s"],
+        "real_time_factor": summary["real_time_factor"],
+        "min_clearance_m": worst("min_clearance_m", min),
+        "replans": sum(f["replans"] for f in each),
+        "safety_stops": sum(f["safety_stops"] for f in each),
+        "min_separation_m": summary["min_separation_m"],
+        "makespan_s": summary["makespan_s"],
     }
 
 
@@ -132,6 +205,17 @@ def fused_errors(outcome: Outcome) -> np.ndarray:
 
 def result_line(summary: dict) -> str:
     """One line saying how the run ended, with its figures."""
+    if "robots" in summary:
+        separation, makespan = summary["min_separation_m"], summary["makespan_s"]
+        done = sum(robot["reached_goal"] for robot in summary["robots"])
+        return (
+            f"{summary['scenario']}: {summary['status']} ({done} of {len(summary['robots'])} robots on their goals) after "
+            f"{summary['sim_time_s']:.2f} s sim ({summary['real_time_factor'] or 0:.1f}x real time); makespan "
+            + ("-" if makespan is None else f"{makespan:.2f} s")
+            + "; closest two robots "
+            + ("-" if separation is None else f"{1e3 * separation:.0f} mm")
+            + " apart"
+        )
     final, tracking = summary["final_error"], summary["tracking"]
     cross_track = tracking["cross_track_rms_m"]
     return (
@@ -144,10 +228,17 @@ def result_line(summary: dict) -> str:
 
 def failure_line(summary: dict) -> str:
     """Why a run that did not reach its goal failed, in words (the CLI's last stderr line on exit 1)."""
+    if "robots" in summary:
+        return "; ".join(
+            f"{robot['name']}: {failure_line({**robot, 'scenario': summary['scenario']})}"
+            for robot in summary["robots"] if not robot["reached_goal"]
+        )  # fmt: skip
     final, status = summary["final_error"], summary["status"]
     where = f"{1e3 * final['position_m']:.1f} mm and {final['heading_deg']:.2f} deg from the goal"
     if status == "collision":
         return f"the robot touched an obstacle at {summary['sim_time_s']:.2f} s sim, {where}"
+    if status == "halted":
+        return f"{summary['failure']} at {summary['sim_time_s']:.2f} s sim, {where}"
     if status == "never decoded":
         frames = summary["pose_estimate"]["frames"]
         return f"the camera never decoded the robot's tag in {frames} frames, so the robot never moved"

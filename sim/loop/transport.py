@@ -58,8 +58,8 @@ class InlineCapture:
     ) -> None:
         self.capture = Capture(model, chain, robot, qpos_root)
 
-    def reset(self, seed: int) -> None:
-        self.capture.reset(seed)
+    def reset(self, seed: int, stream: tuple[int, ...] = ()) -> None:
+        self.capture.reset(seed, stream)
 
     def submit(self, job: FrameJob) -> Ticket:
         return Ticket(self, self.capture.capture(job))
@@ -100,9 +100,9 @@ class ProcessCapture:
         self._send(("setup", world, chain, robot, qpos_root))
         self.unanswered += 1
 
-    def reset(self, seed: int) -> None:
+    def reset(self, seed: int, stream: tuple[int, ...] = ()) -> None:
         self._settle_all()
-        self._send(("reset", seed))
+        self._send(("reset", seed, stream))
         self.unanswered += 1
         while self.unanswered:  # the set-up's answer first: ready, or why not (a missing GL, as inline would say)
             self.unanswered -= 1
@@ -215,7 +215,7 @@ def serve() -> None:
                     capture = Capture(build_model(world), *rest)
                     answer("ok", None)
                 elif message[0] == "reset":
-                    capture.reset(message[1])
+                    capture.reset(*message[1:])
                     answer("ok", None)
                 else:
                     answer("ok", capture.capture(message[1]))

@@ -9,6 +9,7 @@ import math
 import uuid
 from collections import defaultdict
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -30,9 +31,28 @@ PLAN_COLOUR = (20, 20, 20)
 ROBOT_COLOURS = {"true": (40, 170, 60), "estimated": (230, 120, 20), "fused": (200, 40, 200)}
 
 
-def blueprint() -> rrb.Blueprint:
+def blueprint(robots: tuple[str, ...] = ()) -> rrb.Blueprint:
     """The default layout: the world in 3-D, the camera's view, motors, errors and PSO convergence (on `pso_iter`),
-    opening on the `sim_time` timeline."""
+    opening on the `sim_time` timeline; a fleet's (robots: their names) has a motors view per robot."""
+    if robots:
+        return rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Vertical(
+                    rrb.Spatial3DView(name="World", origin="/world"),
+                    rrb.Spatial2DView(name="Overhead camera", origin="/world/camera/image"),
+                    row_shares=[3, 2],
+                ),
+                rrb.Vertical(
+                    *(rrb.TimeSeriesView(name=f"{name} motors", origin=f"/motors/{name}") for name in robots),
+                    rrb.TimeSeriesView(name="Errors", origin="/errors"),
+                    rrb.TimeSeriesView(name="Separation", origin="/fleet"),
+                    rrb.TextLogView(name="Replans and safety stops", origin="/events"),
+                ),
+                column_shares=[3, 2],
+            ),
+            rrb.TimePanel(timeline="sim_time"),
+            collapse_panels=False,
+        )
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
@@ -55,7 +75,9 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
-def open_recording(scenario: str, seed: int) -> tuple[rr.RecordingStream, rr.MemoryRecording]:
+def open_recording(
+    scenario: str, seed: int, robots: tuple[str, ...] = ()
+) -> tuple[rr.RecordingStream, rr.MemoryRecording]:
     """A recording held in memory with its default blueprint, its id derived from scenario and seed so reruns
     compare equal.
 
@@ -66,7 +88,7 @@ def open_recording(scenario: str, seed: int) -> tuple[rr.RecordingStream, rr.Mem
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     memory = rec.memory_recording()
-    rr.send_blueprint(blueprint(), make_active=True, make_default=True, recording=rec)
+    rr.send_blueprint(blueprint(robots), make_active=True, make_default=True, recording=rec)
     rec.send_recording_name(f"{scenario} (seed {seed})")
     rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     return rec, memory
@@ -108,18 +130,20 @@ def plan_strip(path: np.ndarray) -> rr.LineStrips3D:
 
 
 def log_plan(
-    rec: rr.RecordingStream, path: np.ndarray, start: np.ndarray, goal: np.ndarray, static: bool = True
-) -> None:
+    rec: rr.RecordingStream, path: np.ndarray, start: np.ndarray, goal: np.ndarray, static: bool = True,
+    entity: str = "/world/plan",
+) -> None:  # fmt: skip
     """The planned path as a line a centimetre over the floor, with start and goal, static; in a world that moves
-    (static False) the first of the plan's versions, at t = 0, each replan's following at its own time."""
+    (static False) the first of the plan's versions, at t = 0, each replan's following at its own time. (entity: a
+    fleet's robot's own, EntityPaths.plan.)"""
     if static:
-        rec.log("/world/plan", plan_strip(path), static=True)
+        rec.log(entity, plan_strip(path), static=True)
     else:
         rec.set_time("step", sequence=0)
         rec.set_time("sim_time", duration=0)
-        rec.log("/world/plan", plan_strip(path))
+        rec.log(entity, plan_strip(path))
     rec.log(
-        "/world/plan/endpoints",
+        f"{entity}/endpoints",
         rr.Points3D(
             [[*start, 0.01], [*goal, 0.01]],
             labels=["start", "goal"],
@@ -130,11 +154,12 @@ def log_plan(
     )
 
 
-def log_pso(rec: rr.RecordingStream, cost_history: np.ndarray, swarm: np.ndarray) -> None:
-    """gbest cost per iteration, and every particle's polyline per iteration of the last swarm, on `pso_iter`."""
+def log_pso(rec: rr.RecordingStream, cost_history: np.ndarray, swarm: np.ndarray, root: str = "/planner/pso") -> None:
+    """gbest cost per iteration, and every particle's polyline per iteration of the last swarm, on `pso_iter` (root:
+    a fleet's robot's own, /planner/<name>/pso)."""
     iterations = np.arange(len(cost_history))
     rr.send_columns(
-        "/planner/pso/gbest_cost",
+        f"{root}/gbest_cost",
         indexes=[rr.TimeColumn("pso_iter", sequence=iterations)],
         columns=rr.Scalars.columns(scalars=cost_history),
         recording=rec,
@@ -142,7 +167,7 @@ def log_pso(rec: rr.RecordingStream, cost_history: np.ndarray, swarm: np.ndarray
     for k, polylines in enumerate(swarm):
         rec.set_time("pso_iter", sequence=k)
         strips = [np.column_stack([p, np.full(len(p), 0.02)]) for p in polylines]
-        rec.log("/planner/pso/particles", rr.LineStrips3D(strips, radii=[0.002], colors=[(150, 150, 220, 120)]))
+        rec.log(f"{root}/particles", rr.LineStrips3D(strips, radii=[0.002], colors=[(150, 150, 220, 120)]))
     rec.reset_time()
 
 
@@ -160,18 +185,18 @@ def log_camera(
     )
 
 
-def log_robot_shapes(rec: rr.RecordingStream, plate_side: float) -> None:
+def log_robot_shapes(rec: rr.RecordingStream, plate_side: float, root: str = "/world/robot") -> None:
     """The robot drawn under each of its pose entities, in that pose's colour: the plate and an arrow along the
-    heading, static."""
+    heading, static (root: a fleet's robot's own, EntityPaths.robot)."""
     half = plate_side / 2
     for name, colour in ROBOT_COLOURS.items():
         rec.log(
-            f"/world/robot/{name}/body",
+            f"{root}/{name}/body",
             rr.Boxes3D(centers=[[0, 0, 0.07]], half_sizes=[[half, half, 0.035]], colors=[colour]),
             static=True,
         )
         rec.log(
-            f"/world/robot/{name}/heading",
+            f"{root}/{name}/heading",
             rr.Arrows3D(origins=[[0, 0, 0.11]], vectors=[[half * 1.5, 0, 0]], colors=[colour]),
             static=True,
         )
@@ -199,6 +224,41 @@ def encode_jpeg(image: np.ndarray, quality: int) -> bytes:
     return jpeg.tobytes()
 
 
+@dataclass(frozen=True)
+class EntityPaths:
+    """Where one robot's entities are: a robot alone has the contract's paths (/world/robot/..., /motors/left/...); a
+    fleet's robot has its own under its name (/world/robots/<name>/..., /motors/<name>/left/..., /errors/<name>/...)."""
+
+    robot: str  # its poses: <robot>/true, /estimated, /fused
+    trail: str
+    plan: str
+    motors: str
+    errors: str
+    estimate: str
+    camera: str  # what the decoder made of each frame: <camera>/detected, /events
+    window: str  # the window the decoder read, under a pinhole of its own
+    tag: str  # the decoded tag's outline in the camera's image
+    events: str  # what /events/... becomes
+
+    @classmethod
+    def of(cls, name: str | None) -> "EntityPaths":
+        if name is None:
+            return cls(
+                robot="/world/robot", trail="/world/trail", plan="/world/plan", motors="/motors", errors="/errors",
+                estimate="/estimate", camera="/camera", window="/world/camera/window", tag="/world/camera/image/tag",
+                events="/events",
+            )  # fmt: skip
+        return cls(
+            robot=f"/world/robots/{name}", trail=f"/world/robots/{name}/trail", plan=f"/world/robots/{name}/plan",
+            motors=f"/motors/{name}", errors=f"/errors/{name}", estimate=f"/estimate/{name}", camera=f"/camera/{name}",
+            window=f"/world/camera/windows/{name}", tag=f"/world/camera/image/tags/{name}", events=f"/events/{name}",
+        )  # fmt: skip
+
+    def event(self, entity: str) -> str:
+        """An /events/... entity as this robot logs it."""
+        return self.events + entity[len("/events") :] if entity.startswith("/events") else entity
+
+
 class RunLog:
     """Per-run logging state: series, poses and tag outlines are buffered and sent as columns every
     SCALAR_FLUSH_STEPS physics steps (and at close), the trails every TRAIL_STEPS, frames JPEG-encoded as they
@@ -214,10 +274,13 @@ class RunLog:
     control_logged = False  # the control step's truth, command and wheels are the bag's (below)
 
     def __init__(
-        self, rec: rr.RecordingStream, jpeg_quality: int = 90, raw_images: bool = False, tag_id: int = 0
-    ) -> None:
+        self, rec: rr.RecordingStream, jpeg_quality: int = 90, raw_images: bool = False, tag_id: int = 0,
+        robot: str | None = None,
+    ) -> None:  # fmt: skip
+        """robot: a fleet's robot by name, whose entities are its own (EntityPaths); None: the robot alone."""
         self.rec = rec
-        self.tag_label = f"tag {tag_id}"
+        self.paths = EntityPaths.of(robot)
+        self.tag_label = f"tag {tag_id}" if robot is None else f"{robot} (tag {tag_id})"
         self.jpeg_quality = jpeg_quality
         self.raw_images = raw_images
         self.scalars: dict[str, tuple[list[int], list[float], list[float]]] = defaultdict(lambda: ([], [], []))
@@ -258,7 +321,7 @@ class RunLog:
 
     def _pose(self, name: str, step: int, time: float, pose: np.ndarray) -> None:
         """One of the robot's poses (ROBOT_COLOURS' names), and a point of its trail."""
-        steps, times, values = self.poses[f"/world/robot/{name}"]
+        steps, times, values = self.poses[f"{self.paths.robot}/{name}"]
         steps.append(step)
         times.append(time)
         values.append(np.array(pose, dtype=float))
@@ -277,8 +340,8 @@ class RunLog:
             strips.append(np.vstack([corners, corners[:1]]))
         else:
             self._at(step, time)
-            self.rec.log("/camera/events", rr.TextLog("tag not decoded", level=rr.TextLogLevel.WARN))
-        self.scalar("/camera/detected", step, time, 0.0 if corners is None else 1.0)
+            self.rec.log(f"{self.paths.camera}/events", rr.TextLog("tag not decoded", level=rr.TextLogLevel.WARN))
+        self.scalar(f"{self.paths.camera}/detected", step, time, 0.0 if corners is None else 1.0)
 
     def window(self, step: int, time: float, gray: np.ndarray, K: np.ndarray, offset: tuple[int, int]) -> None:
         """The window the decoder read, under a pinhole whose principal point is moved by the window's offset:
@@ -292,7 +355,7 @@ class RunLog:
             steps.append(step)
             times.append(time)
             pinholes.append((K_window, (width, height)))
-        self._image("/world/camera/window", step, time, gray)
+        self._image(self.paths.window, step, time, gray)
 
     def _image(self, entity: str, step: int, time: float, image: np.ndarray) -> None:
         """An RGB (H, W, 3) or grey (H, W) image at (step, time)."""
@@ -312,15 +375,15 @@ class RunLog:
 
     def errors_estimate(self, step: int, time: float, position: float, heading_deg: float) -> None:
         """The decoded pose against the truth: position (m) and heading (deg)."""
-        self.scalar("/errors/pose_position", step, time, position)
-        self.scalar("/errors/pose_heading", step, time, heading_deg)
+        self.scalar(f"{self.paths.errors}/pose_position", step, time, position)
+        self.scalar(f"{self.paths.errors}/pose_heading", step, time, heading_deg)
 
     def velocity(self, step: int, time: float, estimated: tuple[float, float], true: tuple[float, float]) -> None:
         """Forward speed (m/s) and yaw rate (rad/s) from successive frames, beside the truth."""
-        self.scalar("/estimate/speed", step, time, estimated[0])
-        self.scalar("/estimate/yaw_rate", step, time, estimated[1])
-        self.scalar("/estimate/true_speed", step, time, true[0])
-        self.scalar("/estimate/true_yaw_rate", step, time, true[1])
+        self.scalar(f"{self.paths.estimate}/speed", step, time, estimated[0])
+        self.scalar(f"{self.paths.estimate}/yaw_rate", step, time, estimated[1])
+        self.scalar(f"{self.paths.estimate}/true_speed", step, time, true[0])
+        self.scalar(f"{self.paths.estimate}/true_yaw_rate", step, time, true[1])
 
     def fused(self, step: int, time: float, pose: np.ndarray, covariance: np.ndarray | None, twist: tuple) -> None:
         """The estimate the controller uses (m, rad) and, from a filter, its 1-sigma position uncertainty (m) from
@@ -328,7 +391,7 @@ class RunLog:
         self._pose("fused", step, time, pose)
         position_std = position_spread(covariance)
         if position_std is not None:
-            self.scalar("/estimate/fused_position_std", step, time, position_std)
+            self.scalar(f"{self.paths.estimate}/fused_position_std", step, time, position_std)
 
     def ground_truth(self, *args) -> None:
         """MuJoCo's pose at each control step: the recording has it at each frame (truth), this is the bag's."""
@@ -341,17 +404,19 @@ class RunLog:
 
     def arrival(self, step: int, time: float, exposed: float) -> None:
         """A decoded pose reaching the estimator at `time`: its age (s) since its exposure, the camera's latency."""
-        self.scalar("/estimate/measurement_age", step, time, time - exposed)
+        self.scalar(f"{self.paths.estimate}/measurement_age", step, time, time - exposed)
 
     def plan_version(self, step: int, time: float, path: np.ndarray) -> None:
         """A replan's path, in force from `time` on."""
         self._at(step, time)
-        self.rec.log("/world/plan", plan_strip(path))
+        self.rec.log(self.paths.plan, plan_strip(path))
 
     def event(self, entity: str, step: int, time: float, text: str, warn: bool = False) -> None:
         """A line of the run's story: a replan, a safety stop, the robot moving again."""
         self._at(step, time)
-        self.rec.log(entity, rr.TextLog(text, level=rr.TextLogLevel.WARN if warn else rr.TextLogLevel.INFO))
+        self.rec.log(
+            self.paths.event(entity), rr.TextLog(text, level=rr.TextLogLevel.WARN if warn else rr.TextLogLevel.INFO)
+        )
 
     def movers(self, step: int, time: float, rows: np.ndarray, present: np.ndarray, centres: np.ndarray,
                radii: np.ndarray, height: float) -> None:  # fmt: skip
@@ -370,8 +435,8 @@ class RunLog:
 
     def errors_tracking(self, step: int, time: float, cross_track: float, heading_deg: float) -> None:
         """The true pose against the plan: cross-track (m, left positive) and heading error (deg)."""
-        self.scalar("/errors/cross_track", step, time, cross_track)
-        self.scalar("/errors/heading", step, time, heading_deg)
+        self.scalar(f"{self.paths.errors}/cross_track", step, time, cross_track)
+        self.scalar(f"{self.paths.errors}/heading", step, time, heading_deg)
 
     def flush(self) -> None:
         """Send every buffered series as columns, and the trails as they stand."""
@@ -381,7 +446,9 @@ class RunLog:
             for k, quantity in enumerate(("voltage", "current", "speed", "speed_setpoint")):
                 for side_index, side in enumerate(("left", "right")):
                     values = rows[:, 2 + 2 * k + side_index]
-                    self._columns(f"/motors/{side}/{quantity}", steps, times, rr.Scalars.columns(scalars=values))
+                    self._columns(
+                        f"{self.paths.motors}/{side}/{quantity}", steps, times, rr.Scalars.columns(scalars=values)
+                    )
             self.motor_rows = []
         for entity, (steps, times, values) in self.scalars.items():
             if steps:
@@ -401,12 +468,12 @@ class RunLog:
                 image_from_camera=[K for K, _ in pinholes], resolution=[size for _, size in pinholes],
                 camera_xyz=[rr.ViewCoordinates.RDF] * len(steps), image_plane_distance=[0.3] * len(steps),
             )  # fmt: skip
-            self._columns("/world/camera/window", steps, times, columns)
+            self._columns(self.paths.window, steps, times, columns)
             self.window_pinholes = ([], [], [])
         steps, times, strips = self.tags
         if steps:
             self._columns(
-                "/world/camera/image/tag",
+                self.paths.tag,
                 steps,
                 times,
                 # One (frames, 5, 2) array: the SDK converts it at once, a list strip by strip (30 us each).
@@ -425,7 +492,7 @@ class RunLog:
         self._at(*self.trail_stamp)
         for name, points in self.trails.items():
             strip = rr.LineStrips3D([np.array(points)], colors=[ROBOT_COLOURS[name]], radii=[0.003])
-            self.rec.log(f"/world/trail/{name}", strip)
+            self.rec.log(f"{self.paths.trail}/{name}", strip)
 
     def _columns(self, entity: str, steps, times, columns) -> None:
         indexes = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=nanoseconds(times))]

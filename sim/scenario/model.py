@@ -3,8 +3,10 @@
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 from planner import PlannerConfig
+from planner.bounds import check_bounds
 from sim.camera.config import CameraConfig
 from sim.camera.detector import DetectorConfig
 from sim.control.estimator import EstimatorConfig
@@ -13,7 +15,7 @@ from sim.control.samson import ControllerConfig
 from sim.control.wheel_pi import WheelControlConfig
 from sim.errors import BadInput
 from sim.links.tuio import TuioConfig
-from sim.world.config import MotorConfig, Obstacle, Pose, RobotConfig, SimConfig, World
+from sim.world.config import MotorConfig, Obstacle, Placement, Pose, RobotConfig, SimConfig, World
 
 # The testbed's own judgement of "goal reached" (contract): the true final pose within these of the goal.
 GOAL_TOLERANCE_M, GOAL_TOLERANCE_DEG = 0.01, 2.0
@@ -37,6 +39,7 @@ class Expectations:
     fused_position_rms_m_max: float | None = None
     detected_fraction_min: float | None = None
     min_clearance_m_min: float | None = None
+    min_separation_m_min: float | None = None  # a fleet's: the smallest gap between two robots
 
     def failures(self, measured: dict) -> list[str]:
         """Each expectation a run's figures (sim/loop/summary.py's `figures`) do not meet, with the measured value."""
@@ -53,6 +56,42 @@ class Expectations:
                     shown = "not measured" if value is None else f"{value:.6g}"
                     out.append(f"{quantity} {shown} {'>' if is_max else '<'} {f.name[-3:]} {limit:g}")
         return out
+
+
+# Coordination of several robots ([fleet] coordination): "prioritized", each robot planning in turn round the
+# space-time paths of those before it and yielding to them; "replan", each treating the others, as the camera sees
+# them, as moving obstacles and replanning. Either way a tie goes to the robot listed first (sim/loop/fleet.py).
+COORDINATIONS = ("prioritized", "replan")
+
+
+@dataclass(frozen=True, kw_only=True)
+class FleetConfig:
+    """How several robots under one camera keep out of one another's way ([fleet])."""
+
+    coordination: Literal["prioritized", "replan"] = "prioritized"
+
+    def __post_init__(self) -> None:
+        check_bounds(self)
+
+
+def robot_prefix(index: int, name: str) -> str:
+    """The prefix of a fleet robot's names in the MJCF model: none for the first (the scene's own robot)."""
+    return "" if index == 0 else f"{name}/"
+
+
+@dataclass(frozen=True, kw_only=True)
+class FleetRobot:
+    """One robot of a fleet ([[robots]]): its name, its tag, its start and goal, and the planner and controller
+    `kind` it has in place of the scenario's (None: the scenario's)."""
+
+    name: str
+    tag_id: int
+    start: Pose
+    goal: Pose
+    goal_tolerance_m: float = GOAL_TOLERANCE_M
+    goal_tolerance_deg: float = GOAL_TOLERANCE_DEG
+    planner_kind: str | None = None
+    controller_kind: str | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -77,13 +116,39 @@ class Scenario:
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
     tuio: TuioConfig = field(default_factory=TuioConfig)
     expect: Expectations = field(default_factory=Expectations)
+    # Several robots under the camera ([[robots]]; start and goal are then the first's); () for one robot.
+    robots: tuple[FleetRobot, ...] = ()
+    fleet: FleetConfig = field(default_factory=FleetConfig)
 
     @property
     def world(self) -> World:
         """The part of the scenario the MjSpec build reads."""
         return World(
-            arena_size=self.arena_size, obstacles=self.obstacles, start=self.start, robot=self.robot,
+            arena_size=self.arena_size, obstacles=self.obstacles, start=self.start,
             motors=self.motors, sim=self.sim, camera=self.camera,
+            robot=self.robot,
+            others=tuple(
+                Placement(prefix=robot_prefix(i, r.name), start=r.start, tag_id=r.tag_id)
+                for i, r in enumerate(self.robots) if i > 0
+            ),
+        )  # fmt: skip
+
+    @property
+    def is_fleet(self) -> bool:
+        """Whether the scenario has [[robots]]: several robots (or one) under one camera, each by its name."""
+        return bool(self.robots)
+
+    def lane(self, index: int) -> "Scenario":
+        """The scenario as robot `index` of the fleet sees it alone: its start, goal, tag and kinds in the
+        scenario's place (the others are added by the fleet's loop as it runs)."""
+        r = self.robots[index]
+        return dataclasses.replace(
+            self, start=r.start, goal=r.goal, goal_tolerance_m=r.goal_tolerance_m,
+            goal_tolerance_deg=r.goal_tolerance_deg, robot=dataclasses.replace(self.robot, tag_id=r.tag_id),
+            planner=self.planner if r.planner_kind is None else dataclasses.replace(self.planner, kind=r.planner_kind),
+            controller=self.controller if r.controller_kind is None
+            else dataclasses.replace(self.controller, kind=r.controller_kind),
+            robots=(),
         )  # fmt: skip
 
     @property

@@ -16,13 +16,22 @@ from planner.bounds import BoundsError, describe, ranges
 from sim.camera.calibration import CalibrationError, read_calibration
 from sim.camera.config import CALIBRATION_SOURCES, CameraConfig
 from sim.camera.detector import DetectorConfig
+from sim.camera.tag import TAG_IDS
 from sim.control.estimator import EstimatorConfig
 from sim.control.odometry import OdometryConfig
 from sim.control.plugins import PluginError, make_controller, make_planner
 from sim.control.samson import ControllerConfig
 from sim.control.wheel_pi import WheelControlConfig
 from sim.links.tuio import TuioConfig
-from sim.scenario.model import GOAL_TOLERANCE_DEG, GOAL_TOLERANCE_M, Expectations, Scenario, ScenarioError
+from sim.scenario.model import (
+    GOAL_TOLERANCE_DEG,
+    GOAL_TOLERANCE_M,
+    Expectations,
+    FleetConfig,
+    FleetRobot,
+    Scenario,
+    ScenarioError,
+)
 from sim.scenario.overrides import apply
 from sim.world.config import REPEATS, MotorConfig, Obstacle, Pose, RobotConfig, SimConfig
 from sim.world.robot import MODELS_DIR
@@ -40,6 +49,9 @@ APPEARS_RANGE_S = (0.0, 3600.0)
 MAX_KEYFRAMES = 1000
 MAX_OBSTACLE_SPEED = 2.0  # m/s: a person walking briskly; the robot's own top speed is a fraction of it
 SHIPPED_NAME = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
+# A fleet's robots: names that can be entity paths and folder names, and as many as one camera usefully tracks.
+ROBOT_NAME = re.compile(r"^[A-Za-z0-9_-]{1,40}$")
+MAX_ROBOTS = 16
 
 
 OPTION_TABLES: dict[str, type] = {
@@ -54,8 +66,9 @@ OPTION_TABLES: dict[str, type] = {
     "wheel_control": WheelControlConfig,
     "odometry": OdometryConfig,
     "tuio": TuioConfig,
+    "fleet": FleetConfig,
 }
-REQUIRED = ("name", "arena", "start", "goal")
+REQUIRED = ("name", "arena", "start", "goal")  # start and goal: unless [[robots]] gives each robot's
 
 
 def resolve_path(name_or_path: str) -> Path:
@@ -124,12 +137,22 @@ def _shown(path: Path) -> str:
 def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
     """Validate a decoded TOML document against the contract's scenario format."""
     fail = _failer(source)
-    known = set(REQUIRED) | {"obstacles", "expect"} | set(OPTION_TABLES)
+    known = set(REQUIRED) | {"obstacles", "expect", "robots"} | set(OPTION_TABLES)
     for key in raw:
         if key not in known:
             fail(key, f"unknown key (expected one of: {', '.join(sorted(known))})")
+    fleet = "robots" in raw
+    if fleet:
+        for key in ("start", "goal"):
+            if key in raw:
+                fail(key, "[[robots]] gives each robot its start and goal: drop [start] and [goal]")
+        shared = raw.get("robot")
+        if isinstance(shared, dict) and "tag_id" in shared:
+            fail("robot.tag_id", "each [[robots]] table gives its robot's tag_id: drop it from [robot]")
+    elif "fleet" in raw:
+        fail("fleet", "coordinates several robots: give them as [[robots]] tables")
     for key in REQUIRED:
-        if key not in raw:
+        if key not in raw and not (fleet and key in ("start", "goal")):
             fail(key, "is required")
     name = raw["name"]
     if not isinstance(name, str) or not name.strip() or len(name) > 200 or not name.isprintable():
@@ -145,15 +168,18 @@ def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
         _ranged(v, f"arena.size[{i}]", fail, *ARENA_RANGE_M, "m; the robot needs half a metre, 50 m is a hall")
         for i, v in enumerate(size)
     )
-    start = _pose(_table(raw, "start", fail), "start", fail)
-    goal_table = dict(_table(raw, "goal", fail))
-    tolerance_m = _ranged(
-        goal_table.pop("tolerance_m", GOAL_TOLERANCE_M), "goal.tolerance_m", fail, *TOLERANCE_RANGE_M, "m"
-    )
-    tolerance_deg = _ranged(
-        goal_table.pop("tolerance_deg", GOAL_TOLERANCE_DEG), "goal.tolerance_deg", fail, *TOLERANCE_RANGE_DEG, "deg"
-    )
-    goal = _pose(goal_table, "goal", fail, extra=("tolerance_m", "tolerance_deg"))
+    robots = _robots(raw["robots"], fail) if fleet else ()
+    if fleet:
+        first = robots[0]
+        start, goal, tolerance_m, tolerance_deg = (
+            first.start,
+            first.goal,
+            first.goal_tolerance_m,
+            first.goal_tolerance_deg,
+        )
+    else:
+        start = _pose(_table(raw, "start", fail), "start", fail)
+        goal, tolerance_m, tolerance_deg = _goal(_table(raw, "goal", fail), "goal", fail)
     obstacles_raw = raw.get("obstacles", [])
     if not isinstance(obstacles_raw, list):
         fail("obstacles", "must be an array of tables ([[obstacles]])")
@@ -177,9 +203,16 @@ def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
         key: _config(cls(), _table(raw, key, fail) if key in raw else {}, key, fail)
         for key, cls in OPTION_TABLES.items()
     }
-    for key, pose in (("start", start), ("goal", goal)):
+    placed = [
+        (f"robots[{i}].{key}", pose)
+        for i, r in enumerate(robots)
+        for key, pose in (("start", r.start), ("goal", r.goal))
+    ]
+    for key, pose in placed or [("start", start), ("goal", goal)]:
         if not (0.0 <= pose.x <= size_x and 0.0 <= pose.y <= size_y):
             fail(key, f"({pose.x}, {pose.y}) is outside the arena [0, {size_x}] x [0, {size_y}]")
+    if fleet:  # [robot] is the body they share; each robot wears its own tag
+        options["robot"] = dataclasses.replace(options["robot"], tag_id=robots[0].tag_id)
     _check_rates(options["controller"], options["sim"], fail)
     options["camera"] = _resolve_calibration(options["camera"], Path(source).resolve().parent, fail)
     expect = _expectations(_table(raw, "expect", fail) if "expect" in raw else {}, fail)
@@ -193,10 +226,83 @@ def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
         obstacles=obstacles,
         goal_tolerance_m=tolerance_m,
         goal_tolerance_deg=tolerance_deg,
+        robots=robots,
         **options,
     )
     _check_plugins(scenario, fail)
+    for i, r in enumerate(robots):
+        if r.planner_kind is not None or r.controller_kind is not None:
+            _check_plugins(scenario.lane(i), _failer(source, f"robots[{i}]."))
     return scenario
+
+
+def _goal(table: dict[str, Any], where: str, fail) -> tuple[Pose, float, float]:
+    """A goal pose with its tolerances (m, deg), the defaults where the table gives none."""
+    table = dict(table)
+    tolerance_m = _ranged(
+        table.pop("tolerance_m", GOAL_TOLERANCE_M), f"{where}.tolerance_m", fail, *TOLERANCE_RANGE_M, "m"
+    )
+    tolerance_deg = _ranged(
+        table.pop("tolerance_deg", GOAL_TOLERANCE_DEG), f"{where}.tolerance_deg", fail, *TOLERANCE_RANGE_DEG, "deg"
+    )
+    return _pose(table, where, fail, extra=("tolerance_m", "tolerance_deg")), tolerance_m, tolerance_deg
+
+
+def _robots(value: Any, fail) -> tuple[FleetRobot, ...]:
+    """[[robots]]: 1 to MAX_ROBOTS tables of name, tag_id, start, goal, and optionally planner = {kind = ...} and
+    controller = {kind = ...}; names and tag ids each the fleet's own. (Where they stand against one another and
+    the obstacles needs the robot's size: sim/scenario/validate.py checks it.)"""
+    if not isinstance(value, list) or not value or not all(isinstance(item, dict) for item in value):
+        fail("robots", "must be an array of tables ([[robots]]), one per robot")
+    if len(value) > MAX_ROBOTS:
+        fail("robots", f"at most {MAX_ROBOTS} robots under one camera, not {len(value)}")
+    robots = []
+    for i, item in enumerate(value):
+        where = f"robots[{i}]"
+        _no_unknown(item, {"name", "tag_id", "start", "goal", "planner", "controller"}, where, fail)
+        for key in ("name", "tag_id", "start", "goal"):
+            if key not in item:
+                fail(f"{where}.{key}", "is required")
+        name = item["name"]
+        if not isinstance(name, str) or not ROBOT_NAME.match(name):
+            fail(
+                f"{where}.name",
+                f"must be 1-40 letters, digits, '_' or '-' (it names entities and folders), not {name!r}",
+            )
+        tag_id = item["tag_id"]
+        if isinstance(tag_id, bool) or not isinstance(tag_id, int) or not 0 <= tag_id < TAG_IDS:
+            fail(
+                f"{where}.tag_id",
+                f"must be a whole number in [0, {TAG_IDS - 1}] (AprilTag 36h11 has {TAG_IDS} markers), not {tag_id!r}",
+            )
+        kinds = {}
+        for key in ("planner", "controller"):
+            if key in item:
+                table = item[key]
+                if not isinstance(table, dict) or set(table) != {"kind"} or not isinstance(table["kind"], str):
+                    fail(f"{where}.{key}", f'must be a table with only a kind (e.g. {{kind = "exact"}}), not {table!r}')
+                kinds[key] = table["kind"]
+        goal, tolerance_m, tolerance_deg = _goal(_table(item, "goal", _prefixed(fail, where)), f"{where}.goal", fail)
+        robots.append(
+            FleetRobot(
+                name=name, tag_id=tag_id, start=_pose(_table(item, "start", _prefixed(fail, where)), f"{where}.start", fail),
+                goal=goal, goal_tolerance_m=tolerance_m, goal_tolerance_deg=tolerance_deg,
+                planner_kind=kinds.get("planner"), controller_kind=kinds.get("controller"),
+            )
+        )  # fmt: skip
+    for key in ("name", "tag_id"):
+        seen: dict[Any, int] = {}
+        for i, r in enumerate(robots):
+            value = getattr(r, key)
+            if value in seen:
+                fail(f"robots[{i}].{key}", f"{value!r} is robots[{seen[value]}]'s already: each robot needs its own")
+            seen[value] = i
+    return tuple(robots)
+
+
+def _prefixed(fail, where: str):
+    """A failer whose field names are under `where`."""
+    return lambda key, problem: fail(f"{where}.{key}", problem)
 
 
 def _resolve_calibration(camera: CameraConfig, base_dir: Path, fail) -> CameraConfig:
@@ -243,9 +349,9 @@ def _check_plugins(scenario: Scenario, fail) -> None:
             fail(key, str(error))
 
 
-def _failer(source: str) -> typing.Callable[[str, str], typing.NoReturn]:
+def _failer(source: str, prefix: str = "") -> typing.Callable[[str, str], typing.NoReturn]:
     def fail(where: str, problem: str) -> typing.NoReturn:
-        raise ScenarioError(f"{source}: {where}: {problem}")
+        raise ScenarioError(f"{source}: {prefix}{where}: {problem}")
 
     return fail
 

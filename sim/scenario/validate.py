@@ -64,10 +64,11 @@ def check_world(scenario: Scenario, model: mujoco.MjModel, robot: RobotParams) -
         )
 
 
-def check_clearance(scenario: Scenario, inflation: float, wall_margin: float) -> None:
-    """Start and goal must leave the robot `wall_margin` from the walls and `inflation` from every obstacle edge."""
+def check_clearance(scenario: Scenario, inflation: float, wall_margin: float, where: str = "") -> None:
+    """Start and goal must leave the robot `wall_margin` from the walls and `inflation` from every obstacle edge
+    (where: what the keys are under, a fleet's `robots[i].`)."""
     size_x, size_y = scenario.arena_size
-    for key, pose in (("start", scenario.start), ("goal", scenario.goal)):
+    for key, pose in ((f"{where}start", scenario.start), (f"{where}goal", scenario.goal)):
         # A scenario made in code (dataclasses.replace) has not been through the file's checks: outside is outside.
         if not (0.0 <= pose.x <= size_x and 0.0 <= pose.y <= size_y):
             raise ScenarioError(
@@ -81,7 +82,7 @@ def check_clearance(scenario: Scenario, inflation: float, wall_margin: float) ->
         for i, obstacle in enumerate(scenario.obstacles):
             # The start against every obstacle there at t = 0, where it is then; the goal against the fixed ones
             # (one that moves may cross it, and the robot waits for it to pass).
-            if (key == "goal" and obstacle.dynamic) or not present(obstacle, 0.0):
+            if (key.endswith("goal") and obstacle.dynamic) or not present(obstacle, 0.0):
                 continue
             x, y = position(obstacle, 0.0)
             gap = math.hypot(pose.x - x, pose.y - y) - obstacle.radius
@@ -90,4 +91,24 @@ def check_clearance(scenario: Scenario, inflation: float, wall_margin: float) ->
                 raise ScenarioError(
                     f"{scenario.source}: {key}: is {gap:.3f} m from the edge of obstacles[{i}]{when}, within the "
                     f"clearance {inflation:.3f} m"
+                )
+
+
+def check_fleet(scenario: Scenario, radius: float, inflation: float) -> None:
+    """A fleet's robots must stand apart at the start (their footprints, `radius` round each axle centre, may not
+    overlap) and park apart at their goals (none within another's clearance: `inflation` beyond its footprint)."""
+    robots = scenario.robots
+    for j, b in enumerate(robots):
+        for i, a in enumerate(robots[:j]):
+            gap = math.hypot(a.start.x - b.start.x, a.start.y - b.start.y)
+            if gap < 2 * radius:
+                raise ScenarioError(
+                    f"{scenario.source}: robots[{j}].start: overlaps robots[{i}] ({a.name!r}) at the start: their "
+                    f"centres are {gap:.3f} m apart, the robots {2 * radius:.3f} m across"
+                )
+            gap = math.hypot(a.goal.x - b.goal.x, a.goal.y - b.goal.y)
+            if gap < radius + inflation:
+                raise ScenarioError(
+                    f"{scenario.source}: robots[{j}].goal: is {gap:.3f} m from robots[{i}]'s ({a.name!r}) goal, within "
+                    f"the clearance {radius + inflation:.3f} m a robot parked there keeps"
                 )

@@ -13,7 +13,7 @@ from sim.camera.lens import canvas_for
 from sim.camera.pinhole import CAMERA, MJ_TO_CV, fitted_camera_matrix, set_intrinsics
 from sim.camera.tag import TagConfig, tag_image
 from sim.world import robot as names
-from sim.world.config import MotorConfig, Pose, World
+from sim.world.config import MotorConfig, Placement, Pose, World
 from sim.world.motion import ABSENT_Z, position, present
 
 FLOOR = "floor"
@@ -23,6 +23,9 @@ OBSTACLES_BODY = "obstacles"
 # A contact sensor on the robot's subtree (the chassis and all under it) against the obstacles' body: its one
 # value is the number of such contacts (its data "found", bit 0; no reduction; one slot).
 TOUCH_SENSOR = "touching_obstacle"
+# A fleet's robots: each one's sensors against the obstacles under its own prefix, and one sensor a pair of robots
+# (ROBOTS_TOUCH_SENSOR + "_<i>_<j>", the robots' indices in the fleet) counting their touches of each other.
+ROBOTS_TOUCH_SENSOR = "touching_robots"
 # An obstacle that moves or appears late is a mocap body of its own (MOVER_PREFIX + its index), with a contact sensor
 # of its own (TOUCH_SENSOR + "_" + its index).
 MOVER_PREFIX = "mover_"
@@ -47,7 +50,6 @@ def build_spec(world: World) -> mujoco.MjSpec:
         # The obstacles' cylinders in a static body of their own, so a contact sensor counts the robot's touches
         # of any of them inside mj_step (the loop reads one number a step, not the contact list).
         obstacles = spec.worldbody.add_body(name=OBSTACLES_BODY)
-        _touch_sensor(spec, TOUCH_SENSOR, OBSTACLES_BODY)
         for i, obstacle in fixed:
             obstacles.add_geom(
                 name=f"{OBSTACLE_PREFIX}{i}",
@@ -58,13 +60,44 @@ def build_spec(world: World) -> mujoco.MjSpec:
             )
         _add_obstacles_visual(spec, [o for _, o in fixed], height)
     _add_movers(spec, world, height)
-    chassis = spec.body(names.CHASSIS)
-    start = world.start
+    _place(spec, "", world.start)
+    _set_tag(spec, world.robot.tag, "")
+    _set_motors(spec, world.motors, "")
+    for other in world.others:
+        _add_robot(spec, world, other)
+    prefixes = ["", *(other.prefix for other in world.others)]
+    for prefix in prefixes:
+        if fixed:
+            _touch_sensor(spec, f"{prefix}{TOUCH_SENSOR}", OBSTACLES_BODY, prefix)
+        for i, obstacle in enumerate(world.obstacles):
+            if obstacle.dynamic:
+                _touch_sensor(spec, f"{prefix}{TOUCH_SENSOR}_{i}", f"{MOVER_PREFIX}{i}", prefix)
+    for i, first in enumerate(prefixes):
+        for j in range(i + 1, len(prefixes)):
+            spec.add_sensor(
+                name=f"{ROBOTS_TOUCH_SENSOR}_{i}_{j}", type=mujoco.mjtSensor.mjSENS_CONTACT,
+                objtype=mujoco.mjtObj.mjOBJ_XBODY, objname=f"{first}{names.CHASSIS}",
+                reftype=mujoco.mjtObj.mjOBJ_XBODY, refname=f"{prefixes[j]}{names.CHASSIS}",
+                intprm=[CONTACT_FOUND, 0, 1],
+            )  # fmt: skip
+    return spec
+
+
+def _place(spec: mujoco.MjSpec, prefix: str, start: Pose) -> None:
+    """A robot's chassis on its start pose."""
+    chassis = spec.body(f"{prefix}{names.CHASSIS}")
     chassis.pos = [start.x, start.y, chassis.pos[2]]
     chassis.quat = [math.cos(start.theta / 2), 0.0, 0.0, math.sin(start.theta / 2)]
-    _set_tag(spec, world.robot.tag)
-    _set_motors(spec, world.motors)
-    return spec
+
+
+def _add_robot(spec: mujoco.MjSpec, world: World, placement: Placement) -> None:
+    """One more of a fleet's robots: robot.xml's body attached under its prefix (its actuators, sensors, textures
+    and materials come with it), on its start pose, wearing its own tag."""
+    child = mujoco.MjSpec.from_file(str(names.ROBOT_XML))
+    spec.worldbody.add_frame().attach_body(child.body(names.CHASSIS), placement.prefix, "")
+    _place(spec, placement.prefix, placement.start)
+    _set_tag(spec, dataclasses.replace(world.robot, tag_id=placement.tag_id).tag, placement.prefix)
+    _set_motors(spec, world.motors, placement.prefix)
 
 
 def build_model(world: World) -> mujoco.MjModel:
@@ -77,14 +110,16 @@ OUT_OF_VIEW = Pose(x=-100.0, y=-100.0, theta=0.0)
 
 def board_scene(world: World) -> mujoco.MjSpec:
     """The world's arena and camera as a calibration board is shown to it: no obstacles, the robot out of view."""
-    return build_spec(dataclasses.replace(world, obstacles=(), start=OUT_OF_VIEW))
+    return build_spec(dataclasses.replace(world, obstacles=(), start=OUT_OF_VIEW, others=()))
 
 
-def _touch_sensor(spec: mujoco.MjSpec, name: str, body: str) -> None:
-    """A contact sensor counting the robot's touches of `body`'s geoms: data "found", bit 0; no reduction; one slot."""
+def _touch_sensor(spec: mujoco.MjSpec, name: str, body: str, prefix: str) -> None:
+    """A contact sensor counting the robot's (`prefix`'s) touches of `body`'s geoms: data "found", bit 0; no
+    reduction; one slot."""
     spec.add_sensor(
         name=name, type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=mujoco.mjtObj.mjOBJ_XBODY,
-        objname=names.CHASSIS, reftype=mujoco.mjtObj.mjOBJ_BODY, refname=body, intprm=[CONTACT_FOUND, 0, 1],
+        objname=f"{prefix}{names.CHASSIS}", reftype=mujoco.mjtObj.mjOBJ_BODY, refname=body,
+        intprm=[CONTACT_FOUND, 0, 1],
     )  # fmt: skip
 
 
@@ -106,15 +141,26 @@ def _add_movers(spec: mujoco.MjSpec, world: World, height: float) -> None:
             name=f"{OBSTACLE_PREFIX}{i}_visual", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=size,
             pos=[0, 0, height / 2], material="obstacle", contype=0, conaffinity=0, group=1,
         )  # fmt: skip
-        _touch_sensor(spec, f"{TOUCH_SENSOR}_{i}", f"{MOVER_PREFIX}{i}")
 
 
-def touch_sensors(model: mujoco.MjModel) -> list[int]:
-    """Addresses in sensordata of every obstacle contact sensor: the fixed obstacles' one and each mover's."""
+def touch_sensors(model: mujoco.MjModel, prefix: str = "") -> list[int]:
+    """Addresses in sensordata of every obstacle contact sensor of the robot (`prefix`'s): the fixed obstacles' one
+    and each mover's."""
     return [
         int(model.sensor_adr[s]) for s in range(model.nsensor)
-        if (model.sensor(s).name or "").startswith(TOUCH_SENSOR)
+        if (model.sensor(s).name or "").startswith(f"{prefix}{TOUCH_SENSOR}")
     ]  # fmt: skip
+
+
+def robots_touch_sensors(model: mujoco.MjModel) -> dict[tuple[int, int], int]:
+    """A fleet's robot-against-robot contact sensors: sensordata address by the pair's indices (i, j), i < j."""
+    found = {}
+    for s in range(model.nsensor):
+        name = model.sensor(s).name or ""
+        if name.startswith(f"{ROBOTS_TOUCH_SENSOR}_"):
+            i, j = name[len(ROBOTS_TOUCH_SENSOR) + 1 :].split("_")
+            found[int(i), int(j)] = int(model.sensor_adr[s])
+    return found
 
 
 def _add_obstacles_visual(spec: mujoco.MjSpec, obstacles: list, height: float) -> None:
@@ -183,19 +229,19 @@ def _place_camera(spec: mujoco.MjSpec, world: World) -> None:
     )
 
 
-def _set_tag(spec: mujoco.MjSpec, tag: TagConfig) -> None:
+def _set_tag(spec: mujoco.MjSpec, tag: TagConfig, prefix: str) -> None:
     image = tag_image(tag)
-    texture = spec.texture(names.TAG_TEXTURE)
+    texture = spec.texture(f"{prefix}{names.TAG_TEXTURE}")
     texture.file = ""
     texture.width, texture.height, texture.nchannel = image.shape[1], image.shape[0], 3
     texture.data = np.ascontiguousarray(image).tobytes()
-    plate = spec.geom(names.PLATE)
+    plate = spec.geom(f"{prefix}{names.PLATE}")
     plate.size = [tag.plate_side_m / 2, tag.plate_side_m / 2, plate.size[2]]
 
 
-def _set_motors(spec: mujoco.MjSpec, motors: MotorConfig) -> None:
+def _set_motors(spec: mujoco.MjSpec, motors: MotorConfig, prefix: str) -> None:
     for name in names.MOTORS:
-        actuator = spec.actuator(name)
+        actuator = spec.actuator(f"{prefix}{name}")
         actuator.ctrlrange = [-motors.supply_voltage, motors.supply_voltage]
         if motors.model == "eq12":
             actuator.dynprm[0] = 0.0

@@ -87,6 +87,16 @@ class Obstacle:
 
 
 @dataclass(frozen=True, kw_only=True)
+class Placement:
+    """One more robot of a fleet in the world: its MJCF names' prefix, its start, its tag's id (the first robot
+    is the world's own `start` and `robot`, unprefixed)."""
+
+    prefix: str
+    start: Pose
+    tag_id: int
+
+
+@dataclass(frozen=True, kw_only=True)
 class World:
     """What the MjSpec build reads: the arena (m), its obstacles, the robot's start, tag and motors, the physics and
     the overhead camera."""
@@ -98,3 +108,4 @@ class World:
     motors: MotorConfig
     sim: SimConfig
     camera: CameraConfig
+    others: tuple[Placement, ...] = ()  # a fleet's robots after the first

@@ -38,24 +38,26 @@ class RobotIds:
     geoms: np.ndarray  # (n_robot_geoms,) geom ids of the robot's bodies
 
 
-def resolve_ids(model: mujoco.MjModel) -> RobotIds:
-    """Look up every name the Python side uses; raises KeyError on a missing one."""
-    chassis = model.body(CHASSIS).id
+def resolve_ids(model: mujoco.MjModel, prefix: str = "") -> RobotIds:
+    """Look up every name the Python side uses, of the robot whose names carry `prefix` (a fleet's robot after the
+    first); raises KeyError on a missing one."""
+    chassis = model.body(prefix + CHASSIS).id
     free = model.body_jntnum[chassis] > 0
-    wheels = [model.joint(name) for name in WHEEL_JOINTS]
-    motors = [model.actuator(name).id for name in MOTORS]
+    wheels = [model.joint(prefix + name) for name in WHEEL_JOINTS]
+    motors = [model.actuator(prefix + name).id for name in MOTORS]
     in_robot = np.isin(model.geom_bodyid, _subtree(model, chassis))
+    root = model.joint(prefix + ROOT_JOINT) if free else None
     return RobotIds(
         chassis=chassis,
-        plate=model.geom(PLATE).id,
-        qpos_root=int(model.joint(ROOT_JOINT).qposadr[0]) if free else None,
-        qvel_root=int(model.joint(ROOT_JOINT).dofadr[0]) if free else None,
+        plate=model.geom(prefix + PLATE).id,
+        qpos_root=int(root.qposadr[0]) if free else None,
+        qvel_root=int(root.dofadr[0]) if free else None,
         wheel_qpos=tuple(int(w.qposadr[0]) for w in wheels),
         wheel_dof=tuple(int(w.dofadr[0]) for w in wheels),
         motors=tuple(motors),
         motor_act=tuple(int(model.actuator_actadr[i]) if model.actuator_actadr[i] >= 0 else None for i in motors),
-        encoders=tuple(int(model.sensor(n).adr[0]) for n in ENCODERS),
-        wheel_speeds=tuple(int(model.sensor(n).adr[0]) for n in WHEEL_SPEED_SENSORS),
+        encoders=tuple(int(model.sensor(prefix + n).adr[0]) for n in ENCODERS),
+        wheel_speeds=tuple(int(model.sensor(prefix + n).adr[0]) for n in WHEEL_SPEED_SENSORS),
         geoms=np.flatnonzero(in_robot),
     )
 
