@@ -142,7 +142,13 @@ def test_every_shipped_scenario_copes_with_every_imperfection_at_once(name):
     from sim.scenario.parse import load_scenario
 
     scenario = load_scenario(name, EVERYTHING)
-    _meets_the_realistic_figures(run(scenario, seed=0).summary, moving=scenario.dynamic)
+    summary = run(scenario, seed=0).summary
+    if not scenario.is_fleet:
+        _meets_the_realistic_figures(summary, moving=scenario.dynamic)
+        return
+    assert summary["reached_goal"] and not summary["collision"] and summary["min_separation_m"] > 0.0
+    for robot in summary["robots"]:  # each replans round the others from its estimate, as in a world that moves
+        _meets_the_realistic_figures({**robot, "calibration": summary["calibration"]}, moving=True)
 
 
 # The random scenarios that once defeated the full-frame search (a tag by the fold's black corner).

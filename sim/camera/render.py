@@ -53,6 +53,10 @@ class Offscreen:
         self.perturb = mujoco.MjvPerturb()
         self.buffers: dict[tuple[int, int], np.ndarray] = {}  # read-back buffers by size, reused
         self.is_current = _current_test(self.gl)
+        # Geoms (model ids) left out of the renders while set: a fleet's robots outside a window (Capture).
+        self.hidden: frozenset[int] = frozenset()
+        self._geoms = self.scene.geoms  # the scene's geoms, wrapped once (each access of .geoms wraps all 1000)
+        self._slots: tuple[int, dict[int, int]] = (-1, {})  # (scene's ngeom, model geom id -> slot in the scene)
 
     def render(self, data: mujoco.MjData, width: int, height: int) -> np.ndarray:
         """The camera's view of `data` over width x height pixels (H, W, 3) uint8; the array is reused."""
@@ -61,6 +65,8 @@ class Offscreen:
         mujoco.mjv_updateScene(
             self.model, data, self.options, self.perturb, self.camera, mujoco.mjtCatBit.mjCAT_ALL, self.scene
         )
+        if self.hidden:
+            self._hide(self.hidden)
         # Other contexts (a calibration's, a user's renderer) may have been made current since.
         if self.is_current is None or not self.is_current():
             self.gl.make_current()
@@ -72,6 +78,20 @@ class Offscreen:
         mujoco.mjr_readPixels(rows, None, viewport, self.context)
         rows[:] = rows[::-1]  # OpenGL reads bottom row first
         return rows
+
+    def _hide(self, hidden: frozenset[int]) -> None:
+        """Leave these model geoms out of the scene just updated. llvmpipe draws every geom of a scene, about 20 us
+        each, wherever it lands: one the view cannot show is made a geom of no type, which mjr_render skips (a
+        window of one robot among four: 0.45 ms instead of 0.8 ms)."""
+        geoms, ngeom = self._geoms, self.scene.ngeom
+        if self._slots[0] != ngeom:  # the scene's geoms come in the model's order: where each is, found once
+            kind = mujoco.mjtObj.mjOBJ_GEOM
+            self._slots = ngeom, {g.objid: k for k, g in enumerate(geoms[:ngeom]) if g.objtype == kind}
+        slots, none = self._slots[1], mujoco.mjtGeom.mjGEOM_NONE
+        for geom_id in hidden:
+            slot = slots.get(geom_id)
+            if slot is not None:
+                geoms[slot].type = none
 
     def close(self) -> None:
         if self.context is not None:

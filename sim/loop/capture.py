@@ -21,7 +21,7 @@ from sim.camera.render import OverheadCamera
 from sim.camera.tag import TagConfig
 from sim.camera.windows import Backdrop, Window, WindowCamera, window_over, window_side
 from sim.loop.decoder import DecoderCamera
-from sim.world.robot import RobotParams
+from sim.world.robot import RobotParams, resolve_ids
 
 
 @dataclass(frozen=True)
@@ -60,27 +60,36 @@ class FrameResult:
 @dataclass(frozen=True)
 class CameraChain:
     """What a capture renders and decodes with: the camera, the robot's tag, the decoder's settings, and what the
-    decoder believes of the camera; alone: whether the robot is the only one under the camera (a fleet's frames
-    to record are rendered whole: the backdrop drawn once would hold the other robots where they stood)."""
+    decoder believes of the camera; others: the names' prefixes of a fleet's other robots under the camera (their
+    frames to record are rendered whole: the backdrop drawn once would hold the others where they stood)."""
 
     camera: CameraConfig
     tag: TagConfig
     detector: DetectorConfig
     decoder: DecoderCamera
-    alone: bool = True
+    others: tuple[str, ...] = ()
+
+    @property
+    def alone(self) -> bool:
+        return not self.others
 
 
 class Capture:
     """One camera chain on a model and state of its own: renderers, optics, read noise and the tag decoder."""
 
-    def __init__(self, model: mujoco.MjModel, chain: CameraChain, robot: RobotParams, qpos_root: int) -> None:
+    def __init__(
+        self, model: mujoco.MjModel, chain: CameraChain, robot: RobotParams, qpos_root: int,
+        camera: OverheadCamera | None = None,
+    ) -> None:  # fmt: skip
+        """camera: the renderer to use, shared with other captures of the same model (a fleet's lanes: one GL
+        context for all, since making another current costs 0.2-0.5 ms a render under llvmpipe); None: its own."""
         self.model = model
         self.data = mujoco.MjData(model)
         mujoco.mj_forward(model, self.data)
         self.chain, self.decoder, self.root = chain, chain.decoder, qpos_root
         self.plate_height = robot.plate_height
         c = chain.camera
-        self.camera = OverheadCamera(model, self.data, c)
+        self.camera = camera if camera is not None else OverheadCamera(model, self.data, c)
         self.windows: WindowCamera | None = None
         if c.aoi:
             plate_px = self.camera.truth.pixels_per_m(self.plate_height) * chain.tag.plate_side_m
@@ -90,6 +99,12 @@ class Capture:
         self.window_frame = np.zeros((c.height, c.width), dtype=np.uint8)
         self.last_window: Window | None = None
         self.optics = Optics(c)
+        # A fleet's other robots: where their free joints are in qpos, and their geoms, left out of a window's render
+        # when they are out of its reach (they would not show in it).
+        others = [resolve_ids(model, prefix) for prefix in chain.others]
+        self.other_roots = np.array([ids.qpos_root for ids in others], dtype=int)
+        self.other_geoms = [frozenset(ids.geoms.tolist()) for ids in others]
+        self.robot_px = self.camera.truth.pixels_per_m(0.0) * robot.circumscribed_radius
         self.backdrop = Backdrop(self.camera, qpos_root, robot.circumscribed_radius, robot.plate_height)
         # The recording's static scene is drawn now: so a missing GL fails the set-up, not the first frame, and the
         # renderer's shaders are compiled here (15 ms under llvmpipe) rather than in the run.
@@ -145,11 +160,29 @@ class Capture:
         self.data.qpos[:] = job.qpos
         if job.mocap is not None:
             self.data.mocap_pos[:] = job.mocap
-        if len(job.exposure_poses):
-            return self.camera.render_exposure(self.data, self.root, job.exposure_poses, view)
-        mujoco.mj_kinematics(self.model, self.data)
-        mujoco.mj_camlight(self.model, self.data)  # cameras and lights are placed here, not by kinematics
-        return view.render(self.data)
+        offscreen = self.camera.offscreen
+        offscreen.hidden = frozenset() if window is None else self._out_of(window, job.qpos)
+        try:
+            if len(job.exposure_poses):
+                return self.camera.render_exposure(self.data, self.root, job.exposure_poses, view)
+            mujoco.mj_kinematics(self.model, self.data)
+            mujoco.mj_camlight(self.model, self.data)  # cameras and lights are placed here, not by kinematics
+            return view.render(self.data)
+        finally:
+            offscreen.hidden = frozenset()
+
+    def _out_of(self, window: Window, qpos: np.ndarray) -> frozenset[int]:
+        """The geoms of the other robots too far from `window` to show in it: each whose centre projects further
+        from the window than twice its circumscribed radius at the floor's scale (a robot's body is smaller, and
+        nearer the floor, than that)."""
+        if not len(self.other_roots):
+            return frozenset()
+        centres = np.column_stack([qpos[self.other_roots], qpos[self.other_roots + 1], qpos[self.other_roots + 2]])
+        pixels = self.camera.truth.project(centres)
+        dx = np.maximum(np.maximum(window.x0 - pixels[:, 0], pixels[:, 0] - (window.x0 + window.width)), 0.0)
+        dy = np.maximum(np.maximum(window.y0 - pixels[:, 1], pixels[:, 1] - (window.y0 + window.height)), 0.0)
+        far = np.flatnonzero(np.hypot(dx, dy) > 2.0 * self.robot_px)
+        return frozenset().union(*(self.other_geoms[k] for k in far.tolist()))
 
     def close(self) -> None:
         """Free the renderer's GL context."""

@@ -32,6 +32,7 @@ import numpy as np
 
 from planner.geometry import segment_point_distance
 from planner.pso_planner import Plan
+from sim.camera.render import OverheadCamera
 from sim.control.path import path_errors
 from sim.control.plugins import FrameSink
 from sim.loop.outcome import Outcome, Timing
@@ -106,11 +107,15 @@ class Fleet:
         self.gather = _FrameGather(tuple(frame_sinks), [r.tag_id for r in scenario.robots])
         self.pairs = robots_touch_sensors(self.model)
         self.lanes: list[Simulation] = []
+        # One renderer (one GL context) for every lane's capture, on a scratch state of its own.
+        self.renderer = OverheadCamera(self.model, self.data, scenario.camera)
         try:
             for i, r in enumerate(scenario.robots):
                 lane = Lane(
                     model=self.model, data=self.data, robot=self.robot, index=i, prefix=robot_prefix(i, r.name),
                     others=partial(self._others, i), records_frames=i == 0,
+                    others_prefixes=tuple(robot_prefix(j, o.name) for j, o in enumerate(scenario.robots) if j != i),
+                    renderer=self.renderer,
                 )  # fmt: skip
                 self.lanes.append(
                     Simulation(
@@ -239,9 +244,12 @@ class Fleet:
         )
 
     def close(self) -> None:
-        """Free every lane's renderers."""
-        for lane in self.lanes:
-            lane.close()
+        """Free every lane's renderers, and the one their captures share."""
+        try:
+            for lane in self.lanes:
+                lane.close()
+        finally:
+            self.renderer.close()
 
     def __enter__(self) -> "Fleet":
         return self
@@ -292,40 +300,52 @@ class Fleet:
     def _others(self, i: int, t: float) -> Others:
         """The other robots as robot i knows them at sim time t (sim/loop/replanning.py's Others): from the camera
         (each one's estimate, or its start before it is first seen), by the coordination's rules (module doc)."""
-        st, lanes = self.state, self.lanes
-        rows = [j for j in range(len(lanes)) if j != i]
-        centres, velocities, tracks, planned, guarded = [], [], [], [], []
+        seen = self._seen(t)
+        rows = [j for j in range(len(self.lanes)) if j != i]
+        tracks = []
         for j in rows:
-            lane, robot = lanes[j], self.scenario.robots[j]
-            ready = st is not None and j < st.ready
+            pose, _, still, done = seen[j]
+            # Those before it in a prioritized fleet are planned round where their paths take them.
+            tracks.append(
+                self._track(j, pose) if self.prioritized and j < i and not done and j < self.state.ready else None
+            )
+        return Others(
+            centres=np.array([seen[j][0][:2] for j in rows], dtype=float).reshape(-1, 2),
+            velocities=np.array([seen[j][1] for j in rows], dtype=float).reshape(-1, 2),
+            radii=np.full(len(rows), self.robot.circumscribed_radius),
+            tracks=tuple(tracks),
+            planned=np.array([j < i or seen[j][2] or not self.prioritized for j in rows], dtype=bool),
+            guarded=np.array([j < i or seen[j][2] for j in rows], dtype=bool),
+        )
+
+    def _seen(self, t: float) -> list[tuple]:
+        """Every robot as the camera sees it at sim time t: (pose (3,), velocity (2,), whether it stands still,
+        whether it is done), made once an instant for all the robots that ask."""
+        st = self.state
+        if st.seen is not None and st.seen[0] == t:
+            return st.seen[1]
+        seen = []
+        for j, lane in enumerate(self.lanes):
+            ready = j < st.ready
             pose = lane.estimator.pose if ready else None
             if pose is None:
-                pose, (v, _) = np.array([robot.start.x, robot.start.y, robot.start.theta]), (0.0, 0.0)
+                start = self.scenario.robots[j].start
+                pose, v = np.array([start.x, start.y, start.theta]), 0.0
             else:
-                v, _ = lane.estimator.twist
+                v = lane.estimator.twist[0]
             done = ready and st.finished[j] is not None
             still = not ready or done or lane.state.hold is not None or abs(v) < STATIONARY_SPEED
-            centres.append(pose[:2])
-            velocities.append((0.0, 0.0) if still else (v * math.cos(pose[2]), v * math.sin(pose[2])))
-            track = None
-            if self.prioritized and j < i and not done and lane.plan is not None and ready:
-                track = self._track(j, pose)
-            tracks.append(track)
-            planned.append(j < i or still or not self.prioritized)
-            guarded.append(j < i or still)
-        radius = self.robot.circumscribed_radius
-        return Others(
-            centres=np.array(centres, dtype=float).reshape(-1, 2),
-            velocities=np.array(velocities, dtype=float).reshape(-1, 2),
-            radii=np.full(len(rows), radius),
-            tracks=tuple(tracks),
-            planned=np.array(planned, dtype=bool),
-            guarded=np.array(guarded, dtype=bool),
-        )
+            velocity = (0.0, 0.0) if still else (v * math.cos(pose[2]), v * math.sin(pose[2]))
+            seen.append((pose, velocity, still, done))
+        st.seen = t, seen
+        st.tracks = {}
+        return seen
 
     def _track(self, j: int, pose: np.ndarray) -> np.ndarray:
         """Where robot j's path takes it from `pose` over the prediction horizon at its cruise speed (TRACK_POINTS
-        points, held at its goal)."""
+        points, held at its goal): made once an instant (_seen starts each instant's afresh)."""
+        if j in self.state.tracks:
+            return self.state.tracks[j]
         lane = self.lanes[j]
         path = lane.scoring_path
         known, hint = self.state.hints.get(j, (None, 0))
@@ -335,29 +355,29 @@ class Fleet:
         along = np.clip(
             s_now + lane.scenario.controller.cruise_speed * np.linspace(0.0, horizon, TRACK_POINTS), 0.0, path.length
         )
-        return np.column_stack(
+        track = np.column_stack(
             [np.interp(along, path.s, path.points[:, 0]), np.interp(along, path.s, path.points[:, 1])]
         )
+        self.state.tracks[j] = track
+        return track
 
 
 def footprint_gap(footprint: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
     """The distance (m) between two robots' footprints, a convex polygon (k, 2) in the robot's frame, at poses a and
     b (3,): the nearest a corner of one comes to a side of the other; negative, by as much, when they overlap."""
-    polygons = []
+    placed = []
     for pose in (a, b):
         c, s = math.cos(pose[2]), math.sin(pose[2])
-        polygons.append(footprint @ np.array([[c, s], [-s, c]]) + pose[:2])
-    gaps = []
-    for first, second in ((polygons[0], polygons[1]), (polygons[1], polygons[0])):
-        ends = np.roll(second, -1, axis=0)
-        distance = segment_point_distance(second[None], ends[None], first[:, None, :]).min(axis=1)
-        step = ends - second
-        cross = step[None, :, 0] * (first[:, None, 1] - second[None, :, 1]) - step[None, :, 1] * (
-            first[:, None, 0] - second[None, :, 0]
-        )
-        inside = (cross >= 0).all(axis=1)  # counter-clockwise: inside is on the left of every side
-        gaps.append(np.where(inside, -distance, distance).min())
-    return float(min(gaps))
+        placed.append(footprint @ np.array([[c, s], [-s, c]]) + pose[:2])
+    # Each polygon's corners (2, k, 1, 2) against the other's sides (2, 1, k, 2), both ways in one go.
+    corners = np.stack(placed)[:, :, None, :]
+    starts = np.stack(placed[::-1])[:, None, :, :]
+    ends = np.roll(starts, -1, axis=2)
+    distance = segment_point_distance(starts, ends, corners).min(axis=2)
+    step = ends - starts
+    cross = step[..., 0] * (corners[..., 1] - starts[..., 1]) - step[..., 1] * (corners[..., 0] - starts[..., 0])
+    inside = (cross >= 0).all(axis=2)  # counter-clockwise: inside is on the left of every side
+    return float(np.where(inside, -distance, distance).min())
 
 
 class _FrameGather:
@@ -408,3 +428,5 @@ class _FleetState:
     wall_s: float = 0.0
     timing: Timing = field(default_factory=Timing)
     hints: dict = field(default_factory=dict)  # each robot's (path in force, nearest point on it), as others track it
+    seen: tuple | None = None  # (sim time, every robot as the camera sees it then)
+    tracks: dict = field(default_factory=dict)  # the tracks made at that time, by robot

@@ -113,6 +113,8 @@ class Lane:
     prefix: str
     others: Callable[[float], Others]
     records_frames: bool
+    others_prefixes: tuple[str, ...] = ()  # the other robots' names' prefixes in the model
+    renderer: OverheadCamera | None = None  # the camera's renderer the fleet's captures share
 
 
 class Simulation:
@@ -188,9 +190,12 @@ class Simulation:
             self.decoder_camera = decoder_camera(scenario.world, self.pinhole)
             chain = CameraChain(
                 camera=scenario.camera, tag=scenario.robot.tag, detector=scenario.detector, decoder=self.decoder_camera,
-                alone=lane is None,
+                others=() if lane is None else lane.others_prefixes,
             )  # fmt: skip
-            self.capture.setup(self.model, scenario.world, chain, self.robot, self.ids.qpos_root)
+            if lane is None:
+                self.capture.setup(self.model, scenario.world, chain, self.robot, self.ids.qpos_root)
+            else:  # a fleet's lanes capture inline, all through one renderer
+                self.capture.setup(self.model, scenario.world, chain, self.robot, self.ids.qpos_root, lane.renderer)
         except BaseException:
             self.capture.close()
             raise

@@ -22,6 +22,7 @@ import weakref
 import mujoco
 
 from sim.camera.config import CameraConfig
+from sim.camera.render import OverheadCamera
 from sim.env import captures_inline, child_env
 from sim.loop.capture import CameraChain, Capture, FrameJob, FrameResult
 from sim.world.build import build_model
@@ -54,9 +55,11 @@ class InlineCapture:
         self.capture: Capture | None = None
 
     def setup(
-        self, model: mujoco.MjModel, world: World, chain: CameraChain, robot: RobotParams, qpos_root: int
-    ) -> None:
-        self.capture = Capture(model, chain, robot, qpos_root)
+        self, model: mujoco.MjModel, world: World, chain: CameraChain, robot: RobotParams, qpos_root: int,
+        camera: OverheadCamera | None = None,
+    ) -> None:  # fmt: skip
+        """camera: a renderer shared with other inline captures of `model` (a fleet's); None: its own."""
+        self.capture = Capture(model, chain, robot, qpos_root, camera)
 
     def reset(self, seed: int, stream: tuple[int, ...] = ()) -> None:
         self.capture.reset(seed, stream)
