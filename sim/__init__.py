@@ -23,6 +23,8 @@ _API = {
     "run": "sim.loop",
     "RunResult": "sim.loop",
     "Simulation": "sim.loop",
+    "Fleet": "sim.loop",
+    "FleetResult": "sim.loop",
     "Outcome": "sim.loop",
     "Planner": "sim.control",
     "Controller": "sim.control",

@@ -50,6 +50,7 @@ from sim.loop.replanning import (
     CHECK_PERIOD_S,
     MIN_REPLAN_INTERVAL_S,
     NO_REPLAN_M,
+    SAFETY_DECELERATION,
     SAFETY_PERIOD_S,
     MovingWorld,
     Others,
@@ -74,6 +75,11 @@ STOPPED_SPEED, STOPPED_YAW = 0.002, 0.01
 TRACKING_SPEED = 0.005
 # Motion blur: renders over an exposure are spaced so that the tag moves at most this far (px) between two.
 BLUR_STEP_PX, MAX_EXPOSURE_RENDERS = 0.5, 8
+# Where things move, the wheels follow a command that jumps (a replan that turns the robot on the spot, a hold's end)
+# at this many times the controller's acceleration and turn acceleration, and no faster. Measured on `crossing` and
+# `four_cross` under every imperfection: at 2x (1.2 m/s^2 by default) the robot pitches under 1 deg; at 2.5x 6.6 deg,
+# at 3x 13.5 deg (the caster lifts); at once 27 deg, the deck striking the floor and the tilted plate read 4 cm off.
+SLEW_FACTOR = 2.0
 # Wheel-speed setpoints keep this margin below the no-load speed at the supply voltage.
 WHEEL_SPEED_MARGIN = 0.8
 
@@ -142,7 +148,7 @@ class Simulation:
         lane: this is one robot of a fleet (`scenario` is its Scenario.lane), its frames captured inline."""
         if scenario.is_fleet and lane is None:
             raise ScenarioError(
-                f"{scenario.source}: robots: a scenario with [[robots]] runs as a fleet: sim.loop.fleet.Fleet, or sim.run"
+                f"{scenario.source}: robots: a scenario with [[robots]] runs as a fleet: sim.Fleet, or sim.run"
             )
         self.scenario = scenario
         self.lane = lane
@@ -627,7 +633,12 @@ class Simulation:
                 self._guard(estimate, d.time)
             if st.status is not None:
                 return
-            st.setpoints = (0.0, 0.0) if st.hold is not None else self._command(estimate, d.time)
+            if st.hold is not None:
+                st.setpoints = self._braked(st.setpoints)
+            elif self.moving is None:
+                st.setpoints = self._command(estimate, d.time)
+            else:  # replans and holds change the command at once: the wheels follow it at what the tyres carry
+                st.setpoints = self._slewed(st.setpoints, self._command(estimate, d.time))
             self.log.fused(st.step, d.time, estimate, self.estimator.covariance, self.estimator.twist)
         truth = true_pose(d, self.ids)
         self._clearance(truth)
@@ -772,6 +783,36 @@ class Simulation:
                     self._stop(t, "safety", f"safety stop: obstacles[{obstacle}] predicted {gap:.3f} m from the robot")
                 else:
                     st.replan_now = True
+
+    def _braked(self, setpoints: tuple[float, float]) -> tuple[float, float]:
+        """A held robot's wheel setpoints one control period nearer rest: its speed down by SAFETY_DECELERATION's
+        share (what the safety layer counts on), its turn by the controller's turn acceleration's. A stop at once from cruise
+        pitches the robot 27 degrees onto its nose, the caster lifting and the deck striking the floor, and the
+        tag's plate, tilted, reads 4 cm off: the filter then rejects the camera for seconds."""
+        left, right = setpoints
+        if left == 0.0 and right == 0.0:
+            return setpoints
+        c, r, half = self.scenario.controller, self.robot.wheel_radius, self.robot.half_track
+        period = 1.0 / c.rate_hz
+        v, omega = 0.5 * r * (left + right), r * (right - left) / (2 * half)
+        v = math.copysign(max(abs(v) - SAFETY_DECELERATION * period, 0.0), v)
+        omega = math.copysign(max(abs(omega) - c.turn_acceleration * period, 0.0), omega)
+        return wheel_speeds(v, omega, r, half)
+
+    def _slewed(self, previous: tuple[float, float], wanted: tuple[float, float]) -> tuple[float, float]:
+        """The wheel setpoints `wanted`, their speed and turn changed from `previous` by at most SLEW_FACTOR times
+        the controller's acceleration and turn acceleration a control period (a command that binds it is one that
+        jumps: after a hold, or a replan)."""
+        c, r, half = self.scenario.controller, self.robot.wheel_radius, self.robot.half_track
+        period = 1.0 / c.rate_hz
+        (l0, r0), (l1, r1) = previous, wanted
+        v0, w0 = 0.5 * r * (l0 + r0), r * (r0 - l0) / (2 * half)
+        v1, w1 = 0.5 * r * (l1 + r1), r * (r1 - l1) / (2 * half)
+        dv, dw = SLEW_FACTOR * c.acceleration * period, SLEW_FACTOR * c.turn_acceleration * period
+        if abs(v1 - v0) <= dv and abs(w1 - w0) <= dw:
+            return wanted
+        v, omega = min(max(v1, v0 - dv), v0 + dv), min(max(w1, w0 - dw), w0 + dw)
+        return self.limit_wheels(*wheel_speeds(v, omega, r, half))
 
     def _commanded_speed(self) -> float:
         """The forward speed (m/s) the last wheel setpoints ask for."""
