@@ -3,6 +3,7 @@ fleet's loop and its coordination, its summary, recording and TUIO stream, and t
 
 import copy
 import json
+import math
 import socket
 import threading
 from pathlib import Path
@@ -269,3 +270,14 @@ def test_every_shipped_fleet_reaches_every_goal_over_five_seeds(name, coordinati
         for robot in summary["robots"]:
             estimate = robot["pose_estimate"]
             assert estimate["detected"] >= 0.95 * estimate["frames"], (seed, robot["name"])
+
+
+def test_a_robot_with_no_path_is_named_and_nothing_looks_like_success(cli, tmp_path):
+    ring = [
+        {"x": round(1.0 + 0.45 * math.cos(k * math.pi / 4), 4), "y": round(1.4 + 0.45 * math.sin(k * math.pi / 4), 4),
+         "radius": 0.1}
+        for k in range(8)
+    ]  # fmt: skip
+    code, _, err = cli("run", str(_write(tmp_path, pair(obstacles=ring))), "--out", str(tmp_path / "out"))
+    assert code == 1 and err.strip().splitlines()[-1].startswith("diffbot: no path: robots[1] ('b'): ")
+    assert not (tmp_path / "out" / "summary.json").exists()

@@ -31,12 +31,13 @@ import mujoco
 import numpy as np
 
 from planner.geometry import segment_point_distance
+from planner.problem import NoPathError
 from planner.pso_planner import Plan
 from sim.camera.render import OverheadCamera
 from sim.control.path import path_errors
 from sim.control.plugins import FrameSink
 from sim.loop.outcome import Outcome, Timing
-from sim.loop.planning import inflation
+from sim.loop.planning import InvalidPathError, inflation
 from sim.loop.replanning import PREDICTION_HORIZON_S, Others
 from sim.loop.simulation import Lane, Simulation
 from sim.outputs.recording import RunLog
@@ -104,7 +105,7 @@ class Fleet:
             check_clearance(lane, inflation(self.robot, lane.planner), radius, where=f"robots[{i}].")
         self.prioritized = scenario.fleet.coordination == "prioritized"
         self.realtime = realtime
-        self.gather = _FrameGather(tuple(frame_sinks), [r.tag_id for r in scenario.robots])
+        self.gather = _FrameGather(tuple(frame_sinks))
         self.pairs = robots_touch_sensors(self.model)
         self.lanes: list[Simulation] = []
         # One renderer (one GL context) for every lane's capture, on a scratch state of its own.
@@ -120,7 +121,7 @@ class Fleet:
                 self.lanes.append(
                     Simulation(
                         scenario.lane(i), log=logs[i] if logs else None,
-                        frame_sinks=(self.gather.sink(i),) if frame_sinks else (), lane=lane,
+                        frame_sinks=(self.gather.sink(),) if frame_sinks else (), lane=lane,
                     )
                 )  # fmt: skip
         except BaseException:
@@ -151,7 +152,10 @@ class Fleet:
         self.state = _FleetState(finished=[None] * len(self.lanes))
         plans = {}
         for i, lane in enumerate(self.lanes):
-            plans[self.names[i]] = lane.reset(seed)
+            try:
+                plans[self.names[i]] = lane.reset(seed)
+            except (NoPathError, InvalidPathError) as error:  # which robot found none, and why
+                raise type(error)(f"robots[{i}] ({self.names[i]!r}): {error}") from None
             self.state.ready = i + 1
         self.state.min_separation = self._separation(math.inf)
         return plans
@@ -384,12 +388,12 @@ class _FrameGather:
     """The frame sinks of a fleet: each lane hands over the tags it decoded in a frame; once a step, every frame
     whole (all tags found in it) goes to each sink, in the order of exposure."""
 
-    def __init__(self, sinks: tuple[FrameSink, ...], tag_ids: list[int]) -> None:
-        self.sinks, self.tag_ids = sinks, tag_ids
+    def __init__(self, sinks: tuple[FrameSink, ...]) -> None:
+        self.sinks = sinks
         self.frames: dict[float, dict[int, np.ndarray]] = {}
 
-    def sink(self, index: int) -> "_LaneSink":
-        return _LaneSink(self, self.tag_ids[index])
+    def sink(self) -> "_LaneSink":
+        return _LaneSink(self)
 
     def add(self, exposed: float, tags: dict[int, np.ndarray]) -> None:
         self.frames.setdefault(exposed, {}).update(tags)
@@ -402,16 +406,12 @@ class _FrameGather:
             for sink in self.sinks:
                 sink.frame(exposed, frames[exposed])
 
-    def close(self) -> None:
-        pass
-
 
 @dataclass
 class _LaneSink:
     """One lane's frame sink: what it decoded, to the fleet's gather."""
 
     gather: _FrameGather
-    tag_id: int
 
     def frame(self, exposed: float, tags: dict[int, np.ndarray]) -> None:
         self.gather.add(exposed, tags)

@@ -190,10 +190,16 @@ class MovingWorld:
         return bool((np.hypot(*(now[both] - planned_with[both]).T) > VELOCITY_CHANGE).any())
 
     def planned_velocities(self, t: float) -> np.ndarray:
-        """The known velocities (n, 2) a plan made now is made with; NaN rows for obstacles not there."""
+        """The known velocities (n, 2) a plan made now is made with; NaN rows for obstacles not there. A fleet's
+        other robots follow, each (1, 0) moving or (0, 0) standing (NaN: not planned round): one that stops, parks
+        on its goal or sets off is a change; its speed is not (where it goes is path_blocked's)."""
         known = self.known(t)
-        n = known.obstacles  # a fleet's robots are checked by where they go (path_blocked), not by their speed
-        return np.where(known.present[:n, None], known.velocities[:n], np.nan)
+        rows = np.where(known.present[:, None], known.velocities, np.nan)
+        n = known.obstacles
+        if known.robots:
+            moving = (np.hypot(*known.velocities[n:].T) > 0.0).astype(float)  # the fleet gives a standing robot 0
+            rows[n:] = np.where(known.present[n:, None], np.column_stack([moving, np.zeros(known.robots)]), np.nan)
+        return rows
 
     def danger(
         self, t: float, path: PathGeometry, s_now: float, speed: float, period_s: float, look_s: float = 0.0
