@@ -332,7 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench = commands.add_parser("bench", help="run the benchmarks and print their tables")
     bench.add_argument(
         "--only",
-        choices=["planner", "camera", "loop", "controllers", "estimators", "dynamic", "rosbag"],
+        choices=["planner", "camera", "loop", "controllers", "estimators", "dynamic", "rosbag", "fleet"],
         action="append",
         help="one part (repeatable)",
     )

@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from sim.cli import main
-from sim.experiments.bench import benchmarks_markdown
+from sim.cli import build_parser, main
+from sim.experiments.bench import ABOUT, PARTS, benchmarks_markdown
 from sim.experiments.tables import Table
 
 TABLE = Table("Planners: a title", ["planner", "plans", "ratio median", "time ms"], [["pso", 3, "1.00003", 4.5e-2]])
@@ -19,6 +19,11 @@ def test_a_table_as_json_is_keyed_by_its_printed_headers_with_numbers_as_numbers
     }
     assert json.loads(json.dumps(document, allow_nan=False)) == document
     assert Table("t", ["x"], [[float("nan")]]).json()["rows"] == [{"x": None}]
+
+
+def test_every_part_can_be_asked_for_by_name_and_says_what_it_measures():
+    bench = next(a for a in build_parser()._subparsers._group_actions[0].choices["bench"]._actions if a.dest == "only")
+    assert list(bench.choices) == list(PARTS) == list(ABOUT)
 
 
 def test_the_markdown_holds_each_part_as_printed():

@@ -204,12 +204,12 @@ ABOUT = {
     "dynamic": "Worlds that move: every shipped dynamic scenario over five seeds, replanning on change, and planned "
     "once; every replan of `patrol` (ten obstacles) solved by the warm PSO, a cold PSO at the same budget and the "
     "exact planner; the loop's speed with three movers replanning at 2 Hz beside bare physics.",
-    "fleet": "Several robots under one camera: every shipped fleet scenario over five seeds (and `four_cross` "
-    "prioritized as well as replanning), then the loop's speed with 1, 2, 4 and 8 robots beside bare physics of the "
-    "same model (mj_step alone, every robot's own voltages replayed, best of 3).",
     "rosbag": "What `--rosbag` costs: the same runs (whole `sim.run` calls, folder committed) without the bag and "
     "with it, in ABBA order, with the recording and with the summary alone (the `rosbag` extra); the bag's own time "
     "is `timing.rosbag_s` against the rest of the bagged run.",
+    "fleet": "Several robots under one camera: every shipped fleet scenario over five seeds (and `four_cross` "
+    "prioritized as well as replanning), then the loop's speed with 1, 2, 4 and 8 robots beside bare physics of the "
+    "same model (mj_step alone, every robot's own voltages replayed, best of 3).",
 }
 
 

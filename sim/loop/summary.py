@@ -91,9 +91,10 @@ FLEET_WIDE = ("scenario", "seed", "camera", "calibration", "rrd", "wall_time_s",
 def summarise_fleet(scenario: Scenario, seed: int, plans: dict, outcome, rrd: str | None) -> dict:
     """The contract's summary.json for a fleet's run (sim/loop/fleet.py's FleetOutcome): the fleet's verdict, the
     smallest gap between two robots, the makespan, and each robot's summary as one robot's run has it."""
-    robots = []
+    robots, calibration = [], None
     for i, r in enumerate(scenario.robots):
         own = summarise(scenario.lane(i), seed, plans[r.name], outcome.robots[r.name], rrd=None)
+        calibration = calibration or own["calibration"]
         robots.append({"name": r.name, "tag_id": r.tag_id, **{k: v for k, v in own.items() if k not in FLEET_WIDE}})
     wall = outcome.wall_time_s
     return {
@@ -109,13 +110,7 @@ def summarise_fleet(scenario: Scenario, seed: int, plans: dict, outcome, rrd: st
         "wall_time_s": round(wall, 3),
         "real_time_factor": rounded(outcome.sim_time_s / wall if wall > 0 else None, 2),
         "camera": camera_settings(scenario),
-        "calibration": robots
-        and {
-            "source": outcome.robots[scenario.robots[0].name].calibration["source"],
-            "reprojection_rms_px": rounded(
-                outcome.robots[scenario.robots[0].name].calibration["reprojection_rms_px"], 4
-            ),
-        },
+        "calibration": calibration,  # the camera's: the same in every robot's own
         "timing": {key: round(value, 3) for key, value in vars(outcome.timing).items()},
         "robots": robots,
         "rrd": rrd,

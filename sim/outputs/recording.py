@@ -33,26 +33,22 @@ ROBOT_COLOURS = {"true": (40, 170, 60), "estimated": (230, 120, 20), "fused": (2
 
 def blueprint(robots: tuple[str, ...] = ()) -> rrb.Blueprint:
     """The default layout: the world in 3-D, the camera's view, motors, errors and PSO convergence (on `pso_iter`),
-    opening on the `sim_time` timeline; a fleet's (robots: their names) has a motors view per robot."""
+    opening on the `sim_time` timeline; a fleet's (robots: their names) has a motors view per robot instead of the
+    left and right ones, and the gap between the two closest robots."""
     if robots:
-        return rrb.Blueprint(
-            rrb.Horizontal(
-                rrb.Vertical(
-                    rrb.Spatial3DView(name="World", origin="/world"),
-                    rrb.Spatial2DView(name="Overhead camera", origin="/world/camera/image"),
-                    row_shares=[3, 2],
-                ),
-                rrb.Vertical(
-                    *(rrb.TimeSeriesView(name=f"{name} motors", origin=f"/motors/{name}") for name in robots),
-                    rrb.TimeSeriesView(name="Errors", origin="/errors"),
-                    rrb.TimeSeriesView(name="Separation", origin="/fleet"),
-                    rrb.TextLogView(name="Replans and safety stops", origin="/events"),
-                ),
-                column_shares=[3, 2],
-            ),
-            rrb.TimePanel(timeline="sim_time"),
-            collapse_panels=False,
-        )
+        series = [
+            *(rrb.TimeSeriesView(name=f"{name} motors", origin=f"/motors/{name}") for name in robots),
+            rrb.TimeSeriesView(name="Errors", origin="/errors"),
+            rrb.TimeSeriesView(name="Separation", origin="/fleet"),
+        ]
+    else:
+        series = [
+            rrb.TimeSeriesView(name="Left motor", origin="/motors/left"),
+            rrb.TimeSeriesView(name="Right motor", origin="/motors/right"),
+            rrb.TimeSeriesView(name="Errors", origin="/errors"),
+            rrb.TimeSeriesView(name="Estimate", origin="/estimate"),
+            rrb.TimeSeriesView(name="PSO convergence", origin="/planner/pso/gbest_cost"),
+        ]
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
@@ -60,14 +56,7 @@ def blueprint(robots: tuple[str, ...] = ()) -> rrb.Blueprint:
                 rrb.Spatial2DView(name="Overhead camera", origin="/world/camera/image"),
                 row_shares=[3, 2],
             ),
-            rrb.Vertical(
-                rrb.TimeSeriesView(name="Left motor", origin="/motors/left"),
-                rrb.TimeSeriesView(name="Right motor", origin="/motors/right"),
-                rrb.TimeSeriesView(name="Errors", origin="/errors"),
-                rrb.TimeSeriesView(name="Estimate", origin="/estimate"),
-                rrb.TimeSeriesView(name="PSO convergence", origin="/planner/pso/gbest_cost"),
-                rrb.TextLogView(name="Replans and safety stops", origin="/events"),
-            ),
+            rrb.Vertical(*series, rrb.TextLogView(name="Replans and safety stops", origin="/events")),
             column_shares=[3, 2],
         ),
         rrb.TimePanel(timeline="sim_time"),
