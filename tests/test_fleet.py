@@ -35,6 +35,7 @@ PAIR = {
          "goal": {"x": 1.0, "y": 1.4, "theta_deg": 180.0}, "controller": {"kind": "pure_pursuit"}},
     ],
     "obstacles": [{"x": 1.5, "y": 1.0, "radius": 0.1}],
+    "planner": {"replan_budget_s": 5.0},
 }  # fmt: skip
 
 
@@ -137,12 +138,15 @@ def test_tuio_sets_each_decoded_tag_and_alive_lists_every_one_in_view(streamed):
 
 
 def test_the_same_fleet_and_seed_give_the_same_numbers(streamed):
+    """The same numbers recorded and streamed or not (the replans' budget leaves room, so that none is cut short by
+    a busy machine)."""
+
+    def numbers(summary: dict) -> dict:
+        robots = [{k: v for k, v in timeless(r).items() if k != "replan_time_s"} for r in summary["robots"]]
+        return {**{k: v for k, v in timeless(summary).items() if k != "rrd"}, "robots": robots}
+
     _, result, _, _ = streamed
-    again = sim.run(parse_scenario(pair(), "pair.toml"), seed=0).summary
-    first = {k: v for k, v in result.summary.items() if k != "rrd"}
-    assert timeless({**again, "robots": [timeless(r) for r in again["robots"]]}) == timeless(
-        {**{k: v for k, v in again.items() if k == "rrd"}, **first, "robots": [timeless(r) for r in first["robots"]]}
-    )
+    assert numbers(sim.run(parse_scenario(pair(), "pair.toml"), seed=0).summary) == numbers(result.summary)
 
 
 def test_robots_after_the_first_yield_to_those_before_it_and_plan_round_their_paths():
