@@ -207,9 +207,7 @@ def result_line(summary: dict) -> str:
             f"{summary['scenario']}: {summary['status']} ({done} of {len(summary['robots'])} robots on their goals) after "
             f"{summary['sim_time_s']:.2f} s sim ({summary['real_time_factor'] or 0:.1f}x real time); makespan "
             + ("-" if makespan is None else f"{makespan:.2f} s")
-            + "; closest two robots "
-            + ("-" if separation is None else f"{1e3 * separation:.0f} mm")
-            + " apart"
+            + ("" if separation is None else f"; closest two robots {1e3 * separation:.0f} mm apart")
         )
     final, tracking = summary["final_error"], summary["tracking"]
     cross_track = tracking["cross_track_rms_m"]
