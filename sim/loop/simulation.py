@@ -75,10 +75,12 @@ STOPPED_SPEED, STOPPED_YAW = 0.002, 0.01
 TRACKING_SPEED = 0.005
 # Motion blur: renders over an exposure are spaced so that the tag moves at most this far (px) between two.
 BLUR_STEP_PX, MAX_EXPOSURE_RENDERS = 0.5, 8
-# Where things move, the wheels follow a command that jumps (a replan that turns the robot on the spot, a hold's end)
-# at this many times the controller's acceleration and turn acceleration, and no faster. Measured on `crossing` and
-# `four_cross` under every imperfection: at 2x (1.2 m/s^2 by default) the robot pitches under 1 deg; at 2.5x 6.6 deg,
-# at 3x 13.5 deg (the caster lifts); at once 27 deg, the deck striking the floor and the tilted plate read 4 cm off.
+# A fleet's robot follows a command that jumps (a replan that turns it on the spot, a hold's end) at this many times
+# the controller's acceleration and turn acceleration, and no faster; held, it brakes at SAFETY_DECELERATION.
+# Measured on `crossing` and `four_cross` under every imperfection: at 2x (1.2 m/s^2 by default) the robot pitches
+# under 1 deg; at 2.5x 6.6 deg, at 3x 13.5 deg (the caster lifts); at once 27 deg, the deck striking the floor and the
+# tilted plate read 4 cm off, so the filter rejects the camera for seconds. A robot alone still stops at once: with
+# this, `patrol` seed 4 ends in contact (a mover turns at the robot while it slows to turn on the spot).
 SLEW_FACTOR = 2.0
 # Wheel-speed setpoints keep this margin below the no-load speed at the supply voltage.
 WHEEL_SPEED_MARGIN = 0.8
@@ -633,11 +635,13 @@ class Simulation:
                 self._guard(estimate, d.time)
             if st.status is not None:
                 return
+            # A fleet's robot brakes and follows a command that jumps no harder than its tyres and its caster carry
+            # (a robot alone still stops at once, as it always has: SLEW_FACTOR says what that costs it).
             if st.hold is not None:
-                st.setpoints = self._braked(st.setpoints)
-            elif self.moving is None:
+                st.setpoints = (0.0, 0.0) if self.lane is None else self._braked(st.setpoints)
+            elif self.lane is None:
                 st.setpoints = self._command(estimate, d.time)
-            else:  # replans and holds change the command at once: the wheels follow it at what the tyres carry
+            else:
                 st.setpoints = self._slewed(st.setpoints, self._command(estimate, d.time))
             self.log.fused(st.step, d.time, estimate, self.estimator.covariance, self.estimator.twist)
         truth = true_pose(d, self.ids)
