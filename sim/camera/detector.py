@@ -108,6 +108,8 @@ class TagDetector:
         self.plate_px = pinhole.pixels_per_m(plate_height) * tag.plate_side_m
         # The frame's white is the level its brightest pixels reach: a tenth of the plate's white area.
         self.white_pixels = max(4, int(0.1 * self.plate_px**2 * (1 - (tag.size_m / tag.plate_side_m) ** 2)))
+        # The factor the full-frame search shrinks the frame by to find the plate's blobs (1: it does not).
+        self.search_scale = max(1, int(self.plate_px // SEARCH_PLATE_PX))
         self.decoded_residual_m = 0.0  # the layout's misfit at the last decode
         self.since_decode = 0  # frames since the marker was last decoded; 0 when it was lost
         self._expected: tuple[tuple, np.ndarray] | None = None  # (predicted pose, its corners), the last asked for
@@ -205,31 +207,93 @@ class TagDetector:
     def _plate_candidates(self, gray: np.ndarray) -> list[np.ndarray]:
         """Centres of bright blobs about the plate's size: those over plate_level of the frame's white first (an
         evenly lit white plate), then those brighter than their surroundings (a dim, vignetted or blurred one);
-        largest first."""
-        masks = []
+        largest first.
+
+        Where the plate spans more than 2 * SEARCH_PLATE_PX, the blobs are looked for in the frame shrunk by a whole
+        factor (a plate still SEARCH_PLATE_PX across, or more), and each is then measured at full resolution in a
+        window of its own, as the whole frame would have found it: the same centres at a quarter of the cost or
+        less (connectedComponentsWithStats and the adaptive threshold were three quarters of a search)."""
         white = _frame_white(gray, self.white_pixels)
+        if self.search_scale == 1:
+            return [centre for _, centre, _ in self._blobs(gray, white, (0, 0), self.plate_px, PLATE_BOUNDS)]
+        k = self.search_scale
+        height, width = gray.shape
+        small = cv2.resize(gray[: height - height % k, : width - width % k], None, fx=1 / k, fy=1 / k,
+                           interpolation=cv2.INTER_AREA)  # fmt: skip
+        found: dict[int, list[tuple[float, tuple[float, float]]]] = {0: [], 1: []}
+        measured: list[np.ndarray] = []  # where windows were measured: a blob of both masks is measured once
+        for _, rough, _ in self._blobs(small, white, (0, 0), self.plate_px / k, ROUGH_BOUNDS):
+            near = rough * k + (k - 1) / 2
+            if any(np.abs(near - other).max() <= k for other in measured):
+                continue
+            measured.append(near)
+            for kind, area, centre in self._blobs_near(gray, white, near):
+                if all(np.abs(np.subtract(centre, other)).max() > 0.5 for _, other in found[kind]):
+                    found[kind].append((area, centre))
+        return [np.array(centre) for kind in (0, 1) for _, centre in sorted(found[kind], key=lambda c: -c[0])]
+
+    def _masks(self, gray: np.ndarray, white: float, plate_px: float) -> list[tuple[int, np.ndarray]]:
+        """The two ways a plate stands out, as (kind, mask): 0, over plate_level of the frame's white (closed up:
+        a blurred ring of white breaks into pieces at this level); 1, over its surroundings' mean by plate_contrast
+        of the white, smoothed first so that read noise does not break the plate into specks."""
+        masks = []
+        full = plate_px == self.plate_px
         if self.config.plate_level:
             bright = cv2.threshold(gray, self.config.plate_level * white, 255, cv2.THRESH_BINARY)[1]
-            # A blurred ring of white breaks into pieces at this level: closed up, they are one plate again.
-            masks.append(cv2.dilate(bright, np.ones((3, 3), np.uint8), iterations=2))
-        # Smoothed first, so that read noise does not break the plate into specks.
-        block = 2 * int(self.plate_px) + 1
-        smooth = cv2.GaussianBlur(gray, (0, 0), 1.0)
+            masks.append((0, cv2.dilate(bright, np.ones((3, 3), np.uint8), iterations=2 if full else 1)))
+        block = 2 * int(plate_px) + 1
+        smooth = cv2.GaussianBlur(gray, (0, 0), 1.0) if full else gray  # a shrunk frame is averaged already
         masks.append(
-            cv2.adaptiveThreshold(
+            (1, cv2.adaptiveThreshold(
                 smooth, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block, -self.config.plate_contrast * white
-            )
-        )
-        centres: list[np.ndarray] = []
-        for mask in masks:
+            ))
+        )  # fmt: skip
+        return masks
+
+    def _blobs(
+        self, gray: np.ndarray, white: float, offset: tuple[int, int], plate_px: float, bounds: tuple
+    ) -> list[tuple[int, np.ndarray, float]]:
+        """Every blob of both masks about the plate's size (bounds: side and area, in plates), as (kind, centre in
+        the frame, area in pixels): each kind's largest first."""
+        out = []
+        (side_lo, side_hi), (area_lo, area_hi) = bounds
+        for kind, mask in self._masks(gray, white, plate_px):
             count, _, stats, centroids = cv2.connectedComponentsWithStats(mask)
             # The plate's white is a ring round the marker: judged by its extent, which a lens's corner shrinks.
-            side = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]) / self.plate_px
-            area = stats[:, cv2.CC_STAT_AREA] / self.plate_px**2
-            keep = [i for i in range(1, count) if 0.5 <= side[i] <= 1.8 and 0.08 <= area[i] <= 3.0]
+            side = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]) / plate_px
+            area = stats[:, cv2.CC_STAT_AREA] / plate_px**2
+            keep = [i for i in range(1, count) if side_lo <= side[i] <= side_hi and area_lo <= area[i] <= area_hi]
             keep.sort(key=lambda i: -stats[i, cv2.CC_STAT_AREA])
-            centres += [centroids[i] for i in keep]
-        return centres
+            out += [(kind, centroids[i] + offset, float(stats[i, cv2.CC_STAT_AREA])) for i in keep]
+        return out
+
+    def _blobs_near(self, gray: np.ndarray, white: float, near: np.ndarray) -> list[tuple[int, float, tuple]]:
+        """The blobs of either mask of the plate's size round `near` (px) as the whole frame's masks have them, each
+        (kind, area, centre), measured in a window round it: a blob of the shrunk frame may be two of the full one,
+        or one of the other mask (shrinking dims a plate's thin ring of white below plate_level). The window leaves
+        BLOB_MARGIN_PX past the largest plate blob and the adaptive threshold's block on every side, so that inside
+        it each filter sees what it sees in the whole frame; a blob nearer an edge of the window than that (one that
+        is not the frame's edge) is not taken."""
+        height, width = gray.shape
+        margin = int(self.plate_px) + BLOB_MARGIN_PX
+        half = int(math.ceil(0.9 * self.plate_px)) + margin + 2 * self.search_scale
+        x0, y0 = max(int(near[0]) - half, 0), max(int(near[1]) - half, 0)
+        x1, y1 = min(int(near[0]) + half + 1, width), min(int(near[1]) + half + 1, height)
+        (side_lo, side_hi), (area_lo, area_hi) = PLATE_BOUNDS
+        found = []
+        for kind, mask in self._masks(np.ascontiguousarray(gray[y0:y1, x0:x1]), white, self.plate_px):
+            count, _, stats, centroids = cv2.connectedComponentsWithStats(mask)
+            for i in range(1, count):
+                x, y, w, h, area = (int(v) for v in stats[i])
+                side, share = max(w, h) / self.plate_px, area / self.plate_px**2
+                if not (side_lo <= side <= side_hi and area_lo <= share <= area_hi):
+                    continue
+                if (x0 > 0 and x < margin) or (y0 > 0 and y < margin):
+                    continue
+                if (x1 < width and x + w > x1 - x0 - margin) or (y1 < height and y + h > y1 - y0 - margin):
+                    continue
+                found.append((kind, float(area), (float(centroids[i][0]) + x0, float(centroids[i][1]) + y0)))
+        return found
 
     def refine_edges(self, gray: np.ndarray, corners: np.ndarray, strict: bool = False) -> np.ndarray | None:
         """Corners re-estimated as intersections of lines fitted to each side's sub-pixel edge (4, 2).
@@ -300,6 +364,14 @@ TRACK_RESIDUAL_FACTOR = 3.0
 # few per cent: the marker's black and the plate's white), so a dim, vignetted or under-exposed frame reads as
 # a bright one: a profile spans MIN_CONTRAST of it; a strict one (tracking) starts below DARK, ends above BRIGHT.
 MIN_CONTRAST, DARK, BRIGHT = 0.16, 0.35, 0.67
+# A plate is a blob of the frame whose side is within these plate widths and its area within these plates'; a
+# shrunk frame's blobs are taken more loosely, each then measured at full resolution (PLATE_BOUNDS).
+PLATE_BOUNDS = ((0.5, 1.8), (0.08, 3.0))
+ROUGH_BOUNDS = ((0.35, 2.2), (0.04, 3.6))
+# The full-frame search looks for plate blobs in the frame shrunk until a plate spans no fewer than this (px), and
+# measures each again at full resolution with this much room (px) past the filters' own reach round it.
+SEARCH_PLATE_PX = 12.0
+BLOB_MARGIN_PX = 6
 # Edges blurred past this sigma (px) are found at their steepest point (below it, by their gradient's centroid).
 BLURRED_SIGMA_PX = 0.75
 # The gradient's centroid is taken within this distance (px) of the half-way crossing.
@@ -308,7 +380,7 @@ CENTROID_REACH_PX = 1.5
 
 def _frame_white(gray: np.ndarray, pixels: int) -> float:
     """The frame's white: the grey level that its brightest `pixels` pixels reach."""
-    histogram = np.bincount(gray.ravel(), minlength=256)
+    histogram = cv2.calcHist([gray], [0], None, [256], [0, 256]).ravel()  # the counts np.bincount gives, faster
     above = np.cumsum(histogram[::-1])
     return float(255 - np.argmax(above >= pixels))
 

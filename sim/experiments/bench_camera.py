@@ -67,7 +67,8 @@ def bench_camera(quick: bool) -> list[Table]:
     rows = [_condition(label, settings, motion, count, theirs) for label, settings, motion in conditions]
     header = ["condition", "poses", "decoded % (predicted)", "decoded % (none)", "tracked %", "decoded % (window)",
               "RMS mm (predicted)", "RMS mm (none)", "RMS mm (tracked)", "RMS mm (window)", "max mm", "heading RMS deg",
-              "AprilTag 3 decoded %", "AprilTag 3 RMS mm", "decode ms", "AprilTag 3 ms"]  # fmt: skip
+              "AprilTag 3 decoded %", "AprilTag 3 RMS mm", "decode ms", "AprilTag 3 ms", "search ms",
+              "AprilTag 3 ms (1x)"]  # fmt: skip
     note = "" if theirs else "(pupil-apriltags not installed: pip install -e '.[bench]' for the AprilTag 3 columns)"
     title = (
         "Camera: random poses over the 4 x 3 m arena, 3 m up; 640 x 480 unless the row says otherwise; each "
@@ -103,7 +104,7 @@ def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
     )
     rng = np.random.default_rng(7)
     found = {"predicted": [], "none": [], "tracked": [], "window": [], "apriltag3": []}
-    times = {"ours": [], "apriltag3": []}
+    times = {"ours": [], "apriltag3": [], "search": [], "apriltag3 1x": []}
     scratch = mujoco.MjData(model)
     mujoco.mj_forward(model, scratch)
     # The area-of-interest path on the same frames: a window rendered around the prediction, with the same
@@ -130,7 +131,10 @@ def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
         detector.since_decode = 0
         found["window"].append(_error(detector.detect(window_frame, guess_xy, search=False), truth))
         detector.since_decode = 0
-        found["none"].append(_error(detector.detect(gray, None), truth))
+        t0 = time.perf_counter()
+        searched = detector.detect(gray, None)
+        times["search"].append(time.perf_counter() - t0)
+        found["none"].append(_error(searched, truth))
         detector.since_decode = 1
         guess = truth + np.array([*rng.normal(0, TRACK_OFF_M, 2), rng.normal(0, TRACK_OFF_RAD)])
         tracked = detector.detect(gray, guess)
@@ -140,6 +144,9 @@ def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
             corners = _apriltag3_corners(theirs, gray, scenario.robot.tag_id)
             times["apriltag3"].append(time.perf_counter() - t0)
             found["apriltag3"].append(_error(None if corners is None else detector.fit(corners), truth))
+            t0 = time.perf_counter()
+            theirs.detect(gray)  # the whole frame as it comes: what its search costs beside ours
+            times["apriltag3 1x"].append(time.perf_counter() - t0)
     camera.close()
     share = {k: 100.0 * sum(e is not None for e in v) / count for k, v in found.items()}
     rms = {k: _rms([e[0] for e in v if e is not None]) for k, v in found.items()}
@@ -152,6 +159,8 @@ def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
         share["apriltag3"] if theirs else "-", rms["apriltag3"] if theirs else "-",
         1e3 * statistics.median(times["ours"]),
         1e3 * statistics.median(times["apriltag3"]) if theirs else "-",
+        1e3 * statistics.median(times["search"]),
+        1e3 * statistics.median(times["apriltag3 1x"]) if theirs else "-",
     ]  # fmt: skip
 
 
