@@ -103,6 +103,18 @@ class TagDetector:
         params.adaptiveThreshWinSizeMin, params.adaptiveThreshWinSizeMax = smallest, largest
         params.adaptiveThreshWinSizeStep = max(largest - smallest, 1)
         self.detector = cv2.aruco.ArucoDetector(dictionary(), params)
+        # Second passes, tried only when the first finds no marker of this id: the adaptive threshold's constant
+        # either side of OpenCV's 7. Through the paper's chain the first pass loses 2 frames of 150 (a cell's
+        # edge binarised into its neighbour); each decodes at either constant (and at upscale 2, 3, 5 or 6).
+        self.fallbacks = []
+        for constant in FALLBACK_THRESHOLD_CONSTANTS:
+            second = cv2.aruco.DetectorParameters()
+            for name in ("cornerRefinementMethod", "cornerRefinementWinSize", "cornerRefinementMaxIterations",
+                         "cornerRefinementMinAccuracy", "adaptiveThreshWinSizeMin", "adaptiveThreshWinSizeMax",
+                         "adaptiveThreshWinSizeStep"):  # fmt: skip
+                setattr(second, name, getattr(params, name))
+            second.adaptiveThreshConstant = constant
+            self.fallbacks.append(cv2.aruco.ArucoDetector(dictionary(), second))
         self.layout = tag_layout(tag)
         # The plate's side in pixels at the plate's height, from the camera model.
         self.plate_px = pinhole.pixels_per_m(plate_height) * tag.plate_side_m
@@ -194,14 +206,14 @@ class TagDetector:
             return None
         s = self.config.upscale
         roi = cv2.resize(gray[ya:yb, xa:xb], None, fx=s, fy=s, interpolation=cv2.INTER_CUBIC)
-        corners, ids, _ = self.detector.detectMarkers(roi)
-        if ids is None:
-            return None
-        for marker, marker_id in zip(corners, ids.reshape(-1)):
-            if marker_id == self.tag.id:
-                # Pixel centres map as (u + 0.5) / s - 0.5 under cv2.resize's half-pixel alignment.
-                found = (marker.reshape(4, 2) + 0.5) / s - 0.5 + np.array([xa, ya])
-                return self.refine_edges(gray, found) if self.config.edge_samples else found
+        # The decoder, then its second passes (other binarisations of the same ROI) before the frame is lost.
+        for detector in (self.detector, *self.fallbacks):
+            corners, ids, _ = detector.detectMarkers(roi)
+            for marker, marker_id in zip(corners, () if ids is None else ids.reshape(-1)):
+                if marker_id == self.tag.id:
+                    # Pixel centres map as (u + 0.5) / s - 0.5 under cv2.resize's half-pixel alignment.
+                    found = (marker.reshape(4, 2) + 0.5) / s - 0.5 + np.array([xa, ya])
+                    return self.refine_edges(gray, found) if self.config.edge_samples else found
         return None
 
     def _plate_candidates(self, gray: np.ndarray) -> list[np.ndarray]:
@@ -364,6 +376,8 @@ TRACK_RESIDUAL_FACTOR = 3.0
 # few per cent: the marker's black and the plate's white), so a dim, vignetted or under-exposed frame reads as
 # a bright one: a profile spans MIN_CONTRAST of it; a strict one (tracking) starts below DARK, ends above BRIGHT.
 MIN_CONTRAST, DARK, BRIGHT = 0.16, 0.35, 0.67
+# The adaptive threshold's constants of the decoder's second passes (OpenCV's first is 7).
+FALLBACK_THRESHOLD_CONSTANTS = (10.0, 4.0)
 # A plate is a blob of the frame whose side is within these plate widths and its area within these plates'; a
 # shrunk frame's blobs are taken more loosely, each then measured at full resolution (PLATE_BOUNDS).
 PLATE_BOUNDS = ((0.5, 1.8), (0.08, 3.0))
