@@ -126,7 +126,8 @@ class Scenario:
         return World(
             arena_size=self.arena_size, obstacles=self.obstacles, start=self.start,
             motors=self.motors, sim=self.sim, camera=self.camera,
-            robot=self.robot,
+            # The first robot is the scene's own: it wears its table's tag (a scenario made in code may not say so).
+            robot=self.robot if not self.robots else dataclasses.replace(self.robot, tag_id=self.robots[0].tag_id),
             others=tuple(
                 Placement(prefix=robot_prefix(i, r.name), start=r.start, tag_id=r.tag_id)
                 for i, r in enumerate(self.robots) if i > 0
