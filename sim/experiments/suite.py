@@ -77,6 +77,11 @@ def judge(scenario: Scenario, record: RunRecord) -> Verdict:
     return Verdict(scenario, record, expect.failures(figures(record.summary)))
 
 
+def _weight(scenario: Scenario) -> float:
+    """A run's cost, roughly, in runs of one robot in a world that stands still."""
+    return max(len(scenario.robots), 1) * (1.5 if scenario.dynamic or scenario.is_fleet else 1.0)
+
+
 def run_suite(
     paths: list[str], seeds: list[int], jobs: int, junit: str | None, time_limit_s: float = 600.0,
     out: str | None = None, rosbag: bool = False,
@@ -110,8 +115,13 @@ def run_suite(
             for i, (path, scenario) in enumerate(zip(files, scenarios))
             for seed in seeds
         ]
+        # The costliest runs start first, so that the last to finish is a short one (the report keeps the files'
+        # order): a fleet's robots each cost about a run, a world that moves about half a run more.
+        order = sorted(range(len(specs)), key=lambda k: -_weight(specs[k][0]))
+        records: list = [None] * len(specs)
         with ThreadPoolExecutor(max_workers=jobs) as pool:
-            records = list(pool.map(lambda pair: run_one(pair[1]), specs))
+            for k, record in zip(order, pool.map(lambda k: run_one(specs[k][1]), order)):
+                records[k] = record
     verdicts = [judge(scenario, record) for (scenario, _), record in zip(specs, records)]
     print(verdict_table(verdicts))
     passed = sum(v.passed for v in verdicts)
