@@ -4,6 +4,7 @@ fleet's loop and its coordination, its summary, recording and TUIO stream, and t
 import copy
 import json
 import math
+import re
 import socket
 import threading
 from pathlib import Path
@@ -285,3 +286,16 @@ def test_a_robot_with_no_path_is_named_and_nothing_looks_like_success(cli, tmp_p
     code, _, err = cli("run", str(_write(tmp_path, pair(obstacles=ring))), "--out", str(tmp_path / "out"))
     assert code == 1 and err.strip().splitlines()[-1].startswith("diffbot: no path: robots[1] ('b'): ")
     assert not (tmp_path / "out" / "summary.json").exists()
+
+
+def test_set_reaches_into_a_robots_table_by_its_index():
+    from sim.scenario.overrides import apply
+
+    raw = apply(pair(), {"robots[1].goal.x": 1.2, "robots[0].controller": {"kind": "pure_pursuit"}})
+    scenario = parse_scenario(raw, "pair.toml")
+    assert scenario.robots[1].goal.x == 1.2 and scenario.robots[0].controller_kind == "pure_pursuit"
+    assert PAIR["robots"][1]["goal"]["x"] == 1.0  # the document it was given is left as it was
+    for key, words in (("robots[2].tag_id", "robots[2] is past the 2 the scenario has"),
+                       ("arena[0].size", "arena is not an array of tables")):  # fmt: skip
+        with pytest.raises(sim.ScenarioError, match=re.escape(words)):
+            apply(pair(), {key: 1})

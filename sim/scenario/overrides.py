@@ -1,6 +1,7 @@
 """`--set KEY=V1,V2,...`: a scenario's own dotted keys with TOML literal values, applied before validation."""
 
 import copy
+import re
 import tomllib
 from typing import Any
 
@@ -45,14 +46,40 @@ def parse_set(option: str) -> tuple[str, list[Any]]:
 
 
 def apply(raw: dict, overrides: dict[str, Any]) -> dict:
-    """A copy of a decoded scenario document with each dotted key set; tables on the way are made as needed."""
+    """A copy of a decoded scenario document with each dotted key set; tables on the way are made as needed, and
+    `name[i]` reaches the i-th table of an array of them (`robots[1].goal.x`, a fleet's second robot)."""
     document = copy.deepcopy(raw)
     for key, value in overrides.items():
         *tables, last = key.split(".")
         node = document
         for i, name in enumerate(tables):
-            node = node.setdefault(name, {})
+            node = _element(node, name, key) if INDEXED.match(name) else node.setdefault(name, {})
             if not isinstance(node, dict):
                 raise ScenarioError(f"--set {key}: {'.'.join(tables[: i + 1])} is not a table")
-        node[last] = value
+        indexed = INDEXED.match(last)
+        if indexed:
+            array, index = _array(node, indexed, key)
+            array[index] = value
+        else:
+            node[last] = value
     return document
+
+
+# One table of an array of tables in a dotted key: `robots[1]`.
+INDEXED = re.compile(r"^([A-Za-z_][A-Za-z0-9_-]*)\[(\d+)\]$")
+
+
+def _element(node: dict, name: str, key: str) -> Any:
+    array, index = _array(node, INDEXED.match(name), key)
+    return array[index]
+
+
+def _array(node: dict, match: re.Match, key: str) -> tuple[list, int]:
+    """The array a `name[i]` part names, and i, checked to be in it."""
+    name, index = match.group(1), int(match.group(2))
+    array = node.get(name)
+    if not isinstance(array, list):
+        raise ScenarioError(f"--set {key}: {name} is not an array of tables ([[{name}]])")
+    if index >= len(array):
+        raise ScenarioError(f"--set {key}: {name}[{index}] is past the {len(array)} the scenario has")
+    return array, index
