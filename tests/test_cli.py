@@ -124,6 +124,25 @@ def test_a_lens_too_blurred_for_the_tag_is_bad_input_naming_the_keys(cli, tmp_pa
     assert code == 2 and "camera.defocus_px" in stderr and not (tmp_path / "out" / "summary.json").exists()
 
 
+def test_an_exposure_that_smears_the_tags_cells_is_bad_input_naming_the_keys(cli, tmp_path):
+    """At cruise (0.35 m/s) an 80 ms exposure smears the 2.7 px cells over 4.5 px, keeping 19 % of their contrast:
+    no frame of 40 decoded; 70 ms (34 %) decoded 98 %, and is not refused."""
+    from sim.scenario.validate import MIN_MOTION_CONTRAST, max_exposure_s, motion_contrast
+
+    assert motion_contrast(2.7, 0.0) == 1.0 and motion_contrast(2.7, 5.4) == pytest.approx(0.0, abs=1e-12)
+    assert motion_contrast(2.7, 4.5) == pytest.approx(0.19, abs=0.01)
+    assert motion_contrast(2.7, 0.35 * max_exposure_s(2.7, 0.35)) == pytest.approx(MIN_MOTION_CONTRAST, abs=1e-6)
+    scenario = tmp_path / "smeared.toml"
+    for exposure, refused in ((0.09, True), (0.07, False)):
+        scenario.write_text(VALID + f"[camera]\nexposure_s = {exposure}\n")
+        code, _, stderr = cli("plan", str(scenario))
+        assert (code == 2) == refused, stderr
+        if refused:
+            last = stderr.strip().splitlines()[-1]
+            assert f"camera: an exposure of {exposure:g} s blurs the tag" in last and "camera.exposure_s at most" in last
+            assert "controller.cruise_speed" in last
+
+
 @pytest.mark.parametrize("seed", ["many", "-1", "1.5"])
 def test_bad_seed_is_exit_2(tmp_path, seed):
     result = diffbot("plan", "paper", "--seed", seed, cwd=tmp_path)

@@ -17,12 +17,34 @@ MIN_CELL_PX = 1.4
 # kept decodes 92-100 % of frames (defocus 1.25 px at 640 x 480, 2.5 px at 1280 x 960), 0.22 kept 57-72 %, 0.13 kept
 # 0-2.5 %, 0.07 nothing; the same share gives the same reading at both sizes.
 MIN_CELL_CONTRAST = 0.15
+# The least share of that contrast the exposure's motion blur may keep: a box of the robot's travel over the exposure,
+# whose transfer function sin(x) / x, x = pi L / (2 cell), falls faster and goes negative. Measured, no prediction, 40
+# random poses driven at 0.35 m/s: 0.41 kept decoded every frame (65 ms at 640 x 480), 0.34 kept 98 % (70 ms),
+# 0.19-0.21 kept none (80 ms at 640 x 480 and at 1280 x 960).
+MIN_MOTION_CONTRAST = 0.3
 
 
 def cell_contrast(cell_px: float, defocus_px: float) -> float:
     """The share of contrast a pattern of alternating cells `cell_px` wide keeps under a Gaussian blur of
     `defocus_px` sigma: the blur's transfer function, exp(-2 (pi sigma f)^2), at f = 1 / (2 cell)."""
     return math.exp(-2.0 * (math.pi * defocus_px / (2.0 * cell_px)) ** 2)
+
+
+def motion_contrast(cell_px: float, blur_px: float) -> float:
+    """The share of contrast cells `cell_px` wide keep under a box blur `blur_px` long (the robot's travel over the
+    exposure, in px): the box's transfer function, sin(x) / x at x = pi blur / (2 cell) (negative: reversed)."""
+    x = math.pi * blur_px / (2.0 * cell_px)
+    return 1.0 if x == 0 else math.sin(x) / x
+
+
+def max_exposure_s(cell_px: float, speed_px_per_s: float) -> float:
+    """The exposure (s) at which a tag moving `speed_px_per_s` keeps MIN_MOTION_CONTRAST (by bisection on the
+    transfer function's first lobe)."""
+    lo, hi = 0.0, 2.0 * cell_px  # the first zero: sin(x) / x = 0 at blur = 2 cell
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if motion_contrast(cell_px, mid) >= MIN_MOTION_CONTRAST else (lo, mid)
+    return lo / speed_px_per_s if speed_px_per_s > 0 else math.inf
 
 
 def max_defocus_px(cell_px: float) -> float:
@@ -61,6 +83,20 @@ def check_world(scenario: Scenario, model: mujoco.MjModel, robot: RobotParams) -
             f"tag's {cell_px:.2f} px cells; decoding needs {100 * MIN_CELL_CONTRAST:.0f} % (camera.defocus_px at most "
             f"{max_defocus_px(cell_px):.2f} here): lower camera.defocus_px, raise camera.width and camera.height, or "
             f"raise robot.tag_size_m"
+        )
+    # The tag's fastest travel through an exposure: driving at cruise, or its plate's corners turning in place.
+    exposure, c = scenario.camera.exposure_s, scenario.controller
+    speed_m_s = max(c.cruise_speed, c.turn_rate * scenario.robot.tag.plate_side_m / math.sqrt(2))
+    speed_px_s = speed_m_s * cell_px / scenario.robot.tag.cell_m
+    blur_px = speed_px_s * exposure
+    kept = motion_contrast(cell_px, blur_px)
+    if kept < MIN_MOTION_CONTRAST:
+        raise ScenarioError(
+            f"{scenario.source}: camera: an exposure of {exposure:g} s blurs the tag over {blur_px:.1f} px as the "
+            f"robot goes {speed_m_s:.2f} m/s (controller.cruise_speed, or controller.turn_rate at the plate's "
+            f"corners), keeping {100 * max(kept, 0.0):.0f} % of the contrast of its {cell_px:.2f} px cells; decoding "
+            f"needs {100 * MIN_MOTION_CONTRAST:.0f} % (camera.exposure_s at most {max_exposure_s(cell_px, speed_px_s):.3f} "
+            f"here): lower camera.exposure_s or the controller's speeds, or raise camera.width and camera.height"
         )
 
 
