@@ -104,17 +104,16 @@ class TagDetector:
         params.adaptiveThreshWinSizeStep = max(largest - smallest, 1)
         self.detector = cv2.aruco.ArucoDetector(dictionary(), params)
         # Second passes, tried only when the first finds no marker of this id: the adaptive threshold's constant
-        # either side of OpenCV's 7. Through the paper's chain the first pass loses 2 frames of 150 (a cell's
-        # edge binarised into its neighbour); each decodes at either constant (and at upscale 2, 3, 5 or 6).
-        self.fallbacks = []
-        for constant in FALLBACK_THRESHOLD_CONSTANTS:
-            second = cv2.aruco.DetectorParameters()
-            for name in ("cornerRefinementMethod", "cornerRefinementWinSize", "cornerRefinementMaxIterations",
-                         "cornerRefinementMinAccuracy", "adaptiveThreshWinSizeMin", "adaptiveThreshWinSizeMax",
-                         "adaptiveThreshWinSizeStep"):  # fmt: skip
-                setattr(second, name, getattr(params, name))
-            second.adaptiveThreshConstant = constant
-            self.fallbacks.append(cv2.aruco.ArucoDetector(dictionary(), second))
+        # either side of OpenCV's 7, then the marker's bits read with the most error correction 36h11 allows (and
+        # its border half wrong). Through the paper's chain the first pass loses 2 frames of 150 (a cell's edge
+        # binarised into its neighbour), each decoded at either constant; at 1280 x 960 under 50-70 ms of motion
+        # blur it reads 0-58 % (the smeared cells' bits come out wrong) and the tolerant pass every frame.
+        self.fallbacks = [
+            cv2.aruco.ArucoDetector(dictionary(), _second_pass(params, adaptiveThreshConstant=constant))
+            for constant in FALLBACK_THRESHOLD_CONSTANTS
+        ]
+        tolerant = _second_pass(params, maxErroneousBitsInBorderRate=0.6, errorCorrectionRate=1.0)
+        self.fallbacks.append(cv2.aruco.ArucoDetector(dictionary(), tolerant))
         self.layout = tag_layout(tag)
         # The plate's side in pixels at the plate's height, from the camera model.
         self.plate_px = pinhole.pixels_per_m(plate_height) * tag.plate_side_m
@@ -390,6 +389,18 @@ BLOB_MARGIN_PX = 6
 BLURRED_SIGMA_PX = 0.75
 # The gradient's centroid is taken within this distance (px) of the half-way crossing.
 CENTROID_REACH_PX = 1.5
+
+
+def _second_pass(params: cv2.aruco.DetectorParameters, **changes) -> cv2.aruco.DetectorParameters:
+    """The first pass's corner refinement and threshold windows, with `changes` over OpenCV's other defaults."""
+    second = cv2.aruco.DetectorParameters()
+    for name in ("cornerRefinementMethod", "cornerRefinementWinSize", "cornerRefinementMaxIterations",
+                 "cornerRefinementMinAccuracy", "adaptiveThreshWinSizeMin", "adaptiveThreshWinSizeMax",
+                 "adaptiveThreshWinSizeStep"):  # fmt: skip
+        setattr(second, name, getattr(params, name))
+    for name, value in changes.items():
+        setattr(second, name, value)
+    return second
 
 
 def _frame_white(gray: np.ndarray, pixels: int) -> float:
