@@ -97,13 +97,17 @@ class MovingWorld:
         if self._known is None or self._known[0] != t:
             centres, velocities, present = self.movers.at(max(t - self.latency, 0.0))
             n = len(present)
-            known = Known(centres, velocities, self.movers.radii, present, self.movers.dynamic, (None,) * n, 0, n)
+            known = Known(
+                centres=centres, velocities=velocities, radii=self.movers.radii, present=present,
+                guarded=self.movers.dynamic, tracks=(None,) * n, robots=0, obstacles=n,
+            )  # fmt: skip
             if self.others is not None:
                 o = self.others(t)
                 known = Known(
-                    np.vstack([centres, o.centres]), np.vstack([velocities, o.velocities]),
-                    np.concatenate([self.movers.radii, o.radii]), np.concatenate([present, o.planned]),
-                    np.concatenate([self.movers.dynamic, o.guarded]), (None,) * n + o.tracks, len(o.radii), n,
+                    centres=np.vstack([centres, o.centres]), velocities=np.vstack([velocities, o.velocities]),
+                    radii=np.concatenate([self.movers.radii, o.radii]), present=np.concatenate([present, o.planned]),
+                    guarded=np.concatenate([self.movers.dynamic, o.guarded]), tracks=(None,) * n + o.tracks,
+                    robots=len(o.radii), obstacles=n,
                 )  # fmt: skip
             self._known = t, known
         return self._known[1]

@@ -63,7 +63,7 @@ from sim.scenario.model import Scenario, ScenarioError
 from sim.scenario.validate import check_world
 from sim.world.build import TOUCH_SENSOR, build_model, touch_sensors
 from sim.world.config import SimConfig
-from sim.world.kinematics import wheel_speeds
+from sim.world.kinematics import body_velocity, wheel_speeds
 from sim.world.motion import ABSENT_Z
 from sim.world.motor import motor_params
 from sim.world.robot import RobotIds, RobotParams, resolve_ids, robot_params
@@ -524,7 +524,7 @@ class Simulation:
         record = now + 1e-9 >= st.next_record
         if record:
             st.next_record += 1.0 / min(c.record_fps, c.fps)
-            record = self.records_frames
+            record = self.records_frames  # a fleet's frames are recorded whole by its first robot's lane alone
         if record and self.moving is not None and self.moving.movers.any and self.recording:
             where = self.data.mocap_pos
             there = where[:, 2] > ABSENT_Z / 2
@@ -790,29 +790,24 @@ class Simulation:
 
     def _braked(self, setpoints: tuple[float, float]) -> tuple[float, float]:
         """A held robot's wheel setpoints one control period nearer rest: its speed down by SAFETY_DECELERATION's
-        share (what the safety layer counts on), its turn by the controller's turn acceleration's. A stop at once from cruise
-        pitches the robot 27 degrees onto its nose, the caster lifting and the deck striking the floor, and the
-        tag's plate, tilted, reads 4 cm off: the filter then rejects the camera for seconds."""
-        left, right = setpoints
-        if left == 0.0 and right == 0.0:
-            return setpoints
-        c, r, half = self.scenario.controller, self.robot.wheel_radius, self.robot.half_track
-        period = 1.0 / c.rate_hz
-        v, omega = 0.5 * r * (left + right), r * (right - left) / (2 * half)
-        v = math.copysign(max(abs(v) - SAFETY_DECELERATION * period, 0.0), v)
-        omega = math.copysign(max(abs(omega) - c.turn_acceleration * period, 0.0), omega)
-        return wheel_speeds(v, omega, r, half)
+        share (what the safety layer counts on), its turn by the controller's turn acceleration's. A stop at once
+        from cruise pitches the robot 27 degrees onto its nose, the caster lifting and the deck striking the floor,
+        and the tag's plate, tilted, reads 4 cm off: the filter then rejects the camera for seconds."""
+        return self._slewed(setpoints, (0.0, 0.0), SAFETY_DECELERATION, self.scenario.controller.turn_acceleration)
 
-    def _slewed(self, previous: tuple[float, float], wanted: tuple[float, float]) -> tuple[float, float]:
-        """The wheel setpoints `wanted`, their speed and turn changed from `previous` by at most SLEW_FACTOR times
-        the controller's acceleration and turn acceleration a control period (a command that binds it is one that
-        jumps: after a hold, or a replan)."""
+    def _slewed(
+        self, previous: tuple[float, float], wanted: tuple[float, float], acceleration: float | None = None,
+        turn_acceleration: float | None = None,
+    ) -> tuple[float, float]:  # fmt: skip
+        """The wheel setpoints `wanted`, their speed and turn changed from `previous` by at most `acceleration`
+        (m/s^2) and `turn_acceleration` (rad/s^2) a control period; by default SLEW_FACTOR times the controller's (a
+        command that binds them is one that jumps: after a hold, or a replan)."""
         c, r, half = self.scenario.controller, self.robot.wheel_radius, self.robot.half_track
         period = 1.0 / c.rate_hz
-        (l0, r0), (l1, r1) = previous, wanted
-        v0, w0 = 0.5 * r * (l0 + r0), r * (r0 - l0) / (2 * half)
-        v1, w1 = 0.5 * r * (l1 + r1), r * (r1 - l1) / (2 * half)
-        dv, dw = SLEW_FACTOR * c.acceleration * period, SLEW_FACTOR * c.turn_acceleration * period
+        dv = period * (SLEW_FACTOR * c.acceleration if acceleration is None else acceleration)
+        dw = period * (SLEW_FACTOR * c.turn_acceleration if turn_acceleration is None else turn_acceleration)
+        v0, w0 = body_velocity(*previous, r, half)
+        v1, w1 = body_velocity(*wanted, r, half)
         if abs(v1 - v0) <= dv and abs(w1 - w0) <= dw:
             return wanted
         v, omega = min(max(v1, v0 - dv), v0 + dv), min(max(w1, w0 - dw), w0 + dw)

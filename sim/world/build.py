@@ -73,13 +73,9 @@ def build_spec(world: World) -> mujoco.MjSpec:
             if obstacle.dynamic:
                 _touch_sensor(spec, f"{prefix}{TOUCH_SENSOR}_{i}", f"{MOVER_PREFIX}{i}", prefix)
     for i, first in enumerate(prefixes):
-        for j in range(i + 1, len(prefixes)):
-            spec.add_sensor(
-                name=f"{ROBOTS_TOUCH_SENSOR}_{i}_{j}", type=mujoco.mjtSensor.mjSENS_CONTACT,
-                objtype=mujoco.mjtObj.mjOBJ_XBODY, objname=f"{first}{names.CHASSIS}",
-                reftype=mujoco.mjtObj.mjOBJ_XBODY, refname=f"{prefixes[j]}{names.CHASSIS}",
-                intprm=[CONTACT_FOUND, 0, 1],
-            )  # fmt: skip
+        for j in range(i + 1, len(prefixes)):  # robot against robot: the other's whole subtree
+            _touch_sensor(spec, f"{ROBOTS_TOUCH_SENSOR}_{i}_{j}", f"{prefixes[j]}{names.CHASSIS}", first,
+                          mujoco.mjtObj.mjOBJ_XBODY)  # fmt: skip
     return spec
 
 
@@ -113,13 +109,14 @@ def board_scene(world: World) -> mujoco.MjSpec:
     return build_spec(dataclasses.replace(world, obstacles=(), start=OUT_OF_VIEW, others=()))
 
 
-def _touch_sensor(spec: mujoco.MjSpec, name: str, body: str, prefix: str) -> None:
-    """A contact sensor counting the robot's (`prefix`'s) touches of `body`'s geoms: data "found", bit 0; no
-    reduction; one slot."""
+def _touch_sensor(
+    spec: mujoco.MjSpec, name: str, body: str, prefix: str, kind: mujoco.mjtObj = mujoco.mjtObj.mjOBJ_BODY
+) -> None:
+    """A contact sensor counting the robot's (`prefix`'s) touches of `body`'s geoms (kind mjOBJ_XBODY: of its whole
+    subtree): data "found", bit 0; no reduction; one slot."""
     spec.add_sensor(
         name=name, type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=mujoco.mjtObj.mjOBJ_XBODY,
-        objname=f"{prefix}{names.CHASSIS}", reftype=mujoco.mjtObj.mjOBJ_BODY, refname=body,
-        intprm=[CONTACT_FOUND, 0, 1],
+        objname=f"{prefix}{names.CHASSIS}", reftype=kind, refname=body, intprm=[CONTACT_FOUND, 0, 1],
     )  # fmt: skip
 
 
