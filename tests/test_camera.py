@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import scenario_dict
 
-from sim.camera.detector import DetectorConfig, TagDetector, tag_layout
+from sim.camera.detector import DetectorConfig, TagDetector, _components, tag_layout
 from sim.camera.render import OverheadCamera
 from sim.control.estimator import EstimatorConfig
 from sim.control.frame_velocity import PoseTracker
@@ -161,6 +161,19 @@ def test_sensor_noise_is_seeded_and_has_its_std():
     assert np.array_equal(a, b)
     assert np.std(a.astype(float)) == pytest.approx(4.0, rel=0.05)
     assert SensorNoise(0.0, 480, 640, np.random.default_rng(5)).apply(frame) is frame
+
+
+def test_a_mask_of_more_components_than_16_bits_hold_is_labelled_in_32():
+    """The search labels its masks in 16 bits; a mask of 307 200 isolated specks (1280 x 960 read noise at its
+    worst) overflows them, and is labelled in 32 bits instead, every speck counted."""
+    specks = np.zeros((960, 1280), np.uint8)
+    specks[::2, ::2] = 255
+    count, stats, _ = _components(specks)
+    assert count == 480 * 640 + 1 and stats[1:, cv2.CC_STAT_AREA].max() == 1
+    plate = np.zeros((120, 160), np.uint8)
+    plate[30:60, 40:70] = 255
+    count, stats, centroids = _components(plate)
+    assert count == 2 and stats[1, cv2.CC_STAT_AREA] == 900 and centroids[1].tolist() == [54.5, 44.5]
 
 
 def test_a_frame_at_half_brightness_decodes_as_a_full_one():

@@ -1,8 +1,10 @@
 """Decoding the robot's tag in an overhead frame: cv2.aruco on a region of interest, then the planar pose.
 
 At 640 x 480 over a 4 x 3 m arena the tag's cells are about 2.7 px wide, too few for the decoder,
-so the region around the tag is upsampled before decoding. The robot pose comes from the four refined
-corners: each pixel's ray meets the plate's plane at its known height, and a rigid 2-D fit of the
+so the region around the tag is upsampled before decoding. aruco's corners are refined twice: lines fitted
+to the marker's four sub-pixel edges, then the whole decoded pattern fitted to the frame under a fitted blur
+(sim/camera/alignment.py), which the edges' neighbouring cells cannot pull. The robot pose comes from the
+four corners: each pixel's ray meets the plate's plane at its known height, and a rigid 2-D fit of the
 tag's corner layout to those points gives (x, y, theta) of the axle centre.
 """
 
@@ -14,6 +16,7 @@ import cv2
 import numpy as np
 
 from planner.bounds import bounded, check_bounds
+from sim.camera.alignment import TagTemplate
 from sim.camera.pinhole import PinholeModel
 from sim.camera.tag import TagConfig, dictionary
 
@@ -34,8 +37,14 @@ class DetectorConfig:
     # Edge refinement: samples per side (0 turns it off) and how far across the edge to look (px).
     edge_samples: int = bounded(24, 0, 64, "per side; 0 turns the edge fit off")
     edge_reach_px: float = bounded(2.0, 0.5, 5.0, "px across each edge")
-    # Tracking between decodes: with a full predicted pose, the edges are fitted around the predicted
-    # corners without decoding; every `verify_every` frames the marker is decoded again (1: always).
+    # The corners from the whole decoded pattern, blurred by a fitted point-spread and aligned to the frame
+    # (sim/camera/alignment.py), started from the edge fit's; false: the edge fit's corners as they are (less
+    # time, paper_ideal's detection 0.75 against 1.24 ms a frame, at several times the error under blur or defocus:
+    # BENCHMARKS.md "Camera").
+    pattern_fit: bool = True
+    # Tracking between decodes: with a full predicted pose, the pattern (without pattern_fit, the edges) is fitted
+    # around the predicted corners without decoding; every `verify_every` frames the marker is decoded again (1:
+    # always).
     verify_every: int = bounded(10, 1, 1000, "frames between decodes while tracking")
     # A tracked fit is kept only if the corners moved less than this from the prediction (px) and the
     # square's layout fits the plane points this well (m); otherwise the frame is decoded.
@@ -115,6 +124,9 @@ class TagDetector:
         tolerant = _second_pass(params, maxErroneousBitsInBorderRate=0.6, errorCorrectionRate=1.0)
         self.fallbacks.append(cv2.aruco.ArucoDetector(dictionary(), tolerant))
         self.layout = tag_layout(tag)
+        self.template = TagTemplate(tag) if config.pattern_fit else None
+        self.blur_px = INITIAL_BLUR_PX  # the point-spread's sigma the last decode's pattern fit found (px)
+        self.decoded_misfit = 0.0  # and its misfit (RMS, a share of the pattern's contrast)
         # The plate's side in pixels at the plate's height, from the camera model.
         self.plate_px = pinhole.pixels_per_m(plate_height) * tag.plate_side_m
         # The frame's white is the level its brightest pixels reach: a tenth of the plate's white area.
@@ -182,14 +194,30 @@ class TagDetector:
         return self._expected[1]
 
     def track_reach_px(self) -> float:
-        """How far (px) past the expected corners tracking reads the frame: the edge fit's crop."""
+        """How far (px) past the expected corners tracking reads the frame: the pattern fit's plate (the white
+        round the marker, short of its rim, at any heading; and as far again as the fit may move), or the edge
+        fit's crop."""
+        if self.template is not None:
+            cell_px = self.plate_px / self.tag.plate_cells
+            return math.sqrt(2) * self.template.reach_cells * cell_px + self.config.track_max_shift_px + 1
         return self.config.edge_reach_px + EDGE_CROP_PX
 
     def _track(self, gray: np.ndarray, predicted: np.ndarray) -> Detection | None:
-        """Fit the edges around the corners the predicted pose projects to; None unless the fit is clean."""
+        """The tag fitted round the corners the predicted pose projects to, without decoding: the whole pattern
+        (with pattern_fit; its misfit within TRACK_MISFIT_FACTOR of the last decode's), else the edges (each side's
+        profile clean); None unless the fit is clean and stays within track_max_shift_px of the prediction."""
         expected = self.expected_corners(predicted)
-        corners = self.refine_edges(gray, expected, strict=True)
-        if corners is None or max(map(abs, (corners - expected).ravel().tolist())) > self.config.track_max_shift_px:
+        if self.template is not None:
+            aligned = self.template.align(gray, expected, self.pinhole, self.blur_px, fit_blur=False,
+                                          iterations=TRACK_ITERATIONS)  # fmt: skip
+            if aligned is None or aligned.residual > TRACK_MISFIT_FACTOR * self.decoded_misfit + TRACK_MISFIT_SLACK:
+                return None
+            corners = aligned.corners
+        else:
+            corners = self.refine_edges(gray, expected, strict=True)
+            if corners is None:
+                return None
+        if max(map(abs, (corners - expected).ravel().tolist())) > self.config.track_max_shift_px:
             return None
         found = self.fit(corners, full_frame=False)
         # A blurred tag's fitted square is as far from its layout when decoded: the gate scales with that misfit.
@@ -212,8 +240,22 @@ class TagDetector:
                 if marker_id == self.tag.id:
                     # Pixel centres map as (u + 0.5) / s - 0.5 under cv2.resize's half-pixel alignment.
                     found = (marker.reshape(4, 2) + 0.5) / s - 0.5 + np.array([xa, ya])
-                    return self.refine_edges(gray, found) if self.config.edge_samples else found
+                    if self.config.edge_samples:
+                        found = self.refine_edges(gray, found)
+                    return self._pattern_fitted(gray, found)
         return None
+
+    def _pattern_fitted(self, gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
+        """A decode's corners (4, 2) from the whole pattern's fit, started from `corners` and INITIAL_BLUR_PX (one
+        frame's fit depends on no other's), its blur kept for the frames tracked after it; `corners` if the fit
+        gives up."""
+        if self.template is None:
+            return corners
+        aligned = self.template.align(gray, corners, self.pinhole, INITIAL_BLUR_PX)
+        if aligned is None:
+            return corners
+        self.blur_px, self.decoded_misfit = aligned.blur_px, aligned.residual
+        return aligned.corners
 
     def _plate_candidates(self, gray: np.ndarray) -> list[np.ndarray]:
         """Centres of bright blobs about the plate's size: those over plate_level of the frame's white first (an
@@ -269,7 +311,7 @@ class TagDetector:
         out = []
         (side_lo, side_hi), (area_lo, area_hi) = bounds
         for kind, mask in self._masks(gray, white, plate_px):
-            count, _, stats, centroids = cv2.connectedComponentsWithStats(mask)
+            count, stats, centroids = _components(mask)
             # The plate's white is a ring round the marker: judged by its extent, which a lens's corner shrinks.
             side = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]) / plate_px
             area = stats[:, cv2.CC_STAT_AREA] / plate_px**2
@@ -293,7 +335,7 @@ class TagDetector:
         (side_lo, side_hi), (area_lo, area_hi) = PLATE_BOUNDS
         found = []
         for kind, mask in self._masks(np.ascontiguousarray(gray[y0:y1, x0:x1]), white, self.plate_px):
-            count, _, stats, centroids = cv2.connectedComponentsWithStats(mask)
+            count, stats, centroids = _components(mask)
             for i in range(1, count):
                 x, y, w, h, area = (int(v) for v in stats[i])
                 side, share = max(w, h) / self.plate_px, area / self.plate_px**2
@@ -385,6 +427,15 @@ ROUGH_BOUNDS = ((0.35, 2.2), (0.04, 3.6))
 # measures each again at full resolution with this much room (px) past the filters' own reach round it.
 SEARCH_PLATE_PX = 12.0
 BLOB_MARGIN_PX = 6
+# The pattern fit's first guess at the point-spread's sigma (px): a defocus of about a pixel converges in 3-5 steps.
+INITIAL_BLUR_PX = 0.8
+# The most Gauss-Newton steps of a tracked frame's pattern fit, from the predicted corners at the last decode's blur
+# (it stops once converged: two or three in the loop). Started from the edge fit's corners instead it took two, but
+# the edge fit cost more than the step it saved (paper_ideal: 1.55 against 1.24 ms of detection a frame).
+TRACK_ITERATIONS = 4
+# A tracked frame's pattern fit is kept if its misfit is within this many times the last decode's, plus this share
+# of the contrast (the paper's chain: decodes 0.029, tracked frames 0.022 at the median, 0.032 at most).
+TRACK_MISFIT_FACTOR, TRACK_MISFIT_SLACK = 2.0, 0.02
 # Edges blurred past this sigma (px) are found at their steepest point (below it, by their gradient's centroid).
 BLURRED_SIGMA_PX = 0.75
 # The gradient's centroid is taken within this distance (px) of the half-way crossing.
@@ -401,6 +452,16 @@ def _second_pass(params: cv2.aruco.DetectorParameters, **changes) -> cv2.aruco.D
     for name, value in changes.items():
         setattr(second, name, value)
     return second
+
+
+def _components(mask: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
+    """connectedComponentsWithStats' count, stats and centroids: labelled in 16 bits (2.5x faster on these masks),
+    in 32 where a mask of specks has more than 16 bits of components."""
+    try:
+        count, _, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(mask, 8, cv2.CV_16U, cv2.CCL_DEFAULT)
+    except cv2.error:
+        count, _, stats, centroids = cv2.connectedComponentsWithStats(mask)
+    return count, stats, centroids
 
 
 def _frame_white(gray: np.ndarray, pixels: int) -> float:

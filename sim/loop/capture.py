@@ -217,9 +217,9 @@ class Capture:
 
     def _tag_window(self, predicted: np.ndarray) -> Window | None:
         """The smallest window that tracking the tag from this prediction reads all of as the full frame would
-        give it: the edge fit's crop round the expected corners, and past it the band at a window's border that
-        the optics change (Optics.window_border_px), on whole blocks of the grid windows start on; None when the
-        corners are out of the image."""
+        give it: what the tracker reads round the expected corners (TagDetector.track_reach_px), and past it the band
+        at a window's border that the optics change (Optics.window_border_px), on whole blocks of the grid windows
+        start on; None when the corners are out of the image."""
         c = self.chain.camera
         margin = self.detector.track_reach_px() + self.optics.window_border_px + 1
         return window_over(self.detector.expected_corners(predicted), c.width, c.height, margin, whole_blocks=True)

@@ -1,0 +1,254 @@
+"""The tag's corners from its whole pattern: the known marker, blurred by a fitted point-spread, aligned to the frame.
+
+Once the marker is decoded its every cell is known, so the frame round it can be predicted: the plate's pattern
+mapped by a homography (tag cells to the ideal pinhole image), blurred by a Gaussian of `sigma` pixels, its black
+and white levels free. Gauss-Newton on the homography, the blur and the levels fits that prediction to the pixels
+inside the plate (never the floor or the chassis round it, which the model does not know). The corners are where
+the fitted homography puts the marker's own. A blurred edge leans on its neighbouring cells' edges; here they are
+part of the model, so blur and defocus bias nothing, and the fit degrades smoothly as the blur grows.
+"""
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from sim.camera.pinhole import PinholeModel
+from sim.camera.tag import MARKER_CELLS, TagConfig, tag_image
+
+# The template canvas reaches this many cells past the plate's rim on each side (its blur's room).
+CANVAS_RIM_CELLS = 1
+# The fit reads the plate out to this many cells short of its rim, or RIM_BLUR_SIGMAS of the blur if more: blur
+# spreads the rim's step (and the floor past it, which the model does not know) inward. 0.3 cells measured best of
+# 0.3 / 0.4 / 0.6 on sharp frames; under 1.5 px of defocus it left the fit's answer 0.07 px apart from two starts,
+# two sigmas 0.02 (1, 1.5, 2 sigmas: defocus 1 px 0.033, 0.031, 0.025 mm on the camera bench's frames).
+RIM_MARGIN_CELLS, RIM_BLUR_SIGMAS = 0.3, 2.0
+# The pixels are chosen again when the blur fitted asks a margin this much (cells) off the one they were chosen by.
+MARGIN_SLACK_CELLS = 0.05
+# The blurred patterns kept (each 0.6 MB: a decode's steps make a few, its tracked frames reuse one or two).
+BLUR_CACHE = 16
+# Fewer pixels than this inside the plate (a tag at the frame's edge) is no fit.
+MIN_PIXELS = 64
+# The lens's inverse is taken exactly at this many points a side of the box, interpolated between.
+LENS_GRID = 6
+# Gauss-Newton stops once no corner moved by more than this (px) in a step (it converges quadratically: the next
+# would move them by far less: 0.001 px gave the camera bench's figures to 0.001 mm), or after MAX_ITERATIONS.
+CONVERGED_PX, MAX_ITERATIONS = 0.01, 10
+# The range the blur is fitted in (px).
+BLUR_RANGE_PX = (0.0, 4.0)
+# A fit is given up (the caller keeps its corners) if a corner moved further than this from where it started
+# (in cells), or if the pattern's contrast came out below this share of the grey scale.
+MAX_MOVE_CELLS, MIN_CONTRAST = 0.5, 0.05
+# The marker's corners in tag cells, in the marker's own order (its image's top-left first, clockwise).
+MARKER_CORNERS = np.array([[0, 0], [MARKER_CELLS, 0], [MARKER_CELLS, MARKER_CELLS], [0, MARKER_CELLS]], float)
+
+
+@dataclass(frozen=True)
+class Alignment:
+    corners: np.ndarray  # (4, 2) pixels, the marker's own order
+    blur_px: float  # the fitted point-spread's sigma (px)
+    residual: float  # RMS misfit of the pixels, as a share of the pattern's contrast
+
+
+class TagTemplate:
+    """The plate's pattern for one tag id, and its fit to a frame."""
+
+    def __init__(self, tag: TagConfig) -> None:
+        plate = cv2.cvtColor(tag_image(tag), cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
+        self.pad = tag.border_cells + CANVAS_RIM_CELLS  # cells from the canvas's edge to the marker's square
+        side = (MARKER_CELLS + 2 * self.pad) * tag.px_per_cell
+        canvas = np.zeros((side, side), np.float32)
+        offset = CANVAS_RIM_CELLS * tag.px_per_cell
+        canvas[offset : offset + plate.shape[0], offset : offset + plate.shape[1]] = plate
+        # The template is the texture itself, a sample per texel (at half as many, 8 a cell, the pattern's own
+        # sampling cost the sharp rows half their accuracy: 0.031 mm against 0.015 mm at 640 x 480).
+        self.samples = tag.px_per_cell  # template samples per cell
+        self.pattern = canvas
+        self.pattern.flags.writeable = False
+        self.rim = tag.border_cells  # cells from the marker's square to the plate's rim
+        # Template samples of tag cells x (the marker's top-left corner at 0): pixel centres at (x + pad) S - 0.5.
+        self.corners = self._sample(MARKER_CORNERS)
+        self._blurred = lru_cache(maxsize=BLUR_CACHE)(self._blur)  # a run's blurs are a few
+
+    def _sample(self, cells):
+        """Template sample coordinates of tag cells (a number or an array)."""
+        return (np.asarray(cells, dtype=float) + self.pad) * self.samples - 0.5
+
+    def align(
+        self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, blur_px: float,
+        fit_blur: bool = True, iterations: int = MAX_ITERATIONS,
+    ) -> Alignment | None:  # fmt: skip
+        """The marker's corners (4, 2) fitted from `corners` (px, within a fraction of a cell), the blur from
+        `blur_px` (fitted too unless not fit_blur); None if the fit runs away."""
+        ideal = pinhole.ideal(corners)
+        centre = ideal.mean(axis=0)
+        cell_px = math.sqrt(abs(_area(ideal))) / MARKER_CELLS
+        # The homography from the pixels' ideal places (about the tag's centre, in cells) to template samples.
+        h = cv2.getPerspectiveTransform(
+            ((ideal - centre) / cell_px).astype(np.float32), self.corners.astype(np.float32)
+        )
+        g = (h / h[2, 2]).ravel()[:8]
+        sigma = blur_px
+        start = fitted = _mapped_back(g, self.corners)
+        contrast = residual = 0.0
+        # The pixels are chosen by the blur: the plate's rim (and the floor past it, which the model does not know)
+        # reaches RIM_BLUR_SIGMAS of it inward. Where the blur fitted needs another margin than the one started
+        # with, the pixels are chosen again and the fit goes on from where it is.
+        margin = None
+        while margin is None or (fit_blur and abs(self._margin(sigma, cell_px) - margin) > MARGIN_SLACK_CELLS):
+            margin = self._margin(sigma, cell_px)
+            local, values = self._pixels(gray, corners, pinhole, centre, cell_px, g, margin)
+            if len(values) < MIN_PIXELS:
+                return None
+            for _ in range(iterations):
+                step, sigma_step, contrast, residual = self._step(local, values, g, sigma, cell_px, fit_blur)
+                if step is None:
+                    return None
+                g = g + step
+                sigma = min(max(sigma + sigma_step, BLUR_RANGE_PX[0]), BLUR_RANGE_PX[1])
+                moved = _mapped_back(g, self.corners)
+                change, fitted = max(map(abs, (moved - fitted).ravel().tolist())) * cell_px, moved
+                if not math.isfinite(change):
+                    return None
+                if change < CONVERGED_PX:
+                    break
+        if contrast < MIN_CONTRAST or np.abs(fitted - start).max() > MAX_MOVE_CELLS:
+            return None
+        return Alignment(corners=pinhole.distorted(fitted * cell_px + centre), blur_px=sigma,
+                         residual=residual / contrast)  # fmt: skip
+
+    @property
+    def reach_cells(self) -> float:
+        """How far past the marker's square (cells, along its sides) the fit reads the frame, at the most."""
+        return self.rim - RIM_MARGIN_CELLS
+
+    def _margin(self, sigma: float, cell_px: float) -> float:
+        """How far short of the plate's rim (cells) the fit reads, for a blur of sigma (px)."""
+        return max(RIM_MARGIN_CELLS, RIM_BLUR_SIGMAS * sigma / cell_px)
+
+    def _pixels(
+        self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, centre: np.ndarray, cell_px: float,
+        g: np.ndarray, margin: float,
+    ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """The pixels the fit reads, those the homography g starts inside the plate's margin: their ideal places
+        about the tag's centre in cells, homogeneous (3, n), and their values (n,, 0-1). The fit moves the pattern
+        by hundredths of a cell, so the set is chosen once."""
+        reach = (self.rim + 0.5) * cell_px + 2  # out to the plate's rim; half a cell more for the corners' fit
+        height, width = gray.shape
+        x0 = max(math.floor(corners[:, 0].min() - reach), 0)
+        y0 = max(math.floor(corners[:, 1].min() - reach), 0)
+        x1 = min(math.ceil(corners[:, 0].max() + reach), width - 1)
+        y1 = min(math.ceil(corners[:, 1].max() + reach), height - 1)
+        ideal = (_ideal_box(pinhole, x0, y0, x1, y1) - centre[:, None]) / cell_px
+        local = np.vstack([ideal, np.ones(ideal.shape[1])])
+        mapped = np.append(g, 1.0).reshape(3, 3) @ local
+        uv = mapped[:2] / mapped[2]
+        low, high = self._sample(-self.rim + margin), self._sample(MARKER_CELLS + self.rim - margin)
+        inside = ((uv >= low) & (uv <= high)).all(axis=0)
+        values = gray[y0 : y1 + 1, x0 : x1 + 1].ravel()[inside].astype(float) / 255.0
+        return local[:, inside], values
+
+    def _step(self, local: np.ndarray, values: np.ndarray, g: np.ndarray, sigma: float, cell_px: float,
+              fit_blur: bool):  # fmt: skip
+        """One Gauss-Newton step: (homography step (8,), blur step, the pattern's contrast, RMS residual)."""
+        mapped = np.append(g, 1.0).reshape(3, 3) @ local
+        w = mapped[2]
+        uv = mapped[:2] / w  # template samples
+        per_px = self.samples / cell_px  # template samples per frame pixel
+        blur = _quantised(sigma * per_px)
+        sampled = cv2.remap(self._blurred(blur), uv.T.astype(np.float32)[None], None, cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_REPLICATE)[0].T.astype(float)  # fmt: skip
+        m, mx, my, laplacian = sampled
+        # The levels given the geometry (model = black + contrast * pattern), by least squares in closed form. (A
+        # gradient of either across the tag, vignetting's, was tried: the vignetting row's error fell from 0.046 to
+        # 0.015 mm, but the blurred rows' rose by half and the board-calibration row's past AprilTag 3's.)
+        m_mean, v_mean = float(m.mean()), float(values.mean())
+        centred = m - m_mean
+        spread = float(centred @ centred)
+        contrast = float(centred @ values) / spread if spread > 0 else 0.0
+        residual = contrast * centred - (values - v_mean)
+        # d(model)/d(g): the pattern's gradient (u, v and their mix by the division by w) times the homography's
+        # (p, q, 1) terms; the blur's (a Gaussian's heat equation: d/d sigma = sigma times its Laplacian, in
+        # template samples); the black level's and the contrast's.
+        count = len(m)
+        jacobian = np.empty((11 if fit_blur else 10, count))
+        gradient = sampled[1:3] * (contrast / w)
+        radial = -(gradient * uv).sum(axis=0)
+        jacobian[0:3], jacobian[3:6] = gradient[0] * local, gradient[1] * local
+        jacobian[6:8] = radial * local[:2]
+        if fit_blur:
+            jacobian[8] = (contrast * blur * per_px) * laplacian
+        jacobian[-2], jacobian[-1] = 1.0, m
+        try:
+            step = -np.linalg.solve(jacobian @ jacobian.T, jacobian @ residual)
+        except np.linalg.LinAlgError:
+            return None, 0.0, 0.0, 0.0
+        if not np.isfinite(step).all():
+            return None, 0.0, 0.0, 0.0
+        return step[:8], float(step[8]) if fit_blur else 0.0, contrast, math.sqrt(float(residual @ residual) / count)
+
+    def _blur(self, sigma: float) -> np.ndarray:
+        """The pattern blurred by sigma (template samples), its gradients in x and y and its Laplacian (per sample):
+        (h, w, 4)."""
+        blurred = self.pattern if sigma < 0.05 else cv2.GaussianBlur(self.pattern, (0, 0), sigma,
+                                                                     borderType=cv2.BORDER_REPLICATE)  # fmt: skip
+        grad_x = cv2.Sobel(blurred, cv2.CV_32F, 1, 0, ksize=1, scale=0.5)
+        grad_y = cv2.Sobel(blurred, cv2.CV_32F, 0, 1, ksize=1, scale=0.5)
+        laplacian = cv2.Laplacian(blurred, cv2.CV_32F, ksize=1, borderType=cv2.BORDER_REPLICATE)
+        return cv2.merge([blurred, grad_x, grad_y, laplacian])
+
+
+def _ideal_box(pinhole: PinholeModel, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+    """The ideal pinhole positions (2, n) of the box's pixel centres, row by row. Through a lens, the exact inverse
+    at a LENS_GRID-square grid over the box and a bicubic in the pixel's place through them, not the exact inverse
+    at every pixel (a third of the fit's time): measured within 0.001 px of it over the camera bench's tags under
+    k1 = -0.2 and the paper's lens."""
+    xs, ys = np.arange(x0, x1 + 1, dtype=float), np.arange(y0, y1 + 1, dtype=float)
+    if not pinhole.has_lens:
+        return np.stack([np.tile(xs, len(ys)), np.repeat(ys, len(xs))])
+    (cx, hx), (cy, hy) = ((x0 + x1) / 2, max(x1 - x0, 1) / 2), ((y0 + y1) / 2, max(y1 - y0, 1) / 2)
+    ideal = pinhole.ideal(np.column_stack([cx + hx * LENS_GRID_U, cy + hy * LENS_GRID_V]))
+    coefficients = LENS_FIT @ ideal  # (16, 2): v^i u^j
+    pu, pv = _powers((xs - cx) / hx), _powers((ys - cy) / hy)
+    return np.stack([(pv.T @ coefficients[:, k].reshape(4, 4) @ pu).ravel() for k in (0, 1)])
+
+
+def _powers(t: np.ndarray) -> np.ndarray:
+    """1, t, t^2, t^3 of each value (n,): (4, n)."""
+    return np.stack([np.ones_like(t), t, t * t, t * t * t])
+
+
+# The lens grid's points in the box's own coordinates (-1 to 1 each way, rows along v), and the least-squares
+# bicubic through them (its pseudo-inverse: the same for every box).
+_GRID = np.linspace(-1.0, 1.0, LENS_GRID)
+LENS_GRID_U, LENS_GRID_V = (axis.ravel() for axis in np.meshgrid(_GRID, _GRID))
+LENS_FIT = np.linalg.pinv(np.einsum("iv,ju->vuij", _powers(_GRID), _powers(_GRID)).reshape(LENS_GRID**2, 16))
+
+
+def _quantised(sigma: float) -> float:
+    """The template's blur (samples) rounded to a 20th of a sample (a 50th of a pixel at 640 x 480 or finer), so a
+    run's few blurs are made once each."""
+    return round(sigma * 20) / 20
+
+
+def _mapped_back(g: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Points (4, 2) taken back through the homography g (8,: h with h[2, 2] = 1) to its source, by h's adjugate
+    (in floats: a 3 x 3 inverse and four points cost numpy more than the arithmetic)."""
+    a, b, c, d, e, f, p, q = g.tolist()
+    inverse = (e - f * q, c * q - b, b * f - c * e, f * p - d, a - c * p, c * d - a * f, d * q - e * p, b * p - a * q,
+               a * e - b * d)  # fmt: skip
+    out = []
+    for x, y in points.tolist():
+        w = inverse[6] * x + inverse[7] * y + inverse[8]
+        out.append(
+            [(inverse[0] * x + inverse[1] * y + inverse[2]) / w, (inverse[3] * x + inverse[4] * y + inverse[5]) / w]
+        )
+    return np.array(out)
+
+
+def _area(points: np.ndarray) -> float:
+    """The polygon's signed area (shoelace), for points (n, 2)."""
+    xy = points.tolist()
+    return 0.5 * sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in zip(xy, xy[1:] + xy[:1]))
