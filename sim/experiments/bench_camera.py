@@ -6,7 +6,9 @@ around a prediction 1 cm off (the loop after a miss), with no prediction (the fu
 from a pose 2 mm / 0.5 deg off after a decode (the loop's usual path); and a fourth, from the window the
 area-of-interest readout renders around that prediction, with the same noise. AprilTag 3 (pupil-apriltags, a bench
 extra) reads the same frames, whole, upsampled 2x with decimation 1; its corners go through the same pose fit
-and the same camera model as ours, so the rows compare the corners alone.
+and the same camera model as ours, so the rows compare the corners alone (position and heading). Times: a decode
+round the prediction, the full-frame search (no prediction), a tracked frame, and AprilTag 3 on the frame 2x and
+as it comes (decimation 1).
 """
 
 import dataclasses
@@ -67,8 +69,8 @@ def bench_camera(quick: bool) -> list[Table]:
     rows = [_condition(label, settings, motion, count, theirs) for label, settings, motion in conditions]
     header = ["condition", "poses", "decoded % (predicted)", "decoded % (none)", "tracked %", "decoded % (window)",
               "RMS mm (predicted)", "RMS mm (none)", "RMS mm (tracked)", "RMS mm (window)", "max mm", "heading RMS deg",
-              "AprilTag 3 decoded %", "AprilTag 3 RMS mm", "decode ms", "AprilTag 3 ms", "search ms",
-              "AprilTag 3 ms (1x)"]  # fmt: skip
+              "AprilTag 3 decoded %", "AprilTag 3 RMS mm", "AprilTag 3 heading RMS deg", "decode ms", "AprilTag 3 ms",
+              "search ms", "AprilTag 3 ms (1x)", "tracked ms"]  # fmt: skip
     note = "" if theirs else "(pupil-apriltags not installed: pip install -e '.[bench]' for the AprilTag 3 columns)"
     title = (
         "Camera: random poses over the 4 x 3 m arena, 3 m up; 640 x 480 unless the row says otherwise; each "
@@ -104,7 +106,7 @@ def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
     )
     rng = np.random.default_rng(7)
     found = {"predicted": [], "none": [], "tracked": [], "window": [], "apriltag3": []}
-    times = {"ours": [], "apriltag3": [], "search": [], "apriltag3 1x": []}
+    times = {"ours": [], "apriltag3": [], "search": [], "apriltag3 1x": [], "tracked": []}
     scratch = mujoco.MjData(model)
     mujoco.mj_forward(model, scratch)
     # The area-of-interest path on the same frames: a window rendered around the prediction, with the same
@@ -137,7 +139,10 @@ def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
         found["none"].append(_error(searched, truth))
         detector.since_decode = 1
         guess = truth + np.array([*rng.normal(0, TRACK_OFF_M, 2), rng.normal(0, TRACK_OFF_RAD)])
+        t0 = time.perf_counter()
         tracked = detector.detect(gray, guess)
+        if tracked is not None and tracked.tracked:
+            times["tracked"].append(time.perf_counter() - t0)
         found["tracked"].append(_error(tracked if tracked is not None and tracked.tracked else None, truth))
         if theirs is not None:
             t0 = time.perf_counter()
@@ -150,6 +155,7 @@ def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
     camera.close()
     share = {k: 100.0 * sum(e is not None for e in v) / count for k, v in found.items()}
     rms = {k: _rms([e[0] for e in v if e is not None]) for k, v in found.items()}
+    theirs_heading = [e[1] for e in found["apriltag3"] if e is not None]
     every = [e for k in ("predicted", "none", "tracked", "window") for e in found[k] if e is not None]
     return [
         label, count, share["predicted"], share["none"], share["tracked"], share["window"],
@@ -157,10 +163,12 @@ def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
         1e3 * max((e[0] for e in every), default=math.nan) if every else "-",
         math.degrees(math.sqrt(np.mean([e[1] ** 2 for e in every]))) if every else "-",
         share["apriltag3"] if theirs else "-", rms["apriltag3"] if theirs else "-",
+        math.degrees(math.sqrt(np.mean(np.square(theirs_heading)))) if theirs_heading else "-",
         1e3 * statistics.median(times["ours"]),
         1e3 * statistics.median(times["apriltag3"]) if theirs else "-",
         1e3 * statistics.median(times["search"]),
         1e3 * statistics.median(times["apriltag3 1x"]) if theirs else "-",
+        1e3 * statistics.median(times["tracked"]) if times["tracked"] else "-",
     ]  # fmt: skip
 
 
