@@ -25,8 +25,12 @@ CANVAS_RIM_CELLS = 1
 # 0.3 / 0.4 / 0.6 on sharp frames; under 1.5 px of defocus it left the fit's answer 0.07 px apart from two starts,
 # two sigmas 0.02 (1, 1.5, 2 sigmas: defocus 1 px 0.033, 0.031, 0.025 mm on the camera bench's frames).
 RIM_MARGIN_CELLS, RIM_BLUR_SIGMAS = 0.3, 2.0
-# The pixels are chosen again when the blur fitted asks a margin this much (cells) off the one they were chosen by.
+# The pixels are chosen again when the blur fitted asks a margin this much (cells) wider than they were chosen by.
 MARGIN_SLACK_CELLS = 0.05
+# Of the pixels where the blurred pattern is flat (changing by less than FLAT_SLOPE of its contrast a pixel: inside a
+# cell, they hold nothing of its geometry) the fit keeps one in FLAT_KEEP, for the levels. At 1280 x 960 (cells
+# 5.4 px) a tracked frame's fit then takes 1.15 ms from 1.6; the camera bench's figures are the same to 0.0005 mm.
+FLAT_KEEP, FLAT_SLOPE = 4, 0.05
 # The blurred patterns kept (each 0.6 MB: a decode's steps make a few, its tracked frames reuse one or two).
 BLUR_CACHE = 16
 # Fewer pixels than this inside the plate (a tag at the frame's edge) is no fit.
@@ -94,12 +98,13 @@ class TagTemplate:
         start = fitted = _mapped_back(g, self.corners)
         contrast = residual = 0.0
         # The pixels are chosen by the blur: the plate's rim (and the floor past it, which the model does not know)
-        # reaches RIM_BLUR_SIGMAS of it inward. Where the blur fitted needs another margin than the one started
-        # with, the pixels are chosen again and the fit goes on from where it is.
+        # reaches RIM_BLUR_SIGMAS of it inward. Where the blur fitted needs a wider margin than the one started
+        # with, the pixels are chosen again and the fit goes on from where it is (a narrower one only leaves a
+        # little of the quiet zone unread: choosing again there cost a sharp frame's decode 0.25 ms for nothing).
         margin = None
-        while margin is None or (fit_blur and abs(self._margin(sigma, cell_px) - margin) > MARGIN_SLACK_CELLS):
+        while margin is None or (fit_blur and self._margin(sigma, cell_px) > margin + MARGIN_SLACK_CELLS):
             margin = self._margin(sigma, cell_px)
-            local, values = self._pixels(gray, corners, pinhole, centre, cell_px, g, margin)
+            local, values = self._pixels(gray, corners, pinhole, centre, cell_px, g, margin, sigma)
             if len(values) < MIN_PIXELS:
                 return None
             for _ in range(iterations):
@@ -130,11 +135,12 @@ class TagTemplate:
 
     def _pixels(
         self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, centre: np.ndarray, cell_px: float,
-        g: np.ndarray, margin: float,
+        g: np.ndarray, margin: float, sigma: float,
     ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-        """The pixels the fit reads, those the homography g starts inside the plate's margin: their ideal places
-        about the tag's centre in cells, homogeneous (3, n), and their values (n,, 0-1). The fit moves the pattern
-        by hundredths of a cell, so the set is chosen once."""
+        """The pixels the fit reads, those the homography g starts inside the plate's margin (the flat ones thinned):
+        their ideal places about the tag's centre in cells, homogeneous (3, n), and their values (n,, 0-1). The fit
+        moves the pattern by hundredths of a cell, so the set is chosen once (again if the blur asks another
+        margin)."""
         reach = (self.rim + 0.5) * cell_px + 2  # out to the plate's rim; half a cell more for the corners' fit
         height, width = gray.shape
         x0 = max(math.floor(corners[:, 0].min() - reach), 0)
@@ -148,7 +154,13 @@ class TagTemplate:
         low, high = self._sample(-self.rim + margin), self._sample(MARKER_CELLS + self.rim - margin)
         inside = ((uv >= low) & (uv <= high)).all(axis=0)
         values = gray[y0 : y1 + 1, x0 : x1 + 1].ravel()[inside].astype(float) / 255.0
-        return local[:, inside], values
+        # Where the pattern, blurred by sigma, is flat: one pixel in FLAT_KEEP is enough.
+        where = uv[:, inside].T.astype(np.float32)[None]
+        _, mx, my, _ = cv2.remap(self._blurred(_quantised(sigma * self.samples / cell_px)), where, None,
+                                 cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0].T  # fmt: skip
+        slope = np.hypot(mx, my) * (self.samples / cell_px)  # the pattern's change a frame pixel, in its contrast
+        keep = (slope > FLAT_SLOPE) | (np.arange(len(values)) % FLAT_KEEP == 0)
+        return local[:, inside][:, keep], values[keep]
 
     def _step(self, local: np.ndarray, values: np.ndarray, g: np.ndarray, sigma: float, cell_px: float,
               fit_blur: bool):  # fmt: skip
