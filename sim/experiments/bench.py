@@ -192,9 +192,12 @@ ABOUT = {
     "4 x 3 m, dense 6 x 4.5 m, 20 x 15 m halls of 200 obstacles), beside pyswarms' GlobalBestPSO on the same cost "
     "and budget (the `bench` extra) and OMPL's planners at PSO's median time and at 1 s (the `ompl` extra); every "
     "path is checked against the clearance. Then how each planner's time and ratio grow with the obstacles.",
-    "camera": "The decoder on rendered frames of random poses, one imperfection of a real camera at a time, with "
-    "and without the loop's prediction, against MuJoCo's truth and beside AprilTag 3 (pupil-apriltags, the `bench` "
-    "extra) on the same frames.",
+    "camera": "The decoder on rendered frames of random poses, one imperfection of a real camera at a time, then the "
+    "paper's own chain (all of its at once) and three rows at 1280 x 960: around the loop's prediction, without one "
+    "(the full-frame search), tracked from a pose 2 mm and 0.5 deg off, and in an area-of-interest window; against "
+    "MuJoCo's truth and beside AprilTag 3 (pupil-apriltags, the `bench` extra, 2x upsampled) on the same frames, its "
+    "corners through the same pose fit. Times: a decode round the prediction, the search, a tracked frame, and "
+    "AprilTag 3 on the frame 2x and as it comes (decimation 1).",
     "loop": "Closed-loop runs under each camera profile: each run's real-time factor beside bare physics' (mj_step "
     "alone on the same model, the run's own voltages replayed, best of 3, measured right after; and the same steps "
     "with the robot at rest), their ratio, and where the wall time went.",
