@@ -3,6 +3,7 @@
 import dataclasses
 import math
 
+import cv2
 import numpy as np
 import pytest
 from test_camera import Rig, poses
@@ -118,3 +119,30 @@ def test_a_tracked_frame_reads_nothing_past_the_trackers_reach():
         assert full is not None and full.tracked and windowed is not None and windowed.tracked
         assert np.array_equal(full.corners, windowed.corners)
     rig.camera.close()
+
+
+def test_a_shadow_over_half_a_sides_quiet_zone_pulls_the_edges_not_the_pattern(rig):
+    """A dark patch over half of one side's white quiet zone, from half a cell out (an obstacle's edge in
+    perspective): the edge fit's profiles run into it (measured 0.24 px worst-corner median), the pattern fit reads
+    the plate short of it and holds the corners (0.005 px; within 0.05 px on every frame)."""
+    config = rig.detector.config
+    detectors = [TagDetector(rig.pinhole, rig.scenario.robot.tag, rig.params.plate_height,
+                             dataclasses.replace(config, pattern_fit=fit)) for fit in (False, True)]  # fmt: skip
+    errors: list[list[float]] = [[], []]
+    for k, (x, y, theta) in enumerate(poses(12, 21)):
+        gray = rig.place(x, y, theta).copy()
+        truth = rig.pinhole.project(rig.tag_corners_world())
+        a, b = truth[k % 4], truth[(k + 1) % 4]
+        out = (a + b) / 2 - truth.mean(axis=0)
+        out *= np.linalg.norm(b - a) / 8 / np.linalg.norm(out)  # a cell, outward
+        patch = np.array([a + 2 * out, a + 0.5 * (b - a) + 2 * out, a + 0.5 * (b - a) + 0.5 * out, a + 0.5 * out])
+        cv2.fillPoly(gray, [np.round(patch).astype(np.int32)], 60)
+        for detector, found_errors in zip(detectors, errors):
+            detector.since_decode = 0
+            found = detector.detect(gray, (x, y))
+            if found is not None:
+                found_errors.append(np.abs(found.corners - truth).max())
+    edges, pattern = (np.array(e) for e in errors)
+    assert len(pattern) >= 10 and len(edges) == len(pattern)
+    assert np.median(edges) > 0.1
+    assert pattern.max() < 0.05
