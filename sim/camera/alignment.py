@@ -103,10 +103,11 @@ class TagTemplate:
         # reaches RIM_BLUR_SIGMAS of it inward. Where the blur fitted needs a wider margin than the one started
         # with, the pixels are chosen again and the fit goes on from where it is (a narrower one only leaves a
         # little of the quiet zone unread: choosing again there cost a sharp frame's decode 0.25 ms for nothing).
+        box = self._box(gray, corners, pinhole, centre, cell_px)
         margin = None
         while margin is None or (fit_blur and self._margin(sigma, cell_px) > margin + MARGIN_SLACK_CELLS):
             margin = self._margin(sigma, cell_px)
-            local, values = self._pixels(gray, corners, pinhole, centre, cell_px, g, margin, sigma)
+            local, values = self._pixels(*box, cell_px, g, margin, sigma)
             if len(values) < MIN_PIXELS:
                 return None
             for _ in range(iterations):
@@ -135,14 +136,11 @@ class TagTemplate:
         """How far short of the plate's rim (cells) the fit reads, for a blur of sigma (px)."""
         return max(RIM_MARGIN_CELLS, RIM_BLUR_SIGMAS * sigma / cell_px)
 
-    def _pixels(
-        self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, centre: np.ndarray, cell_px: float,
-        g: np.ndarray, margin: float, sigma: float,
-    ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-        """The pixels the fit reads, those the homography g starts inside the plate's margin (the flat ones thinned):
-        their ideal places about the tag's centre in cells, homogeneous (3, n), and their values (n,, 0-1). The fit
-        moves the pattern by hundredths of a cell, so the set is chosen once (again if the blur asks another
-        margin)."""
+    def _box(
+        self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, centre: np.ndarray, cell_px: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The frame's box round the plate: its pixels' ideal places about the tag's centre in cells, homogeneous
+        (3, n), and their grey levels (n,), taken once a fit: a second choice of pixels reads the same box."""
         reach = (self.rim + 0.5) * cell_px + 2  # out to the plate's rim; half a cell more for the corners' fit
         height, width = gray.shape
         x0 = max(math.floor(corners[:, 0].min() - reach), 0)
@@ -151,11 +149,19 @@ class TagTemplate:
         y1 = min(math.ceil(corners[:, 1].max() + reach), height - 1)
         ideal = (_ideal_box(pinhole, x0, y0, x1, y1) - centre[:, None]) / cell_px
         local = np.vstack([ideal, np.ones(ideal.shape[1])])
+        return local, gray[y0 : y1 + 1, x0 : x1 + 1].ravel()
+
+    def _pixels(
+        self, local: np.ndarray, values: np.ndarray, cell_px: float, g: np.ndarray, margin: float, sigma: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Of the box's pixels (local (3, n), values (n,) grey levels), those the fit reads: those the homography g
+        starts inside the plate's margin, the flat ones thinned (their values 0-1). The fit moves the pattern by
+        hundredths of a cell, so the set is chosen once (again if the blur asks a wider margin)."""
         mapped = np.append(g, 1.0).reshape(3, 3) @ local
         uv = mapped[:2] / mapped[2]
         low, high = self._sample(-self.rim + margin), self._sample(MARKER_CELLS + self.rim - margin)
         inside = ((uv >= low) & (uv <= high)).all(axis=0)
-        values = gray[y0 : y1 + 1, x0 : x1 + 1].ravel()[inside].astype(float) / 255.0
+        values = values[inside].astype(float) / 255.0
         # Where the pattern, blurred by sigma, is flat: one pixel in FLAT_KEEP is enough.
         where = uv[:, inside].T.astype(np.float32)[None]
         _, mx, my, _ = cv2.remap(self._blurred(_quantised(sigma * self.samples / cell_px)), where, None,
