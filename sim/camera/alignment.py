@@ -107,11 +107,14 @@ class TagTemplate:
         margin = None
         while margin is None or (fit_blur and self._margin(sigma, cell_px) > margin + MARGIN_SLACK_CELLS):
             margin = self._margin(sigma, cell_px)
-            local, values = self._pixels(*box, cell_px, g, margin, sigma)
-            if len(values) < MIN_PIXELS:
+            chosen = self._pixels(*box, cell_px, g, margin, sigma)
+            if chosen is None:
                 return None
+            local, values, sampled = chosen
+            work = np.empty((12 if fit_blur else 11, values.shape[0]))
             for _ in range(iterations):
-                step, sigma_step, contrast, residual = self._step(local, values, g, sigma, cell_px, fit_blur)
+                step, sigma_step, contrast, residual = self._step(local, values, g, sigma, cell_px, work, sampled)
+                sampled = None
                 if step is None:
                     return None
                 g = g + step
@@ -143,71 +146,90 @@ class TagTemplate:
         (3, n), and their grey levels (n,), taken once a fit: a second choice of pixels reads the same box."""
         reach = (self.rim + 0.5) * cell_px + 2  # out to the plate's rim; half a cell more for the corners' fit
         height, width = gray.shape
-        x0 = max(math.floor(corners[:, 0].min() - reach), 0)
-        y0 = max(math.floor(corners[:, 1].min() - reach), 0)
-        x1 = min(math.ceil(corners[:, 0].max() + reach), width - 1)
-        y1 = min(math.ceil(corners[:, 1].max() + reach), height - 1)
-        ideal = (_ideal_box(pinhole, x0, y0, x1, y1) - centre[:, None]) / cell_px
-        local = np.vstack([ideal, np.ones(ideal.shape[1])])
+        xs, ys = corners.T.tolist()
+        x0 = max(math.floor(min(xs) - reach), 0)
+        y0 = max(math.floor(min(ys) - reach), 0)
+        x1 = min(math.ceil(max(xs) + reach), width - 1)
+        y1 = min(math.ceil(max(ys) + reach), height - 1)
+        local = _ideal_box(pinhole, x0, y0, x1, y1, centre, cell_px)
         return local, gray[y0 : y1 + 1, x0 : x1 + 1].ravel()
 
-    def _pixels(
-        self, local: np.ndarray, values: np.ndarray, cell_px: float, g: np.ndarray, margin: float, sigma: float
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def _pixels(self, local: np.ndarray, values: np.ndarray, cell_px: float, g: np.ndarray, margin: float,
+                sigma: float):  # fmt: skip
         """Of the box's pixels (local (3, n), values (n,) grey levels), those the fit reads: those the homography g
-        starts inside the plate's margin, the flat ones thinned (their values 0-1). The fit moves the pattern by
-        hundredths of a cell, so the set is chosen once (again if the blur asks a wider margin)."""
-        mapped = np.append(g, 1.0).reshape(3, 3) @ local
-        uv = mapped[:2] / mapped[2]
+        starts inside the plate's margin, the flat ones thinned: (local, values 0-1, the blurred pattern's samples
+        (4, n) there under g), or None if too few. The fit moves the pattern by hundredths of a cell, so the set is
+        chosen once (again if the blur asks a wider margin)."""
+        uv, w = _mapped(g, local)
         low, high = self._sample(-self.rim + margin), self._sample(MARKER_CELLS + self.rim - margin)
-        inside = ((uv >= low) & (uv <= high)).all(axis=0)
-        values = values[inside].astype(float) / 255.0
+        inside = np.flatnonzero(((uv >= low) & (uv <= high)).all(axis=0))
+        if len(inside) < MIN_PIXELS:
+            return None
+        uv = uv.take(inside, axis=1)
+        per_px = self.samples / cell_px
+        sampled = self._sampled(uv, sigma, per_px)
         # Where the pattern, blurred by sigma, is flat: one pixel in FLAT_KEEP is enough.
-        where = uv[:, inside].T.astype(np.float32)[None]
-        _, mx, my, _ = cv2.remap(self._blurred(_quantised(sigma * self.samples / cell_px)), where, None,
-                                 cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0].T  # fmt: skip
-        slope = np.hypot(mx, my) * (self.samples / cell_px)  # the pattern's change a frame pixel, in its contrast
-        keep = (slope > FLAT_SLOPE) | (np.arange(len(values)) % FLAT_KEEP == 0)
-        return local[:, inside][:, keep], values[keep]
+        mx, my = sampled[1], sampled[2]
+        keep = mx * mx + my * my > (FLAT_SLOPE / per_px) ** 2  # the pattern's change a frame pixel, in its contrast
+        keep[::FLAT_KEEP] = True
+        chosen = inside.compress(keep)
+        pixels = values.take(chosen) * (1 / 255.0)
+        return local.take(chosen, axis=1), pixels, (uv.compress(keep, axis=1), w.take(chosen),
+                                                     sampled.compress(keep, axis=1))  # fmt: skip
+
+    def _sampled(self, uv: np.ndarray, sigma: float, per_px: float) -> np.ndarray:
+        """The pattern blurred by sigma (px), its gradient and Laplacian, at template samples uv (2, n): (4, n)."""
+        where = uv.T.astype(np.float32)[None]
+        blurred = self._blurred(_quantised(sigma * per_px))
+        return cv2.remap(blurred, where, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0].T.astype(float)
 
     def _step(self, local: np.ndarray, values: np.ndarray, g: np.ndarray, sigma: float, cell_px: float,
-              fit_blur: bool):  # fmt: skip
-        """One Gauss-Newton step: (homography step (8,), blur step, the pattern's contrast, RMS residual)."""
-        mapped = np.append(g, 1.0).reshape(3, 3) @ local
-        w = mapped[2]
-        uv = mapped[:2] / w  # template samples
+              work: np.ndarray, sampled=None):  # fmt: skip
+        """One Gauss-Newton step: (homography step (8,), blur step, the pattern's contrast, RMS residual). The
+        Jacobian's rows and the residual are written into `work` (12 or, without the blur, 11, n); `sampled`, the
+        pixels' (template places, w, the pattern's samples) under g where they are known already."""
         per_px = self.samples / cell_px  # template samples per frame pixel
-        blur = _quantised(sigma * per_px)
-        sampled = cv2.remap(self._blurred(blur), uv.T.astype(np.float32)[None], None, cv2.INTER_LINEAR,
-                            borderMode=cv2.BORDER_REPLICATE)[0].T.astype(float)  # fmt: skip
-        m, mx, my, laplacian = sampled
+        if sampled is None:
+            uv, w = _mapped(g, local)
+            samples = self._sampled(uv, sigma, per_px)
+        else:
+            uv, w, samples = sampled
+        m = samples[0]
         # The levels given the geometry (model = black + contrast * pattern), by least squares in closed form. (A
         # gradient of either across the tag, vignetting's, was tried: the vignetting row's error fell from 0.046 to
         # 0.015 mm, but the blurred rows' rose by half and the board-calibration row's past AprilTag 3's.)
-        m_mean, v_mean = float(m.mean()), float(values.mean())
-        centred = m - m_mean
+        count = len(m)
+        centred = m - float(m.sum()) / count
         spread = float(centred @ centred)
         contrast = float(centred @ values) / spread if spread > 0 else 0.0
-        residual = contrast * centred - (values - v_mean)
+        residual = work[-1]
+        np.multiply(centred, contrast, out=residual)
+        residual -= values
+        residual += float(values.sum()) / count
         # d(model)/d(g): the pattern's gradient (u, v and their mix by the division by w) times the homography's
-        # (p, q, 1) terms; the blur's (a Gaussian's heat equation: d/d sigma = sigma times its Laplacian, in
-        # template samples); the black level's and the contrast's.
-        count = len(m)
-        jacobian = np.empty((11 if fit_blur else 10, count))
-        gradient = sampled[1:3] * (contrast / w)
-        radial = -(gradient * uv).sum(axis=0)
-        jacobian[0:3], jacobian[3:6] = gradient[0] * local, gradient[1] * local
-        jacobian[6:8] = radial * local[:2]
-        if fit_blur:
-            jacobian[8] = (contrast * blur * per_px) * laplacian
-        jacobian[-2], jacobian[-1] = 1.0, m
-        try:
-            step = -np.linalg.solve(jacobian @ jacobian.T, jacobian @ residual)
-        except np.linalg.LinAlgError:
+        # (p, q, 1) terms; the black level's and the contrast's; the blur's (a Gaussian's heat equation: d/d sigma
+        # = sigma times its Laplacian, in template samples). Rows 0-8 are the gradient's three terms times (p, q,
+        # 1) in one product; row 8 (the w term times 1: h's scale, which moves nothing) is then the black level's.
+        terms = np.multiply(samples[1:3], contrast / w)
+        radial = terms[0] * uv[0]
+        radial += terms[1] * uv[1]
+        np.negative(radial, out=radial)
+        rows = work[:9].reshape(3, 3, count)
+        np.multiply(terms[:, None, :], local[None], out=rows[:2])
+        np.multiply(radial, local, out=rows[2])
+        work[8] = 1.0
+        work[9] = m
+        if len(work) == 12:
+            np.multiply(samples[3], contrast * _quantised(sigma * per_px) * per_px, out=work[10])
+        normal = work @ work.T  # the Jacobian's normal matrix, its product with the residual, the residual's square
+        solved, step = cv2.solve(normal[:-1, :-1], normal[:-1, -1:], flags=cv2.DECOMP_LU)
+        if not solved:
             return None, 0.0, 0.0, 0.0
+        step = -step.ravel()
         if not np.isfinite(step).all():
             return None, 0.0, 0.0, 0.0
-        return step[:8], float(step[8]) if fit_blur else 0.0, contrast, math.sqrt(float(residual @ residual) / count)
+        blur_step = float(step[10]) if len(work) == 12 else 0.0
+        return step[:8], blur_step, contrast, math.sqrt(float(normal[-1, -1]) / count)
 
     def _blur(self, sigma: float) -> np.ndarray:
         """The pattern blurred by sigma (template samples), its gradients in x and y and its Laplacian (per sample):
@@ -220,19 +242,28 @@ class TagTemplate:
         return cv2.merge([blurred, grad_x, grad_y, laplacian])
 
 
-def _ideal_box(pinhole: PinholeModel, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
-    """The ideal pinhole positions (2, n) of the box's pixel centres, row by row. Through a lens, the exact inverse
-    at a LENS_GRID-square grid over the box and a bicubic in the pixel's place through them, not the exact inverse
-    at every pixel (a third of the fit's time): measured within 0.001 px of it over the camera bench's tags under
-    k1 = -0.2 and the paper's lens."""
-    xs, ys = np.arange(x0, x1 + 1, dtype=float), np.arange(y0, y1 + 1, dtype=float)
+def _ideal_box(pinhole: PinholeModel, x0: int, y0: int, x1: int, y1: int, centre: np.ndarray,
+               cell_px: float) -> np.ndarray:  # fmt: skip
+    """The ideal pinhole positions of the box's pixel centres, row by row, about `centre` in cells of cell_px,
+    homogeneous (3, n). Through a lens, the exact inverse at a LENS_GRID-square grid over the box and a bicubic in
+    the pixel's place through them, not the exact inverse at every pixel (a third of the fit's time): measured
+    within 0.001 px of it over the camera bench's tags under k1 = -0.2 and the paper's lens."""
+    nx, ny = x1 - x0 + 1, y1 - y0 + 1
+    out = np.empty((3, ny, nx))
+    out[2] = 1.0
     if not pinhole.has_lens:
-        return np.stack([np.tile(xs, len(ys)), np.repeat(ys, len(xs))])
+        cx, cy = centre.tolist()
+        out[0] = ((np.arange(x0, x1 + 1) - cx) / cell_px)[None]
+        out[1] = ((np.arange(y0, y1 + 1) - cy) / cell_px)[:, None]
+        return out.reshape(3, -1)
+    xs, ys = np.arange(x0, x1 + 1, dtype=float), np.arange(y0, y1 + 1, dtype=float)
     (cx, hx), (cy, hy) = ((x0 + x1) / 2, max(x1 - x0, 1) / 2), ((y0 + y1) / 2, max(y1 - y0, 1) / 2)
-    ideal = pinhole.ideal(np.column_stack([cx + hx * LENS_GRID_U, cy + hy * LENS_GRID_V]))
+    ideal = (pinhole.ideal(np.column_stack([cx + hx * LENS_GRID_U, cy + hy * LENS_GRID_V])) - centre) / cell_px
     coefficients = LENS_FIT @ ideal  # (16, 2): v^i u^j
     pu, pv = _powers((xs - cx) / hx), _powers((ys - cy) / hy)
-    return np.stack([(pv.T @ coefficients[:, k].reshape(4, 4) @ pu).ravel() for k in (0, 1)])
+    for k in (0, 1):
+        out[k] = pv.T @ coefficients[:, k].reshape(4, 4) @ pu
+    return out.reshape(3, -1)
 
 
 def _powers(t: np.ndarray) -> np.ndarray:
@@ -245,6 +276,17 @@ def _powers(t: np.ndarray) -> np.ndarray:
 _GRID = np.linspace(-1.0, 1.0, LENS_GRID)
 LENS_GRID_U, LENS_GRID_V = (axis.ravel() for axis in np.meshgrid(_GRID, _GRID))
 LENS_FIT = np.linalg.pinv(np.einsum("iv,ju->vuij", _powers(_GRID), _powers(_GRID)).reshape(LENS_GRID**2, 16))
+
+
+def _mapped(g: np.ndarray, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Homogeneous points local (3, n) through the homography g (8,: h with h[2, 2] = 1): (their places (2, n), their
+    w (n,))."""
+    h = np.empty(9)
+    h[:8] = g
+    h[8] = 1.0
+    mapped = h.reshape(3, 3) @ local
+    w = mapped[2]
+    return mapped[:2] / w, w
 
 
 def _quantised(sigma: float) -> float:
