@@ -29,10 +29,14 @@ CANVAS_RIM_CELLS = 1
 RIM_MARGIN_CELLS, RIM_BLUR_SIGMAS = 0.3, 2.0
 # The pixels are chosen again when the blur fitted asks a margin this much (cells) wider than they were chosen by.
 MARGIN_SLACK_CELLS = 0.05
+# And again when the corners moved further than this (px) from where the pixels were chosen.
+RESELECT_MOVE_PX = 0.25
 # Of the pixels where the blurred pattern is flat (changing by less than FLAT_SLOPE of its contrast a pixel: inside a
 # cell, they hold nothing of its geometry) the fit keeps one in FLAT_KEEP, for the levels. At 1280 x 960 (cells
 # 5.4 px) a tracked frame's fit then takes 1.15 ms from 1.6; the camera bench's figures are the same to 0.0005 mm.
 FLAT_KEEP, FLAT_SLOPE = 4, 0.05
+# The template is blurred in steps of this many samples, the model taken on from the nearest by the heat equation.
+BLUR_STEP_SAMPLES = 0.25
 # The blurred patterns kept (each 0.6 MB: a decode's steps make a few, its tracked frames reuse one or two).
 BLUR_CACHE = 16
 # Fewer pixels than this inside the plate (a tag at the frame's edge) is no fit.
@@ -104,16 +108,18 @@ class TagTemplate:
         # with, the pixels are chosen again and the fit goes on from where it is (a narrower one only leaves a
         # little of the quiet zone unread: choosing again there cost a sharp frame's decode 0.25 ms for nothing).
         box = self._box(gray, corners, pinhole, centre, cell_px)
-        margin = None
-        while margin is None or (fit_blur and self._margin(sigma, cell_px) > margin + MARGIN_SLACK_CELLS):
-            margin = self._margin(sigma, cell_px)
-            chosen = self._pixels(*box, cell_px, g, margin, sigma)
+        margin = chosen_at = None
+        while margin is None or (fit_blur and (self._margin(sigma, g, cell_px) > margin + MARGIN_SLACK_CELLS
+                                              or np.abs(fitted - chosen_at).max() * cell_px > RESELECT_MOVE_PX)):
+            margin, chosen_at = self._margin(sigma, g, cell_px), fitted
+            chosen = self._pixels(*box, _per_px(g, cell_px), g, margin, sigma)
             if chosen is None:
                 return None
             local, values, sampled = chosen
             work = np.empty((12 if fit_blur else 11, values.shape[0]))
             for _ in range(iterations):
-                step, sigma_step, contrast, residual = self._step(local, values, g, sigma, cell_px, work, sampled)
+                step, sigma_step, contrast, residual = self._step(local, values, g, sigma, _per_px(g, cell_px), work,
+                                                                  sampled)  # fmt: skip
                 sampled = None
                 if step is None:
                     return None
@@ -123,7 +129,7 @@ class TagTemplate:
                 change, fitted = max(map(abs, (moved - fitted).ravel().tolist())) * cell_px, moved
                 if not math.isfinite(change):
                     return None
-                if change < CONVERGED_PX:
+                if change < CONVERGED_PX and abs(sigma_step) < CONVERGED_PX:
                     break
         if contrast < MIN_CONTRAST or np.abs(fitted - start).max() > MAX_MOVE_CELLS:
             return None
@@ -135,9 +141,9 @@ class TagTemplate:
         """How far past the marker's square (cells, along its sides) the fit reads the frame, at the most."""
         return self.rim - RIM_MARGIN_CELLS
 
-    def _margin(self, sigma: float, cell_px: float) -> float:
-        """How far short of the plate's rim (cells) the fit reads, for a blur of sigma (px)."""
-        return max(RIM_MARGIN_CELLS, RIM_BLUR_SIGMAS * sigma / cell_px)
+    def _margin(self, sigma: float, g: np.ndarray, cell_px: float) -> float:
+        """How far short of the plate's rim (cells) the fit reads, for a blur of sigma (px) and the homography g."""
+        return max(RIM_MARGIN_CELLS, RIM_BLUR_SIGMAS * sigma * _per_px(g, cell_px) / self.samples)
 
     def _box(
         self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, centre: np.ndarray, cell_px: float
@@ -154,7 +160,7 @@ class TagTemplate:
         local = _ideal_box(pinhole, x0, y0, x1, y1, centre, cell_px)
         return local, gray[y0 : y1 + 1, x0 : x1 + 1].ravel()
 
-    def _pixels(self, local: np.ndarray, values: np.ndarray, cell_px: float, g: np.ndarray, margin: float,
+    def _pixels(self, local: np.ndarray, values: np.ndarray, per_px: float, g: np.ndarray, margin: float,
                 sigma: float):  # fmt: skip
         """Of the box's pixels (local (3, n), values (n,) grey levels), those the fit reads: those the homography g
         starts inside the plate's margin, the flat ones thinned: (local, values 0-1, the blurred pattern's samples
@@ -166,7 +172,6 @@ class TagTemplate:
         if len(inside) < MIN_PIXELS:
             return None
         uv = uv.take(inside, axis=1)
-        per_px = self.samples / cell_px
         sampled = self._sampled(uv, sigma, per_px)
         # Where the pattern, blurred by sigma, is flat: one pixel in FLAT_KEEP is enough.
         mx, my = sampled[1], sampled[2]
@@ -180,15 +185,19 @@ class TagTemplate:
     def _sampled(self, uv: np.ndarray, sigma: float, per_px: float) -> np.ndarray:
         """The pattern blurred by sigma (px), its gradient and Laplacian, at template samples uv (2, n): (4, n)."""
         where = uv.T.astype(np.float32)[None]
-        blurred = self._blurred(_quantised(sigma * per_px))
-        return cv2.remap(blurred, where, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0].T.astype(float)
+        spread = sigma * per_px  # in template samples
+        near = _quantised(spread)
+        blurred = self._blurred(near)
+        sampled = cv2.remap(blurred, where, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0].T.astype(float)
+        # From the blur made to the one asked for by the heat equation (d/d(sigma^2 / 2) = the Laplacian).
+        sampled[0] += (0.5 * (spread * spread - near * near)) * sampled[3]
+        return sampled
 
-    def _step(self, local: np.ndarray, values: np.ndarray, g: np.ndarray, sigma: float, cell_px: float,
+    def _step(self, local: np.ndarray, values: np.ndarray, g: np.ndarray, sigma: float, per_px: float,
               work: np.ndarray, sampled=None):  # fmt: skip
         """One Gauss-Newton step: (homography step (8,), blur step, the pattern's contrast, RMS residual). The
         Jacobian's rows and the residual are written into `work` (12 or, without the blur, 11, n); `sampled`, the
         pixels' (template places, w, the pattern's samples) under g where they are known already."""
-        per_px = self.samples / cell_px  # template samples per frame pixel
         if sampled is None:
             uv, w = _mapped(g, local)
             samples = self._sampled(uv, sigma, per_px)
@@ -220,7 +229,7 @@ class TagTemplate:
         work[8] = 1.0
         work[9] = m
         if len(work) == 12:
-            np.multiply(samples[3], contrast * _quantised(sigma * per_px) * per_px, out=work[10])
+            np.multiply(samples[3], contrast * sigma * per_px * per_px, out=work[10])
         normal = work @ work.T  # the Jacobian's normal matrix, its product with the residual, the residual's square
         solved, step = cv2.solve(normal[:-1, :-1], normal[:-1, -1:], flags=cv2.DECOMP_LU)
         if not solved:
@@ -289,10 +298,18 @@ def _mapped(g: np.ndarray, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mapped[:2] / w, w
 
 
+def _per_px(g: np.ndarray, cell_px: float) -> float:
+    """Template samples per frame pixel under the homography g (from local places in cells of cell_px px), at the
+    tag's centre: the blur's scale is the fitted pattern's, not the corners' the fit started from (aruco's, a few per
+    cent small under defocus, took the fitted blur 0.09 px short)."""
+    a, b, c, d, e, f, p, q = g.tolist()
+    return math.sqrt(abs((a - c * p) * (e - f * q) - (b - c * q) * (d - f * p))) / cell_px
+
+
 def _quantised(sigma: float) -> float:
     """The template's blur (samples) rounded to a 20th of a sample (a 50th of a pixel at 640 x 480 or finer), so a
     run's few blurs are made once each."""
-    return round(sigma * 20) / 20
+    return round(sigma / BLUR_STEP_SAMPLES) * BLUR_STEP_SAMPLES
 
 
 def _mapped_back(g: np.ndarray, points: np.ndarray) -> np.ndarray:

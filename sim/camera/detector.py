@@ -10,6 +10,7 @@ tag's corner layout to those points gives (x, y, theta) of the axle centre.
 
 import dataclasses
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import cv2
@@ -240,77 +241,113 @@ class TagDetector:
                 if marker_id == self.tag.id:
                     # Pixel centres map as (u + 0.5) / s - 0.5 under cv2.resize's half-pixel alignment.
                     found = (marker.reshape(4, 2) + 0.5) / s - 0.5 + np.array([xa, ya])
-                    if self.config.edge_samples:
-                        found = self.refine_edges(gray, found)
-                    return self._pattern_fitted(gray, found)
+                    return self._refined(gray, found)
         return None
 
-    def _pattern_fitted(self, gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    def _refined(self, gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
+        """A decode's corners (4, 2) refined from aruco's: by the whole pattern's fit (started from them, and from
+        the edge fit's if it gives up there), else by the edge fit alone."""
+        if self.template is not None:
+            fitted = self._pattern_fitted(gray, corners)
+            if fitted is not None:
+                return fitted
+        if self.config.edge_samples:
+            corners = self.refine_edges(gray, corners)
+        if self.template is not None:
+            fitted = self._pattern_fitted(gray, corners)
+            if fitted is not None:
+                return fitted
+        return corners
+
+    def _pattern_fitted(self, gray: np.ndarray, corners: np.ndarray) -> np.ndarray | None:
         """A decode's corners (4, 2) from the whole pattern's fit, started from `corners` and INITIAL_BLUR_PX (one
-        frame's fit depends on no other's), its blur kept for the frames tracked after it; `corners` if the fit
-        gives up."""
-        if self.template is None:
-            return corners
+        frame's fit depends on no other's), its blur kept for the frames tracked after it; None if the fit gives
+        up."""
         aligned = self.template.align(gray, corners, self.pinhole, INITIAL_BLUR_PX)
         if aligned is None:
-            return corners
+            return None
         self.blur_px, self.decoded_misfit = aligned.blur_px, aligned.residual
         return aligned.corners
 
-    def _plate_candidates(self, gray: np.ndarray) -> list[np.ndarray]:
+    def _plate_candidates(self, gray: np.ndarray) -> Iterator[np.ndarray]:
         """Centres of bright blobs about the plate's size: those over plate_level of the frame's white first (an
         evenly lit white plate), then those brighter than their surroundings (a dim, vignetted or blurred one);
-        largest first.
+        largest first. Lazily: the second kind's mask (an adaptive threshold, the search's dearest filter) is made
+        only if no blob of the first kind decodes.
 
         Where the plate spans more than 2 * SEARCH_PLATE_PX, the blobs are looked for in the frame shrunk by a whole
         factor (a plate still SEARCH_PLATE_PX across, or more), and each is then measured at full resolution in a
         window of its own, as the whole frame would have found it: the same centres at a quarter of the cost or
-        less (connectedComponentsWithStats and the adaptive threshold were three quarters of a search)."""
+        less (connectedComponentsWithStats and the adaptive threshold were three quarters of a search). The first
+        kind's blobs are measured first in the windows of the shrunk frame's first kind, then (if none decodes) in
+        those of its second too (shrinking dims a plate's thin ring of white below plate_level)."""
         white = _frame_white(gray, self.white_pixels)
         if self.search_scale == 1:
-            return [centre for _, centre, _ in self._blobs(gray, white, (0, 0), self.plate_px, PLATE_BOUNDS)]
+            for kind in (0, 1):
+                yield from (centre for _, centre, _ in self._blobs(gray, white, (0, 0), self.plate_px, PLATE_BOUNDS,
+                                                                   (kind,)))  # fmt: skip
+            return
         k = self.search_scale
         height, width = gray.shape
         small = cv2.resize(gray[: height - height % k, : width - width % k], None, fx=1 / k, fy=1 / k,
                            interpolation=cv2.INTER_AREA)  # fmt: skip
         found: dict[int, list[tuple[float, tuple[float, float]]]] = {0: [], 1: []}
         measured: list[np.ndarray] = []  # where windows were measured: a blob of both masks is measured once
-        for _, rough, _ in self._blobs(small, white, (0, 0), self.plate_px / k, ROUGH_BOUNDS):
-            near = rough * k + (k - 1) / 2
-            if any(np.abs(near - other).max() <= k for other in measured):
-                continue
-            measured.append(near)
-            for kind, area, centre in self._blobs_near(gray, white, near):
+
+        def measure(near: np.ndarray, kinds: tuple[int, ...]) -> None:
+            for kind, area, centre in self._blobs_near(gray, white, near, kinds):
                 if all(np.abs(np.subtract(centre, other)).max() > 0.5 for _, other in found[kind]):
                     found[kind].append((area, centre))
-        return [np.array(centre) for kind in (0, 1) for _, centre in sorted(found[kind], key=lambda c: -c[0])]
 
-    def _masks(self, gray: np.ndarray, white: float, plate_px: float) -> list[tuple[int, np.ndarray]]:
-        """The two ways a plate stands out, as (kind, mask): 0, over plate_level of the frame's white (closed up:
-        a blurred ring of white breaks into pieces at this level); 1, over its surroundings' mean by plate_contrast
-        of the white, smoothed first so that read noise does not break the plate into specks."""
+        def rough(kind: int) -> Iterator[np.ndarray]:
+            for _, centre, _ in self._blobs(small, white, (0, 0), self.plate_px / k, ROUGH_BOUNDS, (kind,)):
+                near = centre * k + (k - 1) / 2
+                if all(np.abs(near - other).max() > k for other in measured):
+                    measured.append(near)
+                    yield near
+
+        for near in list(rough(0)):
+            measure(near, (0,))
+        given = len(found[0])  # found[0] keeps the order the blobs were found in
+        yield from (np.array(centre) for _, centre in sorted(found[0], key=lambda c: -c[0]))
+        for near in list(measured):
+            measure(near, (1,))
+        for near in list(rough(1)):
+            measure(near, (0, 1))
+        yield from (np.array(centre) for _, centre in sorted(found[0][given:], key=lambda c: -c[0]))
+        yield from (np.array(centre) for _, centre in sorted(found[1], key=lambda c: -c[0]))
+
+    def _masks(
+        self, gray: np.ndarray, white: float, plate_px: float, kinds: tuple[int, ...]
+    ) -> list[tuple[int, np.ndarray]]:
+        """The two ways a plate stands out, as (kind, mask), those of `kinds`: 0, over plate_level of the frame's
+        white (closed up: a blurred ring of white breaks into pieces at this level); 1, over its surroundings' mean
+        by plate_contrast of the white, smoothed first so that read noise does not break the plate into specks."""
         masks = []
         full = plate_px == self.plate_px
-        if self.config.plate_level:
+        if 0 in kinds and self.config.plate_level:
             bright = cv2.threshold(gray, self.config.plate_level * white, 255, cv2.THRESH_BINARY)[1]
             masks.append((0, cv2.dilate(bright, np.ones((3, 3), np.uint8), iterations=2 if full else 1)))
-        block = 2 * int(plate_px) + 1
-        smooth = cv2.GaussianBlur(gray, (0, 0), 1.0) if full else gray  # a shrunk frame is averaged already
-        masks.append(
-            (1, cv2.adaptiveThreshold(
-                smooth, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block, -self.config.plate_contrast * white
-            ))
-        )  # fmt: skip
+        if 1 in kinds:
+            block = 2 * int(plate_px) + 1
+            smooth = cv2.GaussianBlur(gray, (0, 0), 1.0) if full else gray  # a shrunk frame is averaged already
+            masks.append(
+                (1, cv2.adaptiveThreshold(
+                    smooth, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block,
+                    -self.config.plate_contrast * white,
+                ))
+            )  # fmt: skip
         return masks
 
     def _blobs(
-        self, gray: np.ndarray, white: float, offset: tuple[int, int], plate_px: float, bounds: tuple
-    ) -> list[tuple[int, np.ndarray, float]]:
-        """Every blob of both masks about the plate's size (bounds: side and area, in plates), as (kind, centre in
-        the frame, area in pixels): each kind's largest first."""
+        self, gray: np.ndarray, white: float, offset: tuple[int, int], plate_px: float, bounds: tuple,
+        kinds: tuple[int, ...],
+    ) -> list[tuple[int, np.ndarray, float]]:  # fmt: skip
+        """Every blob of the masks of `kinds` about the plate's size (bounds: side and area, in plates), as (kind,
+        centre in the frame, area in pixels): each kind's largest first."""
         out = []
         (side_lo, side_hi), (area_lo, area_hi) = bounds
-        for kind, mask in self._masks(gray, white, plate_px):
+        for kind, mask in self._masks(gray, white, plate_px, kinds):
             count, stats, centroids = _components(mask)
             # The plate's white is a ring round the marker: judged by its extent, which a lens's corner shrinks.
             side = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]) / plate_px
@@ -320,13 +357,15 @@ class TagDetector:
             out += [(kind, centroids[i] + offset, float(stats[i, cv2.CC_STAT_AREA])) for i in keep]
         return out
 
-    def _blobs_near(self, gray: np.ndarray, white: float, near: np.ndarray) -> list[tuple[int, float, tuple]]:
-        """The blobs of either mask of the plate's size round `near` (px) as the whole frame's masks have them, each
-        (kind, area, centre), measured in a window round it: a blob of the shrunk frame may be two of the full one,
-        or one of the other mask (shrinking dims a plate's thin ring of white below plate_level). The window leaves
-        BLOB_MARGIN_PX past the largest plate blob and the adaptive threshold's block on every side, so that inside
-        it each filter sees what it sees in the whole frame; a blob nearer an edge of the window than that (one that
-        is not the frame's edge) is not taken."""
+    def _blobs_near(
+        self, gray: np.ndarray, white: float, near: np.ndarray, kinds: tuple[int, ...]
+    ) -> list[tuple[int, float, tuple]]:
+        """The blobs of the masks of `kinds` of the plate's size round `near` (px) as the whole frame's masks have
+        them, each (kind, area, centre), measured in a window round it: a blob of the shrunk frame may be two of the
+        full one, or one of the other mask (shrinking dims a plate's thin ring of white below plate_level). The
+        window leaves BLOB_MARGIN_PX past the largest plate blob and the adaptive threshold's block on every side,
+        so that inside it each filter sees what it sees in the whole frame; a blob nearer an edge of the window
+        than that (one that is not the frame's edge) is not taken."""
         height, width = gray.shape
         margin = int(self.plate_px) + BLOB_MARGIN_PX
         half = int(math.ceil(0.9 * self.plate_px)) + margin + 2 * self.search_scale
@@ -334,7 +373,7 @@ class TagDetector:
         x1, y1 = min(int(near[0]) + half + 1, width), min(int(near[1]) + half + 1, height)
         (side_lo, side_hi), (area_lo, area_hi) = PLATE_BOUNDS
         found = []
-        for kind, mask in self._masks(np.ascontiguousarray(gray[y0:y1, x0:x1]), white, self.plate_px):
+        for kind, mask in self._masks(np.ascontiguousarray(gray[y0:y1, x0:x1]), white, self.plate_px, kinds):
             count, stats, centroids = _components(mask)
             for i in range(1, count):
                 x, y, w, h, area = (int(v) for v in stats[i])
