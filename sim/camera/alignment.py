@@ -43,8 +43,9 @@ BLUR_CACHE = 16
 MIN_PIXELS = 64
 # The lens's inverse is taken exactly at this many points a side of the box, interpolated between.
 LENS_GRID = 6
-# Gauss-Newton stops once no corner moved by more than this (px) in a step (it converges quadratically: the next
-# would move them by far less: 0.001 px gave the camera bench's figures to 0.001 mm), or after MAX_ITERATIONS.
+# Gauss-Newton stops once no corner (nor the blur) moved by more than this (px) in a step, or the steps still to
+# come would not, at the rate the last two shrank by (0.001 px gave the camera bench's figures to 0.001 mm; the
+# rate saves a step a tracked frame in two: 2.15 steps at 640 x 480), or after MAX_ITERATIONS.
 CONVERGED_PX, MAX_ITERATIONS = 0.01, 10
 # The range the blur is fitted in (px).
 BLUR_RANGE_PX = (0.0, 4.0)
@@ -117,6 +118,7 @@ class TagTemplate:
                 return None
             local, values, sampled = chosen
             work = np.empty((12 if fit_blur else 11, values.shape[0]))
+            last = math.inf
             for _ in range(iterations):
                 step, sigma_step, contrast, residual = self._step(local, values, g, sigma, _per_px(g, cell_px), work,
                                                                   sampled)  # fmt: skip
@@ -126,10 +128,14 @@ class TagTemplate:
                 g = g + step
                 sigma = min(max(sigma + sigma_step, BLUR_RANGE_PX[0]), BLUR_RANGE_PX[1])
                 moved = _mapped_back(g, self.corners)
-                change, fitted = max(map(abs, (moved - fitted).ravel().tolist())) * cell_px, moved
+                change = max(max(map(abs, (moved - fitted).ravel().tolist())) * cell_px, abs(sigma_step))
+                fitted = moved
                 if not math.isfinite(change):
                     return None
-                if change < CONVERGED_PX and abs(sigma_step) < CONVERGED_PX:
+                # Converged once this step, or what the steps after it would still move at the rate so far (from a
+                # prediction's start the steps shrink 5-15x each), is under CONVERGED_PX.
+                rate, last = change / last, change  # 0 after the first step: no rate yet
+                if change < CONVERGED_PX or (0 < rate < 1 and change * rate / (1 - rate) < CONVERGED_PX):
                     break
         if contrast < MIN_CONTRAST or np.abs(fitted - start).max() > MAX_MOVE_CELLS:
             return None
