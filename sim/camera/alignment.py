@@ -190,11 +190,12 @@ class TagTemplate:
 
     def _sampled(self, uv: np.ndarray, sigma: float, per_px: float) -> np.ndarray:
         """The pattern blurred by sigma (px), its gradient and Laplacian, at template samples uv (2, n): (4, n)."""
-        where = uv.T.astype(np.float32)[None]
+        u, v = uv.astype(np.float32)  # two maps: remap reads them faster than one of pairs
         spread = sigma * per_px  # in template samples
         near = _quantised(spread)
         blurred = self._blurred(near)
-        sampled = cv2.remap(blurred, where, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0].T.astype(float)
+        found = cv2.remap(blurred, u[None], v[None], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
+        sampled = np.ascontiguousarray(found.T, dtype=float)  # rows in order: the step reads them whole
         # From the blur made to the one asked for by the heat equation (d/d(sigma^2 / 2) = the Laplacian).
         sampled[0] += (0.5 * (spread * spread - near * near)) * sampled[3]
         return sampled
