@@ -29,7 +29,8 @@ CANVAS_RIM_CELLS = 1
 RIM_MARGIN_CELLS, RIM_BLUR_SIGMAS = 0.3, 2.0
 # The pixels are chosen again when the blur fitted asks a margin this much (cells) wider than they were chosen by.
 MARGIN_SLACK_CELLS = 0.05
-# And again when the corners moved further than this (px) from where the pixels were chosen.
+# And again when the corners moved further than this (px) from where the pixels were chosen (aruco's corners, a
+# decode's start, are 0.2-1 px off under blur: the motion blur row's error 0.030 -> 0.027 mm).
 RESELECT_MOVE_PX = 0.25
 # Of the pixels where the blurred pattern is flat (changing by less than FLAT_SLOPE of its contrast a pixel: inside a
 # cell, they hold nothing of its geometry) the fit keeps one in FLAT_KEEP, for the levels. At 1280 x 960 (cells
@@ -107,11 +108,11 @@ class TagTemplate:
         # The pixels are chosen by the blur: the plate's rim (and the floor past it, which the model does not know)
         # reaches RIM_BLUR_SIGMAS of it inward. Where the blur fitted needs a wider margin than the one started
         # with, the pixels are chosen again and the fit goes on from where it is (a narrower one only leaves a
-        # little of the quiet zone unread: choosing again there cost a sharp frame's decode 0.25 ms for nothing).
+        # little of the quiet zone unread: choosing again there cost a sharp frame's decode 0.25 ms for nothing);
+        # so too where the corners moved far from where they were chosen (a decode starts at aruco's).
         box = self._box(gray, corners, pinhole, centre, cell_px)
         margin = chosen_at = None
-        while margin is None or (fit_blur and (self._margin(sigma, g, cell_px) > margin + MARGIN_SLACK_CELLS
-                                              or np.abs(fitted - chosen_at).max() * cell_px > RESELECT_MOVE_PX)):
+        while margin is None or (fit_blur and self._choose_again(sigma, g, cell_px, margin, fitted - chosen_at)):
             margin, chosen_at = self._margin(sigma, g, cell_px), fitted
             chosen = self._pixels(*box, _per_px(g, cell_px), g, margin, sigma)
             if chosen is None:
@@ -146,6 +147,12 @@ class TagTemplate:
     def reach_cells(self) -> float:
         """How far past the marker's square (cells, along its sides) the fit reads the frame, at the most."""
         return self.rim - RIM_MARGIN_CELLS
+
+    def _choose_again(self, sigma: float, g: np.ndarray, cell_px: float, margin: float, moved: np.ndarray) -> bool:
+        """Whether a decode's pixels are chosen again: the blur fitted asks a wider margin than they were chosen by,
+        or the corners moved (by `moved`, cells) further than RESELECT_MOVE_PX from where they were."""
+        return (self._margin(sigma, g, cell_px) > margin + MARGIN_SLACK_CELLS
+                or np.abs(moved).max() * cell_px > RESELECT_MOVE_PX)  # fmt: skip
 
     def _margin(self, sigma: float, g: np.ndarray, cell_px: float) -> float:
         """How far short of the plate's rim (cells) the fit reads, for a blur of sigma (px) and the homography g."""

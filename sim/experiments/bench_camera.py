@@ -6,9 +6,10 @@ around a prediction 1 cm off (the loop after a miss), with no prediction (the fu
 from a pose 2 mm / 0.5 deg off after a decode (the loop's usual path); and a fourth, from the window the
 area-of-interest readout renders around that prediction, with the same noise. AprilTag 3 (pupil-apriltags, a bench
 extra) reads the same frames, whole, upsampled 2x with decimation 1; its corners go through the same pose fit
-and the same camera model as ours, so the rows compare the corners alone (position and heading). Times: a decode
-round the prediction, the full-frame search (no prediction), a tracked frame, and AprilTag 3 on the frame 2x and
-as it comes (decimation 1).
+and the same camera model as ours, so the rows compare the corners alone (position and heading). Times, every
+decoder on one thread: a decode round the prediction, the full-frame search (no prediction), a tracked frame (and
+the same frame tracked by the edges alone, `detector.pattern_fit = false`: the tracked path before the pattern
+fit), and AprilTag 3 on the frame 2x and as it comes (decimation 1).
 """
 
 import dataclasses
@@ -16,6 +17,7 @@ import math
 import statistics
 import time
 
+import cv2
 import mujoco
 import numpy as np
 
@@ -66,11 +68,17 @@ def bench_camera(quick: bool) -> list[Table]:
     # calibration), the robot moving as in the motion-blur row.
     paper = ("the paper's chain (`paper`'s camera)", dataclasses.asdict(load_scenario("paper").camera), BLUR_MOTION)
     conditions = (*CONDITIONS, paper, *LARGE_CONDITIONS)
-    rows = [_condition(label, settings, motion, count, theirs) for label, settings, motion in conditions]
+    # Every decoder on one thread, as AprilTag 3 is (OpenCV would otherwise spread our filters over the cores).
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        rows = [_condition(label, settings, motion, count, theirs) for label, settings, motion in conditions]
+    finally:
+        cv2.setNumThreads(threads)
     header = ["condition", "poses", "decoded % (predicted)", "decoded % (none)", "tracked %", "decoded % (window)",
               "RMS mm (predicted)", "RMS mm (none)", "RMS mm (tracked)", "RMS mm (window)", "max mm", "heading RMS deg",
               "AprilTag 3 decoded %", "AprilTag 3 RMS mm", "AprilTag 3 heading RMS deg", "decode ms", "AprilTag 3 ms",
-              "search ms", "AprilTag 3 ms (1x)", "tracked ms"]  # fmt: skip
+              "search ms", "AprilTag 3 ms (1x)", "tracked ms", "tracked ms (edges)"]  # fmt: skip
     note = "" if theirs else "(pupil-apriltags not installed: pip install -e '.[bench]' for the AprilTag 3 columns)"
     title = (
         "Camera: random poses over the 4 x 3 m arena, 3 m up; 640 x 480 unless the row says otherwise; each "
@@ -100,13 +108,16 @@ def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
         believed = dataclasses.replace(believed, distortion=np.zeros(5))
         motion = None
     detector = TagDetector(believed, scenario.robot.tag, params.plate_height, scenario.detector)
+    # The tracked path as it was before the pattern fit (detector.pattern_fit = false: the edges), on the same frames.
+    edges = TagDetector(believed, scenario.robot.tag, params.plate_height,
+                        dataclasses.replace(scenario.detector, pattern_fit=False))  # fmt: skip
     optics = Optics(scenario.camera)
     noise = SensorNoise(
         scenario.camera.noise_std, scenario.camera.height, scenario.camera.width, np.random.default_rng(8)
     )
     rng = np.random.default_rng(7)
     found = {"predicted": [], "none": [], "tracked": [], "window": [], "apriltag3": []}
-    times = {"ours": [], "apriltag3": [], "search": [], "apriltag3 1x": [], "tracked": []}
+    times = {"ours": [], "apriltag3": [], "search": [], "apriltag3 1x": [], "tracked": [], "edges": []}
     scratch = mujoco.MjData(model)
     mujoco.mj_forward(model, scratch)
     # The area-of-interest path on the same frames: a window rendered around the prediction, with the same
@@ -144,6 +155,12 @@ def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
         if tracked is not None and tracked.tracked:
             times["tracked"].append(time.perf_counter() - t0)
         found["tracked"].append(_error(tracked if tracked is not None and tracked.tracked else None, truth))
+        edges.since_decode = 0
+        if edges.detect(gray, None) is not None:
+            t0 = time.perf_counter()
+            tracked = edges.detect(gray, guess)
+            if tracked is not None and tracked.tracked:
+                times["edges"].append(time.perf_counter() - t0)
         if theirs is not None:
             t0 = time.perf_counter()
             corners = _apriltag3_corners(theirs, gray, scenario.robot.tag_id)
@@ -169,6 +186,7 @@ def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
         1e3 * statistics.median(times["search"]),
         1e3 * statistics.median(times["apriltag3 1x"]) if theirs else "-",
         1e3 * statistics.median(times["tracked"]) if times["tracked"] else "-",
+        1e3 * statistics.median(times["edges"]) if times["edges"] else "-",
     ]  # fmt: skip
 
 
@@ -197,8 +215,6 @@ def _rms(errors: list[float]):
 
 
 def _apriltag3_corners(detector, gray: np.ndarray, tag_id: int) -> np.ndarray | None:
-    import cv2
-
     big = cv2.resize(gray, None, fx=2, fy=2, interpolation=cv2.INTER_CUBIC)
     for tag in detector.detect(big):
         if tag.tag_id == tag_id:
