@@ -1,9 +1,10 @@
 """Decoding the robot's tag in an overhead frame: cv2.aruco on a region of interest, then the planar pose.
 
 At 640 x 480 over a 4 x 3 m arena the tag's cells are about 2.7 px wide, too few for the decoder,
-so the region around the tag is upsampled before decoding. aruco's corners are refined twice: lines fitted
-to the marker's four sub-pixel edges, then the whole decoded pattern fitted to the frame under a fitted blur
-(sim/camera/alignment.py), which the edges' neighbouring cells cannot pull. The robot pose comes from the
+so the region around the tag is upsampled before decoding. aruco's corners are refined by the whole decoded
+pattern fitted to the frame under a fitted blur (sim/camera/alignment.py), which neighbouring cells cannot pull
+as they pull an edge; where that fit gives up from aruco's corners, lines fitted to the marker's four sub-pixel
+edges give it a second start (and, with detector.pattern_fit = false, the corners). The robot pose comes from the
 four corners: each pixel's ray meets the plate's plane at its known height, and a rigid 2-D fit of the
 tag's corner layout to those points gives (x, y, theta) of the axle centre.
 """
@@ -39,9 +40,9 @@ class DetectorConfig:
     edge_samples: int = bounded(24, 0, 64, "per side; 0 turns the edge fit off")
     edge_reach_px: float = bounded(2.0, 0.5, 5.0, "px across each edge")
     # The corners from the whole decoded pattern, blurred by a fitted point-spread and aligned to the frame
-    # (sim/camera/alignment.py), started from the edge fit's; false: the edge fit's corners as they are (less
-    # time, paper_ideal's detection 0.75 against 1.24 ms a frame, at several times the error under blur or defocus:
-    # BENCHMARKS.md "Camera").
+    # (sim/camera/alignment.py), started from aruco's (from the edge fit's where that gives up); false: the edge
+    # fit's corners as they are (a tracked frame 10-15 % sooner at 640 x 480, a third sooner at 1280 x 960, at
+    # several times the error under blur or defocus: BENCHMARKS.md "Camera").
     pattern_fit: bool = True
     # Tracking between decodes: with a full predicted pose, the pattern (without pattern_fit, the edges) is fitted
     # around the predicted corners without decoding; every `verify_every` frames the marker is decoded again (1:

@@ -196,8 +196,9 @@ ABOUT = {
     "paper's own chain (all of its at once) and three rows at 1280 x 960: around the loop's prediction, without one "
     "(the full-frame search), tracked from a pose 2 mm and 0.5 deg off, and in an area-of-interest window; against "
     "MuJoCo's truth and beside AprilTag 3 (pupil-apriltags, the `bench` extra, 2x upsampled) on the same frames, its "
-    "corners through the same pose fit. Times: a decode round the prediction, the search, a tracked frame, and "
-    "AprilTag 3 on the frame 2x and as it comes (decimation 1).",
+    "corners through the same pose fit. Times, every decoder on one thread: a decode round the prediction, the "
+    "search, a tracked frame (and the same frame tracked by the edges alone, `detector.pattern_fit = false`: the "
+    "tracked path before the pattern fit), and AprilTag 3 on the frame 2x and as it comes (decimation 1).",
     "loop": "Closed-loop runs under each camera profile: each run's real-time factor beside bare physics' (mj_step "
     "alone on the same model, the run's own voltages replayed, best of 3, measured right after; and the same steps "
     "with the robot at rest), their ratio, and where the wall time went.",
