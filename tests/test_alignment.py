@@ -82,10 +82,50 @@ def test_the_fit_holds_its_start_from_a_quarter_pixel_off(rig):
         assert np.abs(from_truth.corners - truth).max() < 0.05
 
 
+def test_the_blur_found_is_the_frames_not_its_starts_scale(rig):
+    """Under defocus 1.5 px, from the true corners shrunk or grown 3 % about their centre (aruco's are a few per cent
+    small under defocus), the fit finds the same blur (to 0.02 px) and corners (to 0.01 px): the blur's scale is the
+    fitted pattern's. (Taken from the start's corners, the blur came out 1.48 and 1.57 px for 1.52.)"""
+    optics = Optics(CameraConfig(defocus_px=1.5))
+    template = TagTemplate(rig.scenario.robot.tag)
+    for x, y, theta in poses(3, 11):
+        gray = optics.lens(rig.place(x, y, theta))
+        truth = rig.pinhole.project(rig.tag_corners_world())
+        centre = truth.mean(axis=0)
+        fits = [
+            template.align(gray, centre + scale * (truth - centre), rig.pinhole, 0.8) for scale in (0.97, 1.0, 1.03)
+        ]
+        assert all(fit is not None for fit in fits)
+        assert max(fit.blur_px for fit in fits) - min(fit.blur_px for fit in fits) < 0.02
+        assert max(np.abs(fit.corners - fits[1].corners).max() for fit in fits) < 0.01
+
+
+def test_the_pattern_between_blur_steps_is_the_pattern_blurred_there():
+    """The template is blurred in steps of BLUR_STEP_SAMPLES and taken on between them by the heat equation: at the
+    steps' midpoints (the farthest from a step) the model is the pattern blurred exactly there, to 0.2 % of its
+    contrast (measured 0.03-0.13 % for 1-4 samples: 0.33 px of blur is 1-2 samples), where the nearest step alone is
+    1.4-4.5 % off."""
+    from sim.camera import alignment
+    from sim.scenario.parse import load_scenario
+
+    template = TagTemplate(load_scenario("open").robot.tag)
+    rng = np.random.default_rng(5)
+    side = template.pattern.shape[0]
+    uv = rng.uniform(0.2 * side, 0.8 * side, (2, 4000))
+    for sigma in (1.0, 2.0, 4.0):
+        between = sigma + alignment.BLUR_STEP_SAMPLES / 2  # samples
+        exact = cv2.GaussianBlur(template.pattern, (0, 0), between, borderType=cv2.BORDER_REPLICATE)
+        truth = cv2.remap(exact, *uv.astype(np.float32)[:, None], cv2.INTER_LINEAR)[0]
+        model = template._sampled(uv, between, 1.0)[0]  # sigma in px at one sample a px
+        nearest = template._sampled(uv, alignment._quantised(between), 1.0)[0]
+        assert np.abs(model - truth).max() < 0.002
+        assert np.abs(nearest - truth).max() > 0.01
+
+
 def test_a_tracked_frame_lands_on_the_corners_its_decode_found(rig):
     """Under defocus 1.5 px, a frame decoded and then tracked from a pose 2 mm and 0.5 deg off: tracking fits the
-    pattern too, at the blur the decode found, and lands within 0.05 px of the decode's corners (measured 0.01-0.025;
-    the edges it starts from are 0.6 px off) and as near the truth."""
+    pattern too, at the blur the decode found, and lands within 0.05 px of the decode's corners (measured 0.008-0.023
+    px; the predicted corners it starts from are 0.4-0.45 px off) and as near the truth."""
     optics = Optics(CameraConfig(defocus_px=1.5))
     detector = TagDetector(rig.pinhole, rig.scenario.robot.tag, rig.params.plate_height, rig.detector.config)
     tracked_frames = 0
