@@ -14,7 +14,7 @@ from test_camera import Rig, poses
 from sim.camera.board import calibrate_camera
 from sim.camera.calibration import CameraCalibration, read_calibration, write_calibration
 from sim.camera.detector import DetectorConfig, TagDetector
-from sim.camera.lens import distort, fold_radius, undistort
+from sim.camera.lens import FEW_POINTS, distort, fold_radius, to_distorted_pixels, undistort
 from sim.loop.decoder import decoder_camera
 from sim.scenario.model import ScenarioError
 from sim.scenario.parse import SCENARIOS_DIR, load_scenario, parse_scenario
@@ -28,6 +28,19 @@ def test_undistort_inverts_distort_inside_the_fold():
     rng = np.random.default_rng(0)
     ideal = rng.uniform(-1, 1, (500, 2)) * min(0.9 * fold_radius(coefficients), 1.0) / math.sqrt(2)
     assert np.abs(undistort(distort(ideal, coefficients), coefficients) - ideal).max() < 1e-9
+
+
+def test_a_few_points_go_through_the_lens_bit_for_bit_as_many_do():
+    """A tag's corners take the lens in floats (numpy's per-call cost on four points): the same bits as the same
+    points among many, through a strong lens with every coefficient set."""
+    coefficients = np.array([-0.3, 0.08, 0.003, -0.0011, -0.0009])
+    K = np.array([[600.0, 0.0, 319.5], [0.0, 601.0, 239.5], [0.0, 0.0, 1.0]])
+    many = np.random.default_rng(4).uniform([0, 0], [640, 480], (400, 2))
+    whole = to_distorted_pixels(many, K, coefficients)
+    for start in range(0, 400, FEW_POINTS):
+        few = many[start : start + FEW_POINTS]
+        assert np.array_equal(to_distorted_pixels(few, K, coefficients), whole[start : start + FEW_POINTS])
+    assert np.array_equal(to_distorted_pixels(many[:1], K, coefficients), whole[:1])
 
 
 def test_the_distorted_render_puts_the_tag_where_the_lens_model_says():

@@ -60,6 +60,7 @@ MARKER_CORNERS = np.array([[0, 0], [MARKER_CELLS, 0], [MARKER_CELLS, MARKER_CELL
 @dataclass(frozen=True)
 class Alignment:
     corners: np.ndarray  # (4, 2) pixels, the marker's own order
+    ideal: np.ndarray  # (4, 2) the same corners' ideal pinhole places (the fit's own; corners are them distorted)
     blur_px: float  # the fitted point-spread's sigma (px)
     residual: float  # RMS misfit of the pixels, as a share of the pattern's contrast
 
@@ -90,11 +91,12 @@ class TagTemplate:
 
     def align(
         self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, blur_px: float,
-        fit_blur: bool = True, iterations: int = MAX_ITERATIONS,
+        fit_blur: bool = True, iterations: int = MAX_ITERATIONS, ideal: np.ndarray | None = None,
     ) -> Alignment | None:  # fmt: skip
         """The marker's corners (4, 2) fitted from `corners` (px, within a fraction of a cell), the blur from
-        `blur_px` (fitted too unless not fit_blur); None if the fit runs away."""
-        ideal = pinhole.ideal(corners)
+        `blur_px` (fitted too unless not fit_blur); None if the fit runs away. ideal: the start's ideal pinhole
+        places, where the caller has them (else the lens's inverse of `corners`)."""
+        ideal = pinhole.ideal(corners) if ideal is None else ideal
         centre = ideal.mean(axis=0)
         cell_px = math.sqrt(abs(_area(ideal))) / MARKER_CELLS
         # The homography from the pixels' ideal places (about the tag's centre, in cells) to template samples.
@@ -140,8 +142,8 @@ class TagTemplate:
                     break
         if contrast < MIN_CONTRAST or np.abs(fitted - start).max() > MAX_MOVE_CELLS:
             return None
-        return Alignment(corners=pinhole.distorted(fitted * cell_px + centre), blur_px=sigma,
-                         residual=residual / contrast)  # fmt: skip
+        fitted = fitted * cell_px + centre
+        return Alignment(corners=pinhole.distorted(fitted), ideal=fitted, blur_px=sigma, residual=residual / contrast)
 
     @property
     def reach_cells(self) -> float:

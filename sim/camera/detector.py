@@ -137,7 +137,8 @@ class TagDetector:
         self.search_scale = max(1, int(self.plate_px // SEARCH_PLATE_PX))
         self.decoded_residual_m = 0.0  # the layout's misfit at the last decode
         self.since_decode = 0  # frames since the marker was last decoded; 0 when it was lost
-        self._expected: tuple[tuple, np.ndarray] | None = None  # (predicted pose, its corners), the last asked for
+        # (predicted pose, (its corners, their ideal places)), the last asked for
+        self._expected: tuple[tuple, tuple[np.ndarray, np.ndarray]] | None = None
         # The edge fit's sampling, fixed by the config: along each side but its last SIDE_MARGIN at either end,
         # where the corners round the edge off, and across it in quarter pixels.
         self._along = np.linspace(SIDE_MARGIN, 1 - SIDE_MARGIN, config.edge_samples)
@@ -188,11 +189,16 @@ class TagDetector:
     def expected_corners(self, predicted: np.ndarray) -> np.ndarray:
         """The pixels (4, 2) that the tag's corners project to with the robot at the predicted pose (x, y, theta);
         the last pose's kept (a capture asks for its window, then the track for its corners)."""
+        return self._expected_both(predicted)[0]
+
+    def _expected_both(self, predicted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """expected_corners(), and their ideal pinhole places (4, 2)."""
         key = tuple(predicted.tolist())
         if self._expected is None or self._expected[0] != key:
             c, s = math.cos(key[2]), math.sin(key[2])
             xy = self.layout @ np.array([[c, s], [-s, c]]) + predicted[:2]
-            self._expected = key, self.pinhole.project(np.column_stack([xy, np.full(4, self.plate_height)]))
+            ideal = self.pinhole.project_ideal(np.column_stack([xy, np.full(4, self.plate_height)]))
+            self._expected = key, (self.pinhole.distorted(ideal), ideal)
         return self._expected[1]
 
     def track_reach_px(self) -> float:
@@ -208,20 +214,21 @@ class TagDetector:
         """The tag fitted round the corners the predicted pose projects to, without decoding: the whole pattern
         (with pattern_fit; its misfit within TRACK_MISFIT_FACTOR of the last decode's), else the edges (each side's
         profile clean); None unless the fit is clean and stays within track_max_shift_px of the prediction."""
-        expected = self.expected_corners(predicted)
+        expected, expected_ideal = self._expected_both(predicted)
+        ideal = None
         if self.template is not None:
             aligned = self.template.align(gray, expected, self.pinhole, self.blur_px, fit_blur=False,
-                                          iterations=TRACK_ITERATIONS)  # fmt: skip
+                                          iterations=TRACK_ITERATIONS, ideal=expected_ideal)  # fmt: skip
             if aligned is None or aligned.residual > TRACK_MISFIT_FACTOR * self.decoded_misfit + TRACK_MISFIT_SLACK:
                 return None
-            corners = aligned.corners
+            corners, ideal = aligned.corners, aligned.ideal
         else:
             corners = self.refine_edges(gray, expected, strict=True)
             if corners is None:
                 return None
         if max(map(abs, (corners - expected).ravel().tolist())) > self.config.track_max_shift_px:
             return None
-        found = self.fit(corners, full_frame=False)
+        found = self.fit(corners, full_frame=False, ideal=ideal)
         # A blurred tag's fitted square is as far from its layout when decoded: the gate scales with that misfit.
         gate = max(self.config.track_max_residual_m, TRACK_RESIDUAL_FACTOR * self.decoded_residual_m)
         return found if found.residual_m <= gate else None
@@ -438,9 +445,11 @@ class TagDetector:
         edges = self.pinhole.ideal(edges.reshape(-1, 2)).reshape(edges.shape)
         return self.pinhole.distorted(_corners_of_lines(*_fit_lines(edges, found)))
 
-    def fit(self, corners: np.ndarray, full_frame: bool = True) -> Detection:
-        """The robot's pose from the marker's four corners (4, 2), pixels in the marker's own order."""
-        world = self.pinhole.intersect_plane(corners, self.plate_height)[:, :2]
+    def fit(self, corners: np.ndarray, full_frame: bool = True, ideal: np.ndarray | None = None) -> Detection:
+        """The robot's pose from the marker's four corners (4, 2), pixels in the marker's own order (ideal: their
+        ideal pinhole places, where the caller has them)."""
+        ideal = self.pinhole.ideal(corners) if ideal is None else ideal
+        world = self.pinhole.intersect_plane_ideal(ideal, self.plate_height)[:, :2]
         pose, _, residual = rigid_fit(self.layout, world)
         return Detection(corners=corners, pose=pose, residual_m=residual, full_frame=full_frame)
 

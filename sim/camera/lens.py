@@ -72,8 +72,31 @@ def to_distorted_pixels(pixels: np.ndarray, K: np.ndarray, coefficients: np.ndar
     """Ideal pinhole pixels (n, 2) to where the lens puts them (n, 2)."""
     if not np.any(coefficients):
         return pixels
+    if len(pixels) <= FEW_POINTS:
+        return _distorted_few(pixels, K, coefficients)
     normalised = (pixels - K[:2, 2]) / [K[0, 0], K[1, 1]]
     return distort(normalised, coefficients) * [K[0, 0], K[1, 1]] + K[:2, 2]
+
+
+# Up to this many points (a tag's corners) the lens is applied in floats: numpy's per-call cost on four points is
+# most of a tracked frame's lens work (44 against 6 us), and the same arithmetic in the same order gives the same
+# bits.
+FEW_POINTS = 8
+
+
+def _distorted_few(pixels: np.ndarray, K: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
+    """to_distorted_pixels for a few points, in floats: distort()'s arithmetic, operation for operation."""
+    k1, k2, p1, p2, k3 = (float(c) for c in coefficients)
+    fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
+    out = []
+    for u, v in np.asarray(pixels, dtype=float).tolist():
+        x, y = (u - cx) / fx, (v - cy) / fy
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        out.append([xd * fx + cx, yd * fy + cy])
+    return np.array(out).reshape(-1, 2)
 
 
 class LensWarp:

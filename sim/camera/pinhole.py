@@ -50,9 +50,13 @@ class PinholeModel:
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """World points (n, 3) to pixels (n, 2)."""
+        return self.distorted(self.project_ideal(points))
+
+    def project_ideal(self, points: np.ndarray) -> np.ndarray:
+        """World points (n, 3) to where the ideal pinhole puts them (n, 2): project() before the lens."""
         cam = (points - self.position) @ self.rotation.T
         uv = cam @ self.K.T
-        return self.distorted(uv[:, :2] / uv[:, 2:3])
+        return uv[:, :2] / uv[:, 2:3]
 
     def ideal(self, pixels: np.ndarray) -> np.ndarray:
         """Pixels (n, 2) where an ideal pinhole with this K would have seen what the lens put at `pixels`."""
@@ -73,8 +77,12 @@ class PinholeModel:
 
     def intersect_plane(self, pixels: np.ndarray, z: float) -> np.ndarray:
         """World points (n, 3) where the rays through pixels (n, 2) meet the plane at height z."""
+        return self.intersect_plane_ideal(self.ideal(pixels), z)
+
+    def intersect_plane_ideal(self, ideal: np.ndarray, z: float) -> np.ndarray:
+        """intersect_plane() for the pixels' ideal pinhole places (n, 2), where the caller has them already."""
         to_world = self._pixel_to_world
-        directions = self.ideal(pixels) @ to_world[:2] + to_world[2]  # along the rays, not unit
+        directions = ideal @ to_world[:2] + to_world[2]  # along the rays, not unit
         t = (z - self.position[2]) / directions[:, 2]
         return self.position + directions * t[:, None]
 
