@@ -97,7 +97,8 @@ class TagTemplate:
         `blur_px` (fitted too unless not fit_blur); None if the fit runs away. ideal: the start's ideal pinhole
         places, where the caller has them (else the lens's inverse of `corners`)."""
         ideal = pinhole.ideal(corners) if ideal is None else ideal
-        centre = ideal.mean(axis=0)
+        xs, ys = ideal.T.tolist()
+        centre = np.array([sum(xs) / len(xs), sum(ys) / len(ys)])
         cell_px = math.sqrt(abs(_area(ideal))) / MARKER_CELLS
         # The homography from the pixels' ideal places (about the tag's centre, in cells) to template samples.
         h = cv2.getPerspectiveTransform(
@@ -178,11 +179,12 @@ class TagTemplate:
     def _pixels(self, local: np.ndarray, values: np.ndarray, per_px: float, g: np.ndarray, margin: float,
                 sigma: float):  # fmt: skip
         """Of the box's pixels (local (3, n), values (n,) grey levels), those the fit reads: those the homography g
-        starts inside the plate's margin, the flat ones thinned: (local, values 0-1, the blurred pattern's samples
-        (4, n) there under g), or None if too few. The fit moves the pattern by hundredths of a cell, so the set is
-        chosen once (again if the blur asks a wider margin)."""
+        starts inside the plate's margin, the flat ones thinned: (local, values on 0-1 about their mean, the
+        blurred pattern's samples (4, n) there under g), or None if too few. The fit moves the pattern by hundredths
+        of a cell, so the set is chosen once (again if the blur asks a wider margin)."""
         uv, w = _mapped(g, local)
-        low, high = self._sample(-self.rim + margin), self._sample(MARKER_CELLS + self.rim - margin)
+        low = (margin - self.rim + self.pad) * self.samples - 0.5  # the margin's edges in template samples
+        high = (MARKER_CELLS + self.rim - margin + self.pad) * self.samples - 0.5
         inside = np.flatnonzero(((uv >= low) & (uv <= high)).all(axis=0))
         if len(inside) < MIN_PIXELS:
             return None
@@ -194,6 +196,7 @@ class TagTemplate:
         keep[::FLAT_KEEP] = True
         chosen = inside.compress(keep)
         pixels = values.take(chosen) * (1 / 255.0)
+        pixels -= float(pixels.sum()) / len(pixels)  # about their mean: the levels' closed form wants no more
         return local.take(chosen, axis=1), pixels, (uv.compress(keep, axis=1), w.take(chosen),
                                                      sampled.compress(keep, axis=1))  # fmt: skip
 
@@ -230,7 +233,6 @@ class TagTemplate:
         residual = work[-1]
         np.multiply(centred, contrast, out=residual)
         residual -= values
-        residual += float(values.sum()) / count
         # d(model)/d(g): the pattern's gradient (u, v and their mix by the division by w) times the homography's
         # (p, q, 1) terms; the black level's and the contrast's; the blur's (a Gaussian's heat equation: d/d sigma
         # = sigma times its Laplacian, in template samples). Rows 0-8 are the gradient's three terms times (p, q,
@@ -251,7 +253,7 @@ class TagTemplate:
         if not solved:
             return None, 0.0, 0.0, 0.0
         step = -step.ravel()
-        if not np.isfinite(step).all():
+        if not math.isfinite(float(step.sum())):  # a NaN or an infinity anywhere reaches the sum
             return None, 0.0, 0.0, 0.0
         blur_step = float(step[10]) if len(work) == 12 else 0.0
         return step[:8], blur_step, contrast, math.sqrt(float(normal[-1, -1]) / count)
