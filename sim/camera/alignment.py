@@ -30,8 +30,9 @@ RIM_MARGIN_CELLS, RIM_BLUR_SIGMAS = 0.3, 2.0
 # The pixels are chosen again when the blur fitted asks a margin this much (cells) wider than they were chosen by.
 MARGIN_SLACK_CELLS = 0.05
 # And again when the corners moved further than this (px) from where the pixels were chosen (aruco's corners, a
-# decode's start, are 0.2-1 px off under blur: the motion blur row's error 0.030 -> 0.027 mm).
-RESELECT_MOVE_PX = 0.25
+# decode's start, are 0.2-1 px off under blur: the motion blur row's error 0.028 -> 0.027 mm; at 0.25 px the same
+# figures, but a second choice and a step more in every sharp decode, against half of them here).
+RESELECT_MOVE_PX = 0.5
 # Of the pixels where the blurred pattern is flat (changing by less than FLAT_SLOPE of its contrast a pixel: inside a
 # cell, they hold nothing of its geometry) the fit keeps one in FLAT_KEEP, for the levels. At 1280 x 960 (cells
 # 5.4 px) a tracked frame's fit then takes 1.15 ms from 1.6; the camera bench's figures are the same to 0.0005 mm.
