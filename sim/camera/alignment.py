@@ -88,7 +88,7 @@ class TagTemplate:
 
     def _sample(self, cells):
         """Template sample coordinates of tag cells (a number or an array)."""
-        return (np.asarray(cells, dtype=float) + self.pad) * self.samples - 0.5
+        return (cells + self.pad) * self.samples - 0.5
 
     def align(
         self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, blur_px: float,
@@ -182,10 +182,9 @@ class TagTemplate:
         """Of the box's pixels (local (3, n), values (n,) grey levels), those the fit reads: those the homography g
         starts inside the plate's margin, the flat ones thinned: (local, values on 0-1 about their mean, the
         blurred pattern's samples (4, n) there under g), or None if too few. The fit moves the pattern by hundredths
-        of a cell, so the set is chosen once (again if the blur asks a wider margin)."""
+        of a cell, so the set is chosen once (again if the blur asks a wider margin or the corners moved far)."""
         uv, w = _mapped(g, local)
-        low = (margin - self.rim + self.pad) * self.samples - 0.5  # the margin's edges in template samples
-        high = (MARKER_CELLS + self.rim - margin + self.pad) * self.samples - 0.5
+        low, high = self._sample(margin - self.rim), self._sample(MARKER_CELLS + self.rim - margin)
         inside = np.flatnonzero(((uv >= low) & (uv <= high)).all(axis=0))
         if len(inside) < MIN_PIXELS:
             return None
@@ -329,8 +328,8 @@ def _per_px(g: np.ndarray, cell_px: float) -> float:
 
 
 def _quantised(sigma: float) -> float:
-    """The template's blur (samples) rounded to a 20th of a sample (a 50th of a pixel at 640 x 480 or finer), so a
-    run's few blurs are made once each."""
+    """The template's blur (samples) rounded to a step of BLUR_STEP_SAMPLES (the model is taken on from there by
+    the heat equation), so a run's few blurs are made once each."""
     return round(sigma / BLUR_STEP_SAMPLES) * BLUR_STEP_SAMPLES
 
 

@@ -25,13 +25,16 @@ MAX_CANVAS_SCALE = 3.0
 
 def distort(points: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
     """Normalised ideal points (n, 2) to where the lens puts them (n, 2)."""
-    k1, k2, p1, p2, k3 = coefficients
-    x, y = points[:, 0], points[:, 1]
+    return np.column_stack(_distorted_xy(points[:, 0], points[:, 1], *coefficients))
+
+
+def _distorted_xy(x, y, k1, k2, p1, p2, k3):
+    """The model on normalised x and y: arrays (distort) or floats (a few points), the same arithmetic either way."""
     r2 = x * x + y * y
     radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
     xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
     yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    return np.column_stack([xd, yd])
+    return xd, yd
 
 
 def undistort(points: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
@@ -86,15 +89,11 @@ FEW_POINTS = 8
 
 def _distorted_few(pixels: np.ndarray, K: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
     """to_distorted_pixels for a few points, in floats: distort()'s arithmetic, operation for operation."""
-    k1, k2, p1, p2, k3 = (float(c) for c in coefficients)
+    model = [float(c) for c in coefficients]
     fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
     out = []
     for u, v in np.asarray(pixels, dtype=float).tolist():
-        x, y = (u - cx) / fx, (v - cy) / fy
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        xd, yd = _distorted_xy((u - cx) / fx, (v - cy) / fy, *model)
         out.append([xd * fx + cx, yd * fy + cy])
     return np.array(out).reshape(-1, 2)
 
