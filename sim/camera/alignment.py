@@ -166,7 +166,7 @@ class TagTemplate:
         self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, centre: np.ndarray, cell_px: float
     ) -> tuple[np.ndarray, np.ndarray]:
         """The frame's box round the plate: its pixels' ideal places about the tag's centre in cells, homogeneous
-        (3, n), and their grey levels (n,), taken once a fit: a second choice of pixels reads the same box."""
+        (3, n) float32, and their grey levels (n,), taken once a fit: a second choice of pixels reads the same box."""
         reach = (self.rim + 0.5) * cell_px + 2  # out to the plate's rim; half a cell more for the corners' fit
         height, width = gray.shape
         xs, ys = corners.T.tolist()
@@ -175,7 +175,7 @@ class TagTemplate:
         x1 = min(math.ceil(max(xs) + reach), width - 1)
         y1 = min(math.ceil(max(ys) + reach), height - 1)
         local = _ideal_box(pinhole, x0, y0, x1, y1, centre, cell_px)
-        return local.astype(np.float32), gray[y0 : y1 + 1, x0 : x1 + 1].ravel()
+        return local, gray[y0 : y1 + 1, x0 : x1 + 1].ravel()
 
     def _pixels(self, local: np.ndarray, values: np.ndarray, per_px: float, g: np.ndarray, margin: float,
                 sigma: float):  # fmt: skip
@@ -251,7 +251,10 @@ class TagTemplate:
         work[9] = m
         if len(work) == 12:
             np.multiply(samples[3], contrast * sigma * per_px * per_px, out=work[10])
-        normal = (work @ work.T).astype(float)  # the Jacobian's normal matrix, its product with the residual, r r
+        # The Jacobian's normal matrix, its product with the residual, r r: work times a copy of itself, transposed
+        # (numpy hands work @ work.T to OpenBLAS's ssyrk, 3x slower at these shapes than the general product:
+        # 24 against 7.6 us at 11 x 1500, the copy included).
+        normal = (work.copy() @ work.T).astype(float)
         solved, step = cv2.solve(normal[:-1, :-1], normal[:-1, -1:], flags=cv2.DECOMP_LU)
         if not solved:
             return None, 0.0, 0.0, 0.0
@@ -275,11 +278,11 @@ class TagTemplate:
 def _ideal_box(pinhole: PinholeModel, x0: int, y0: int, x1: int, y1: int, centre: np.ndarray,
                cell_px: float) -> np.ndarray:  # fmt: skip
     """The ideal pinhole positions of the box's pixel centres, row by row, about `centre` in cells of cell_px,
-    homogeneous (3, n). Through a lens, the exact inverse at a LENS_GRID-square grid over the box and a bicubic in
-    the pixel's place through them, not the exact inverse at every pixel (a third of the fit's time): measured
-    within 0.001 px of it over the camera bench's tags under k1 = -0.2 and the paper's lens."""
+    homogeneous (3, n) in float32. Through a lens, the exact inverse at a LENS_GRID-square grid over the box and a
+    bicubic in the pixel's place through them, not the exact inverse at every pixel (a third of the fit's time):
+    measured within 0.001 px of it over the camera bench's tags under k1 = -0.2 and the paper's lens."""
     nx, ny = x1 - x0 + 1, y1 - y0 + 1
-    out = np.empty((3, ny, nx))
+    out = np.empty((3, ny, nx), np.float32)  # worked out in floats of 64 bits, stored in 32
     out[2] = 1.0
     if not pinhole.has_lens:
         cx, cy = centre.tolist()
