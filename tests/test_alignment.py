@@ -161,6 +161,42 @@ def test_a_tracked_frame_reads_nothing_past_the_trackers_reach():
     rig.camera.close()
 
 
+def test_a_binned_box_is_each_blocks_mean_at_its_centre(rig):
+    """The box a fit reads at binning 2: each value the mean of a 2 x 2 block of the frame, its place the ideal
+    place of the block's centre (the unbinned box's places, averaged over the block: exact without a lens)."""
+    template = TagTemplate(rig.scenario.robot.tag)
+    gray = np.random.default_rng(4).integers(0, 256, (96, 128), dtype=np.uint8)
+    corners = np.array([[50.3, 40.2], [71.9, 41.0], [71.1, 62.6], [49.5, 61.8]])
+    centre, cell_px = corners.mean(axis=0), 2.7
+    local, values = template._box(gray, corners, rig.pinhole, centre, cell_px)
+    binned, means = template._box(gray, corners, rig.pinhole, centre, cell_px, binning=2)
+    ny, nx = len(np.unique(local[1])), len(np.unique(local[0]))
+    ny2, nx2 = len(np.unique(binned[1])), len(np.unique(binned[0]))
+    assert (nx2, ny2) == (nx // 2, ny // 2) and binned.shape == (3, nx2 * ny2)
+    blocks = values.reshape(ny, nx)[: 2 * ny2, : 2 * nx2].reshape(ny2, 2, nx2, 2).astype(float)
+    assert np.array_equal(means, blocks.mean(axis=(1, 3)).ravel().astype(np.float32))
+    places = local[:2].reshape(2, ny, nx)[:, : 2 * ny2, : 2 * nx2].reshape(2, ny2, 2, nx2, 2).mean(axis=(2, 4))
+    assert np.abs(binned[:2] - places.reshape(2, -1)).max() < 1e-5
+
+
+def test_at_1280_x_960_a_tracked_frame_reads_blocks_and_keeps_its_corners():
+    """At 1280 x 960 (cells 5.4 px) a tracked frame's pattern fit reads the frame in 2 x 2 blocks (a quarter of the
+    pixels; a decode still reads them all): tracked from a pose 2 mm and 0.5 deg off, its corners land within 0.05 px
+    of the decode's and of the truth (measured 0.014-0.021 px; every pixel read gives 0.003-0.007 px, the
+    predicted corners start 0.8 px off)."""
+    rig = Rig(camera={"width": 1280, "height": 960})
+    detector = rig.detector
+    assert detector.track_binning == 2
+    for x, y, theta in poses(6, 11):
+        gray = rig.place(x, y, theta)
+        decoded = detector.detect(gray, (x, y))
+        tracked = detector.detect(gray, np.array([x + 0.002, y - 0.001, theta + math.radians(0.5)]))
+        assert decoded is not None and tracked is not None and tracked.tracked
+        assert np.abs(tracked.corners - decoded.corners).max() < 0.05
+        assert np.abs(tracked.corners - rig.pinhole.project(rig.tag_corners_world())).max() < 0.05
+    rig.camera.close()
+
+
 def test_a_shadow_over_half_a_sides_quiet_zone_pulls_the_edges_not_the_pattern(rig):
     """A dark patch over half of one side's white quiet zone, from half a cell out (an obstacle's edge in
     perspective): the edge fit's profiles run into it (measured 0.24 px worst-corner median), the pattern fit reads

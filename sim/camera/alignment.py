@@ -49,6 +49,11 @@ LENS_GRID = 6
 # come would not, at the rate the last two shrank by (0.001 px gave the camera bench's figures to 0.001 mm; the
 # rate saves a step a tracked frame in two: 2.15 steps at 640 x 480), or after MAX_ITERATIONS.
 CONVERGED_PX, MAX_ITERATIONS = 0.01, 10
+# A block of b x b pixels averaged spreads the frame by a box b wide against a pixel's 1: (b^2 - 1) / 12 px^2 more
+# variance, and the Gaussian that stands for it fits best a half wider still (1280 x 960 tracked frames, ideal /
+# motion blur / defocus 1 px: 0.019 / 0.034 / 0.007 mm at 1 times the variance, 0.010 / 0.030 / 0.006 at 1.5, 0.016 /
+# 0.026 / 0.007 at 2; 0.009 / 0.038 / 0.006 mm reading every pixel).
+BLOCK_SPREAD = 1.5
 # The range the blur is fitted in (px).
 BLUR_RANGE_PX = (0.0, 4.0)
 # A fit is given up (the caller keeps its corners) if a corner moved further than this from where it started
@@ -92,11 +97,12 @@ class TagTemplate:
 
     def align(
         self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, blur_px: float,
-        fit_blur: bool = True, iterations: int = MAX_ITERATIONS, ideal: np.ndarray | None = None,
+        fit_blur: bool = True, iterations: int = MAX_ITERATIONS, ideal: np.ndarray | None = None, binning: int = 1,
     ) -> Alignment | None:  # fmt: skip
         """The marker's corners (4, 2) fitted from `corners` (px, within a fraction of a cell), the blur from
         `blur_px` (fitted too unless not fit_blur); None if the fit runs away. ideal: the start's ideal pinhole
-        places, where the caller has them (else the lens's inverse of `corners`)."""
+        places, where the caller has them (else the lens's inverse of `corners`). binning: the frame read in blocks
+        of binning x binning pixels, each their mean (a tracked frame at high resolution: see _box)."""
         ideal = pinhole.ideal(corners) if ideal is None else ideal
         xs, ys = ideal.T.tolist()
         centre = np.array([sum(xs) / len(xs), sum(ys) / len(ys)])
@@ -114,11 +120,14 @@ class TagTemplate:
         # with, the pixels are chosen again and the fit goes on from where it is (a narrower one only leaves a
         # little of the quiet zone unread: choosing again there cost a sharp frame's decode 0.25 ms for nothing);
         # so too where the corners moved far from where they were chosen (a decode starts at aruco's).
-        box = self._box(gray, corners, pinhole, centre, cell_px)
+        box = self._box(gray, corners, pinhole, centre, cell_px, binning)
+        extra = BLOCK_SPREAD * (binning * binning - 1) / 12  # a block's spread past a pixel's own (px^2)
+        if extra:
+            sigma = math.sqrt(sigma * sigma + extra)
         margin = chosen_at = None
         while margin is None or (fit_blur and self._choose_again(sigma, g, cell_px, margin, fitted - chosen_at)):
             margin, chosen_at = self._margin(sigma, g, cell_px), fitted
-            chosen = self._pixels(*box, _per_px(g, cell_px), g, margin, sigma)
+            chosen = self._pixels(*box, _per_px(g, cell_px), g, margin, sigma, binning)
             if chosen is None:
                 return None
             local, values, sampled = chosen
@@ -145,7 +154,8 @@ class TagTemplate:
         if contrast < MIN_CONTRAST or np.abs(fitted - start).max() > MAX_MOVE_CELLS:
             return None
         fitted = fitted * cell_px + centre
-        return Alignment(corners=pinhole.distorted(fitted), ideal=fitted, blur_px=sigma, residual=residual / contrast)
+        blur_px = math.sqrt(max(sigma * sigma - extra, 0.0)) if extra else sigma  # the frame's own, unbinned
+        return Alignment(corners=pinhole.distorted(fitted), ideal=fitted, blur_px=blur_px, residual=residual / contrast)
 
     @property
     def reach_cells(self) -> float:
@@ -163,10 +173,13 @@ class TagTemplate:
         return max(RIM_MARGIN_CELLS, RIM_BLUR_SIGMAS * sigma * _per_px(g, cell_px) / self.samples)
 
     def _box(
-        self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, centre: np.ndarray, cell_px: float
-    ) -> tuple[np.ndarray, np.ndarray]:
+        self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, centre: np.ndarray, cell_px: float,
+        binning: int = 1,
+    ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """The frame's box round the plate: its pixels' ideal places about the tag's centre in cells, homogeneous
-        (3, n) float32, and their grey levels (n,), taken once a fit: a second choice of pixels reads the same box."""
+        (3, n) float32, and their grey levels (n,), taken once a fit: a second choice of pixels reads the same box.
+        Binned, each pixel of the box is a block of binning x binning, its mean at the block's centre: the model
+        is the same pattern under a blur wider by the block's spread, on a quarter of the pixels at 2 x 2."""
         reach = (self.rim + 0.5) * cell_px + 2  # out to the plate's rim; half a cell more for the corners' fit
         height, width = gray.shape
         xs, ys = corners.T.tolist()
@@ -174,15 +187,24 @@ class TagTemplate:
         y0 = max(math.floor(min(ys) - reach), 0)
         x1 = min(math.ceil(max(xs) + reach), width - 1)
         y1 = min(math.ceil(max(ys) + reach), height - 1)
-        local = _ideal_box(pinhole, x0, y0, x1, y1, centre, cell_px)
-        return local, gray[y0 : y1 + 1, x0 : x1 + 1].ravel()
+        if binning == 1:
+            local = _ideal_box(pinhole, np.arange(x0, x1 + 1.0), np.arange(y0, y1 + 1.0), centre, cell_px)
+            return local, gray[y0 : y1 + 1, x0 : x1 + 1].ravel()
+        b = binning
+        nx, ny = (x1 - x0 + 1) // b, (y1 - y0 + 1) // b
+        crop = gray[y0 : y0 + ny * b, x0 : x0 + nx * b].astype(np.float32)
+        values = cv2.resize(crop, (nx, ny), interpolation=cv2.INTER_AREA).ravel()  # each block's mean, exactly
+        first = (b - 1) / 2  # the first block's centre, from the box's first pixel
+        xs, ys = np.arange(nx) * b + (x0 + first), np.arange(ny) * b + (y0 + first)
+        return _ideal_box(pinhole, xs, ys, centre, cell_px), values
 
     def _pixels(self, local: np.ndarray, values: np.ndarray, per_px: float, g: np.ndarray, margin: float,
-                sigma: float):  # fmt: skip
-        """Of the box's pixels (local (3, n), values (n,) grey levels), those the fit reads: those the homography g
-        starts inside the plate's margin, the flat ones thinned: (local, values on 0-1 about their mean, the
-        blurred pattern's samples (4, n) there under g), or None if too few. The fit moves the pattern by hundredths
-        of a cell, so the set is chosen once (again if the blur asks a wider margin or the corners moved far)."""
+                sigma: float, binning: int = 1):  # fmt: skip
+        """Of the box's pixels (local (3, n), values (n,) grey levels, each of binning x binning frame pixels),
+        those the fit reads: those the homography g starts inside the plate's margin, the flat ones thinned: (local,
+        values on 0-1 about their mean, the blurred pattern's samples (4, n) there under g), or None if too few. The
+        fit moves the pattern by hundredths of a cell, so the set is chosen once (again if the blur asks a wider
+        margin or the corners moved far)."""
         uv, w = _mapped(g, local)
         low, high = self._sample(margin - self.rim), self._sample(MARKER_CELLS + self.rim - margin)
         inside = np.flatnonzero(((uv >= low) & (uv <= high)).all(axis=0))
@@ -192,7 +214,8 @@ class TagTemplate:
         sampled = self._sampled(uv, sigma, per_px)
         # Where the pattern, blurred by sigma, is flat: one pixel in FLAT_KEEP is enough.
         mx, my = sampled[1], sampled[2]
-        keep = mx * mx + my * my > (FLAT_SLOPE / per_px) ** 2  # the pattern's change a frame pixel, in its contrast
+        flat = FLAT_SLOPE / (per_px * binning)  # the pattern's change from one pixel of the box to the next
+        keep = mx * mx + my * my > flat * flat
         keep[::FLAT_KEEP] = True
         chosen = inside.compress(keep)
         pixels = values.take(chosen).astype(np.float32) * (1 / 255.0)
@@ -275,21 +298,22 @@ class TagTemplate:
         return cv2.merge([blurred, grad_x, grad_y, laplacian])
 
 
-def _ideal_box(pinhole: PinholeModel, x0: int, y0: int, x1: int, y1: int, centre: np.ndarray,
+def _ideal_box(pinhole: PinholeModel, xs: np.ndarray, ys: np.ndarray, centre: np.ndarray,
                cell_px: float) -> np.ndarray:  # fmt: skip
-    """The ideal pinhole positions of the box's pixel centres, row by row, about `centre` in cells of cell_px,
-    homogeneous (3, n) in float32. Through a lens, the exact inverse at a LENS_GRID-square grid over the box and a
-    bicubic in the pixel's place through them, not the exact inverse at every pixel (a third of the fit's time):
-    measured within 0.001 px of it over the camera bench's tags under k1 = -0.2 and the paper's lens."""
-    nx, ny = x1 - x0 + 1, y1 - y0 + 1
+    """The ideal pinhole positions of the box's pixel centres (at xs (nx,) by ys (ny,), px), row by row, about
+    `centre` in cells of cell_px, homogeneous (3, n) in float32. Through a lens, the exact inverse at a
+    LENS_GRID-square grid over the box and a bicubic in the pixel's place through them, not the exact inverse at
+    every pixel (a third of the fit's time): measured within 0.001 px of it over the camera bench's tags under
+    k1 = -0.2 and the paper's lens."""
+    nx, ny = len(xs), len(ys)
     out = np.empty((3, ny, nx), np.float32)  # worked out in floats of 64 bits, stored in 32
     out[2] = 1.0
     if not pinhole.has_lens:
         cx, cy = centre.tolist()
-        out[0] = ((np.arange(x0, x1 + 1) - cx) / cell_px)[None]
-        out[1] = ((np.arange(y0, y1 + 1) - cy) / cell_px)[:, None]
+        out[0] = ((xs - cx) / cell_px)[None]
+        out[1] = ((ys - cy) / cell_px)[:, None]
         return out.reshape(3, -1)
-    xs, ys = np.arange(x0, x1 + 1, dtype=float), np.arange(y0, y1 + 1, dtype=float)
+    x0, x1, y0, y1 = float(xs[0]), float(xs[-1]), float(ys[0]), float(ys[-1])
     (cx, hx), (cy, hy) = ((x0 + x1) / 2, max(x1 - x0, 1) / 2), ((y0 + y1) / 2, max(y1 - y0, 1) / 2)
     ideal = (pinhole.ideal(np.column_stack([cx + hx * LENS_GRID_U, cy + hy * LENS_GRID_V])) - centre) / cell_px
     coefficients = LENS_FIT @ ideal  # (16, 2): v^i u^j

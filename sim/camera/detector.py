@@ -131,6 +131,8 @@ class TagDetector:
         self.decoded_misfit = 0.0  # and its misfit (RMS, a share of the pattern's contrast)
         # The plate's side in pixels at the plate's height, from the camera model.
         self.plate_px = pinhole.pixels_per_m(plate_height) * tag.plate_side_m
+        # A tracked frame's pattern fit reads blocks of this many pixels a side (TRACK_BINNED_CELL_PX).
+        self.track_binning = max(1, int(self.plate_px / tag.plate_cells / TRACK_BINNED_CELL_PX))
         # The frame's white is the level its brightest pixels reach: a tenth of the plate's white area.
         self.white_pixels = max(4, int(0.1 * self.plate_px**2 * (1 - (tag.size_m / tag.plate_side_m) ** 2)))
         # The factor the full-frame search shrinks the frame by to find the plate's blobs (1: it does not).
@@ -218,7 +220,8 @@ class TagDetector:
         ideal = None
         if self.template is not None:
             aligned = self.template.align(gray, expected, self.pinhole, self.blur_px, fit_blur=False,
-                                          iterations=TRACK_ITERATIONS, ideal=expected_ideal)  # fmt: skip
+                                          iterations=TRACK_ITERATIONS, ideal=expected_ideal,
+                                          binning=self.track_binning)  # fmt: skip
             if aligned is None or aligned.residual > TRACK_MISFIT_FACTOR * self.decoded_misfit + TRACK_MISFIT_SLACK:
                 return None
             corners, ideal = aligned.corners, aligned.ideal
@@ -483,6 +486,12 @@ INITIAL_BLUR_PX = 0.8
 # (it stops once converged: two or three in the loop). Started from the edge fit's corners instead it took two, but
 # the edge fit cost more than the step it saved (paper_ideal: 1.55 against 1.24 ms of detection a frame).
 TRACK_ITERATIONS = 4
+# A tracked frame's pattern fit reads the frame in blocks of b x b pixels, their means, b the most that leaves a cell
+# this many blocks wide: 1 at 640 x 480 (cells 2.7 px), 2 at 1280 x 960. A decode reads every pixel; a tracked frame
+# needs a hundredth of a pixel, and a quarter of the pixels carry it (1280 x 960, tracked from 2 mm and 0.5 deg off:
+# 0.010 / 0.030 / 0.006 mm ideal / motion blur / defocus 1 px against 0.009 / 0.038 / 0.006 mm on every pixel, in
+# a step fewer under motion blur, the fit's time less than half; AprilTag 3's 0.060 / 0.054 / 0.047 mm).
+TRACK_BINNED_CELL_PX = 2.5
 # A tracked frame's pattern fit is kept if its misfit is within this many times the last decode's, plus this share
 # of the contrast (the paper's chain: decodes 0.029, tracked frames 0.022 at the median, 0.032 at most).
 TRACK_MISFIT_FACTOR, TRACK_MISFIT_SLACK = 2.0, 0.02
