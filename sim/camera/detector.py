@@ -41,8 +41,8 @@ class DetectorConfig:
     edge_reach_px: float = bounded(2.0, 0.5, 5.0, "px across each edge")
     # The corners from the whole decoded pattern, blurred by a fitted point-spread and aligned to the frame
     # (sim/camera/alignment.py), started from aruco's (from the edge fit's where that gives up); false: the edge
-    # fit's corners as they are (a tracked frame up to a sixth sooner at 640 x 480, a quarter to a half sooner at
-    # 1280 x 960, at several times the error under blur or defocus: BENCHMARKS.md "Camera").
+    # fit's corners as they are (a tracked frame about as soon, up to a sixth sooner under motion blur or at 1280 x
+    # 960, at several times the error under blur or defocus: BENCHMARKS.md "Camera").
     pattern_fit: bool = True
     # Tracking between decodes: with a full predicted pose, the pattern (without pattern_fit, the edges) is fitted
     # around the predicted corners without decoding; every `verify_every` frames the marker is decoded again (1:
