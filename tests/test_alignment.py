@@ -177,6 +177,9 @@ def test_a_binned_box_is_each_blocks_mean_at_its_centre(rig):
     assert np.array_equal(means, blocks.mean(axis=(1, 3)).ravel().astype(np.float32))
     places = local[:2].reshape(2, ny, nx)[:, : 2 * ny2, : 2 * nx2].reshape(2, ny2, 2, nx2, 2).mean(axis=(2, 4))
     assert np.abs(binned[:2] - places.reshape(2, -1)).max() < 1e-5
+    # A plate past the frame's edge, or off it altogether, leaves too few blocks: no fit, and no error.
+    for shift in (-45.0, -200.0):
+        assert template.align(gray, corners + shift, rig.pinhole, 0.5, fit_blur=False, binning=2) is None
 
 
 def test_at_1280_x_960_a_tracked_frame_reads_blocks_and_keeps_its_corners():

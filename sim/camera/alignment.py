@@ -191,7 +191,9 @@ class TagTemplate:
             local = _ideal_box(pinhole, np.arange(x0, x1 + 1.0), np.arange(y0, y1 + 1.0), centre, cell_px)
             return local, gray[y0 : y1 + 1, x0 : x1 + 1].ravel()
         b = binning
-        nx, ny = (x1 - x0 + 1) // b, (y1 - y0 + 1) // b
+        nx, ny = max(x1 - x0 + 1, 0) // b, max(y1 - y0 + 1, 0) // b
+        if not nx or not ny:  # the plate off the frame: no pixels, no fit
+            return np.empty((3, 0), np.float32), np.empty(0, np.float32)
         crop = gray[y0 : y0 + ny * b, x0 : x0 + nx * b].astype(np.float32)
         values = cv2.resize(crop, (nx, ny), interpolation=cv2.INTER_AREA).ravel()  # each block's mean, exactly
         first = (b - 1) / 2  # the first block's centre, from the box's first pixel

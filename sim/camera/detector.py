@@ -41,8 +41,8 @@ class DetectorConfig:
     edge_reach_px: float = bounded(2.0, 0.5, 5.0, "px across each edge")
     # The corners from the whole decoded pattern, blurred by a fitted point-spread and aligned to the frame
     # (sim/camera/alignment.py), started from aruco's (from the edge fit's where that gives up); false: the edge
-    # fit's corners as they are (a tracked frame about as soon, up to a sixth sooner under motion blur or at 1280 x
-    # 960, at several times the error under blur or defocus: BENCHMARKS.md "Camera").
+    # fit's corners as they are (a tracked frame 0-10 % sooner, up to a fifth under motion blur, at several times
+    # the error under blur or defocus: BENCHMARKS.md "Camera").
     pattern_fit: bool = True
     # Tracking between decodes: with a full predicted pose, the pattern (without pattern_fit, the edges) is fitted
     # around the predicted corners without decoding; every `verify_every` frames the marker is decoded again (1:
@@ -488,9 +488,10 @@ INITIAL_BLUR_PX = 0.8
 TRACK_ITERATIONS = 4
 # A tracked frame's pattern fit reads the frame in blocks of b x b pixels, their means, b the most that leaves a cell
 # this many blocks wide: 1 at 640 x 480 (cells 2.7 px), 2 at 1280 x 960. A decode reads every pixel; a tracked frame
-# needs a hundredth of a pixel, and a quarter of the pixels carry it (1280 x 960, tracked from 2 mm and 0.5 deg off:
-# 0.010 / 0.030 / 0.006 mm ideal / motion blur / defocus 1 px against 0.009 / 0.038 / 0.006 mm on every pixel, in
-# a step fewer under motion blur, the fit's time less than half; AprilTag 3's 0.060 / 0.054 / 0.047 mm).
+# needs a hundredth of a pixel, and a quarter of the pixels carry it (the camera bench at 1280 x 960, tracked from
+# 2 mm and 0.5 deg off: 0.017 / 0.028 / 0.008 mm ideal / motion blur / defocus 1 px against 0.010 / 0.048 / 0.009 mm
+# on every pixel, in a step fewer under motion blur, the fit's time less than half; AprilTag 3's 0.060 / 0.054 /
+# 0.047 mm).
 TRACK_BINNED_CELL_PX = 2.5
 # A tracked frame's pattern fit is kept if its misfit is within this many times the last decode's, plus this share
 # of the contrast (the paper's chain: decodes 0.029, tracked frames 0.022 at the median, 0.032 at most).
