@@ -50,9 +50,10 @@ LENS_GRID = 6
 # rate saves a step a tracked frame in two: 2.15 steps at 640 x 480), or after MAX_ITERATIONS.
 CONVERGED_PX, MAX_ITERATIONS = 0.01, 10
 # A block of b x b pixels averaged spreads the frame by a box b wide against a pixel's 1: (b^2 - 1) / 12 px^2 more
-# variance, and the Gaussian that stands for it fits best a half wider still (1280 x 960 tracked frames, ideal /
-# motion blur / defocus 1 px: 0.019 / 0.034 / 0.007 mm at 1 times the variance, 0.010 / 0.030 / 0.006 at 1.5, 0.016 /
-# 0.026 / 0.007 at 2; 0.009 / 0.038 / 0.006 mm reading every pixel).
+# variance, and the Gaussian that stands for it fits best a half wider still (the camera bench's 1280 x 960 frames,
+# each tracked from 2 mm and 0.5 deg off by draws of its own, ideal / motion blur / defocus 1 px: 0.019 / 0.034 /
+# 0.007 mm at 1 times the variance, 0.010 / 0.030 / 0.006 at 1.5, 0.016 / 0.026 / 0.007 at 2; 0.009 / 0.038 / 0.006 mm
+# reading every pixel).
 BLOCK_SPREAD = 1.5
 # The range the blur is fitted in (px).
 BLUR_RANGE_PX = (0.0, 4.0)
