@@ -126,21 +126,22 @@ class TagTemplate:
         if extra:
             sigma = math.sqrt(sigma * sigma + extra)
         margin = chosen_at = None
-        while margin is None or (fit_blur and self._choose_again(sigma, g, cell_px, margin, fitted - chosen_at)):
-            margin, chosen_at = self._margin(sigma, g, cell_px), fitted
-            chosen = self._pixels(*box, _per_px(g, cell_px), g, margin, sigma, binning)
+        per_px = _per_px(g, cell_px)  # worked out again with each step's g
+        while margin is None or (fit_blur and self._choose_again(sigma, per_px, margin, fitted - chosen_at, cell_px)):
+            margin, chosen_at = self._margin(sigma, per_px), fitted
+            chosen = self._pixels(*box, per_px, g, margin, sigma, binning)
             if chosen is None:
                 return None
             local, values, sampled = chosen
             work = np.empty((12 if fit_blur else 11, values.shape[0]), np.float32)
             last = math.inf
             for _ in range(iterations):
-                step, sigma_step, contrast, residual = self._step(local, values, g, sigma, _per_px(g, cell_px), work,
-                                                                  sampled)  # fmt: skip
+                step, sigma_step, contrast, residual = self._step(local, values, g, sigma, per_px, work, sampled)
                 sampled = None
                 if step is None:
                     return None
                 g = g + step
+                per_px = _per_px(g, cell_px)
                 sigma = min(max(sigma + sigma_step, BLUR_RANGE_PX[0]), BLUR_RANGE_PX[1])
                 moved = _mapped_back(g, self.corners)
                 change = max(max(map(abs, (moved - fitted).ravel().tolist())) * cell_px, abs(sigma_step))
@@ -163,15 +164,16 @@ class TagTemplate:
         """How far past the marker's square (cells, along its sides) the fit reads the frame, at the most."""
         return self.rim - RIM_MARGIN_CELLS
 
-    def _choose_again(self, sigma: float, g: np.ndarray, cell_px: float, margin: float, moved: np.ndarray) -> bool:
+    def _choose_again(self, sigma: float, per_px: float, margin: float, moved: np.ndarray, cell_px: float) -> bool:
         """Whether a decode's pixels are chosen again: the blur fitted asks a wider margin than they were chosen by,
         or the corners moved (by `moved`, cells) further than RESELECT_MOVE_PX from where they were."""
-        return (self._margin(sigma, g, cell_px) > margin + MARGIN_SLACK_CELLS
+        return (self._margin(sigma, per_px) > margin + MARGIN_SLACK_CELLS
                 or np.abs(moved).max() * cell_px > RESELECT_MOVE_PX)  # fmt: skip
 
-    def _margin(self, sigma: float, g: np.ndarray, cell_px: float) -> float:
-        """How far short of the plate's rim (cells) the fit reads, for a blur of sigma (px) and the homography g."""
-        return max(RIM_MARGIN_CELLS, RIM_BLUR_SIGMAS * sigma * _per_px(g, cell_px) / self.samples)
+    def _margin(self, sigma: float, per_px: float) -> float:
+        """How far short of the plate's rim (cells) the fit reads, for a blur of sigma (px) at per_px template samples
+        a frame pixel."""
+        return max(RIM_MARGIN_CELLS, RIM_BLUR_SIGMAS * sigma * per_px / self.samples)
 
     def _box(
         self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, centre: np.ndarray, cell_px: float,

@@ -258,18 +258,14 @@ class TagDetector:
     def _refined(self, gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
         """A decode's corners (4, 2) refined from aruco's: by the whole pattern's fit (started from them, and from
         the edge fit's if it gives up there), else by the edge fit alone."""
-        if self.template is not None:
-            fitted = self._pattern_fitted(gray, corners)
-            if fitted is not None:
-                return fitted
+        if self.template is not None and (fitted := self._pattern_fitted(gray, corners)) is not None:
+            return fitted
         if not self.config.edge_samples:
             return corners
-        corners = self.refine_edges(gray, corners)
-        if self.template is not None:
-            fitted = self._pattern_fitted(gray, corners)
-            if fitted is not None:
-                return fitted
-        return corners
+        edges = self.refine_edges(gray, corners)
+        if self.template is not None and (fitted := self._pattern_fitted(gray, edges)) is not None:
+            return fitted
+        return edges
 
     def _pattern_fitted(self, gray: np.ndarray, corners: np.ndarray) -> np.ndarray | None:
         """A decode's corners (4, 2) from the whole pattern's fit, started from `corners` and INITIAL_BLUR_PX (one
