@@ -10,8 +10,9 @@ from test_camera import Rig, poses
 
 from sim.camera.alignment import TagTemplate
 from sim.camera.config import CameraConfig
-from sim.camera.detector import TagDetector
+from sim.camera.detector import TagDetector, tag_layout
 from sim.camera.optics import Optics
+from sim.camera.tracking import PlaneTracker
 from sim.camera.windows import window_over
 
 
@@ -116,30 +117,25 @@ def test_the_pattern_between_blur_steps_is_the_pattern_blurred_there():
         between = sigma + alignment.BLUR_STEP_SAMPLES / 2  # samples
         exact = cv2.GaussianBlur(template.pattern, (0, 0), between, borderType=cv2.BORDER_REPLICATE)
         truth = cv2.remap(exact, *uv.astype(np.float32)[:, None], cv2.INTER_LINEAR)[0]
-        model = template._sampled(uv, between, 1.0)[0]  # sigma in px at one sample a px
-        nearest = template._sampled(uv, alignment._quantised(between), 1.0)[0]
+        model = template.sampled(uv, between, 1.0)[0]  # sigma in px at one sample a px
+        nearest = template.sampled(uv, alignment._quantised(between), 1.0)[0]
         assert np.abs(model - truth).max() < 0.002
         assert np.abs(nearest - truth).max() > 0.01
 
 
-def test_a_tracked_frame_lands_on_the_corners_its_decode_found(rig):
+def test_a_tracked_frame_lands_on_the_truth_at_the_blur_its_decode_found(rig):
     """Under defocus 1.5 px, a frame decoded and then tracked from a pose 2 mm and 0.5 deg off: tracking fits the
-    pattern too, at the blur the decode found, and lands within 0.05 px of the decode's corners (measured 0.008-0.023
-    px; the predicted corners it starts from are 0.4-0.45 px off) and as near the truth."""
+    pattern too, as a pose on the plate's plane at the blur the decode found, and lands within 0.04 px of the truth
+    (measured 0.003-0.020 px; the decode's own corners 0.026-0.059 px off, the predicted ones 0.4-0.45 px)."""
     optics = Optics(CameraConfig(defocus_px=1.5))
     detector = TagDetector(rig.pinhole, rig.scenario.robot.tag, rig.params.plate_height, rig.detector.config)
-    tracked_frames = 0
     for x, y, theta in poses(8, 11):
         gray = optics.lens(rig.place(x, y, theta))
         decoded = detector.detect(gray, (x, y))
         tracked = detector.detect(gray, np.array([x + 0.002, y - 0.001, theta + math.radians(0.5)]))
-        assert decoded is not None and tracked is not None
-        if not tracked.tracked:  # the edge fit's strict check gave the frame to a decode (a blurred edge's profile)
-            continue
-        tracked_frames += 1
-        assert np.abs(tracked.corners - decoded.corners).max() < 0.05
-        assert np.abs(tracked.corners - rig.pinhole.project(rig.tag_corners_world())).max() < 0.15
-    assert tracked_frames >= 6
+        assert decoded is not None and tracked is not None and tracked.tracked
+        assert np.abs(tracked.corners - rig.pinhole.project(rig.tag_corners_world())).max() < 0.04
+        assert np.abs(tracked.corners - decoded.corners).max() < 0.1
 
 
 def test_a_tracked_frame_reads_nothing_past_the_trackers_reach():
@@ -168,8 +164,8 @@ def test_a_binned_box_is_each_blocks_mean_at_its_centre(rig):
     gray = np.random.default_rng(4).integers(0, 256, (96, 128), dtype=np.uint8)
     corners = np.array([[50.3, 40.2], [71.9, 41.0], [71.1, 62.6], [49.5, 61.8]])
     centre, cell_px = corners.mean(axis=0), 2.7
-    local, values = template._box(gray, corners, rig.pinhole, centre, cell_px)
-    binned, means = template._box(gray, corners, rig.pinhole, centre, cell_px, binning=2)
+    local, values = template.box(gray, corners, rig.pinhole, centre, cell_px)
+    binned, means = template.box(gray, corners, rig.pinhole, centre, cell_px, binning=2)
     ny, nx = len(np.unique(local[1])), len(np.unique(local[0]))
     ny2, nx2 = len(np.unique(binned[1])), len(np.unique(binned[0]))
     assert (nx2, ny2) == (nx // 2, ny // 2) and binned.shape == (3, nx2 * ny2)
@@ -177,9 +173,13 @@ def test_a_binned_box_is_each_blocks_mean_at_its_centre(rig):
     assert np.array_equal(means, blocks.mean(axis=(1, 3)).ravel().astype(np.float32))
     places = local[:2].reshape(2, ny, nx)[:, : 2 * ny2, : 2 * nx2].reshape(2, ny2, 2, nx2, 2).mean(axis=(2, 4))
     assert np.abs(binned[:2] - places.reshape(2, -1)).max() < 1e-5
-    # A plate past the frame's edge, or off it altogether, leaves too few blocks: no fit, and no error.
-    for shift in (-45.0, -200.0):
-        assert template.align(gray, corners + shift, rig.pinhole, 0.5, fit_blur=False, binning=2) is None
+    # A plate just past the frame's edge, or far off it, leaves too few blocks: no fit, and no error.
+    tracker = PlaneTracker(template, rig.pinhole, rig.params.plate_height, tag_layout(rig.scenario.robot.tag))
+    frame = np.random.default_rng(4).integers(0, 256, (480, 640), dtype=np.uint8)
+    for centre_px in ([-25.0, 240.0], [-400.0, -400.0]):
+        x, y, _ = rig.pinhole.intersect_plane(np.array([centre_px]), rig.params.plate_height)[0]
+        expected, ideal = rig.detector._expected_both(np.array([x, y, 0.3]))
+        assert tracker.fit(frame, np.array([x, y, 0.3]), expected, ideal, 0.5, iterations=4, binning=2) is None
 
 
 def test_at_1280_x_960_a_tracked_frame_reads_blocks_and_keeps_its_corners():

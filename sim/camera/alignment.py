@@ -67,7 +67,6 @@ MARKER_CORNERS = np.array([[0, 0], [MARKER_CELLS, 0], [MARKER_CELLS, MARKER_CELL
 @dataclass(frozen=True)
 class Alignment:
     corners: np.ndarray  # (4, 2) pixels, the marker's own order
-    ideal: np.ndarray  # (4, 2) the same corners' ideal pinhole places (the fit's own; corners are them distorted)
     blur_px: float  # the fitted point-spread's sigma (px)
     residual: float  # RMS misfit of the pixels, as a share of the pattern's contrast
 
@@ -96,15 +95,10 @@ class TagTemplate:
         """Template sample coordinates of tag cells (a number or an array)."""
         return (cells + self.pad) * self.samples - 0.5
 
-    def align(
-        self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, blur_px: float,
-        fit_blur: bool = True, iterations: int = MAX_ITERATIONS, ideal: np.ndarray | None = None, binning: int = 1,
-    ) -> Alignment | None:  # fmt: skip
-        """The marker's corners (4, 2) fitted from `corners` (px, within a fraction of a cell), the blur from
-        `blur_px` (fitted too unless not fit_blur); None if the fit runs away. ideal: the start's ideal pinhole
-        places, where the caller has them (else the lens's inverse of `corners`). binning: the frame read in blocks
-        of binning x binning pixels, each their mean (a tracked frame at high resolution: see _box)."""
-        ideal = pinhole.ideal(corners) if ideal is None else ideal
+    def align(self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, blur_px: float) -> Alignment | None:
+        """The marker's corners (4, 2) fitted from `corners` (px, within a fraction of a cell), and the blur from
+        `blur_px`; None if the fit runs away."""
+        ideal = pinhole.ideal(corners)
         xs, ys = ideal.T.tolist()
         centre = np.array([sum(xs) / len(xs), sum(ys) / len(ys)])
         cell_px = math.sqrt(abs(_area(ideal))) / MARKER_CELLS
@@ -121,27 +115,24 @@ class TagTemplate:
         # with, the pixels are chosen again and the fit goes on from where it is (a narrower one only leaves a
         # little of the quiet zone unread: choosing again there cost a sharp frame's decode 0.25 ms for nothing);
         # so too where the corners moved far from where they were chosen (a decode starts at aruco's).
-        box = self._box(gray, corners, pinhole, centre, cell_px, binning)
-        extra = BLOCK_SPREAD * (binning * binning - 1) / 12  # a block's spread past a pixel's own (px^2)
-        if extra:
-            sigma = math.sqrt(sigma * sigma + extra)
+        box = self.box(gray, corners, pinhole, centre, cell_px)
         margin = chosen_at = None
-        per_px = _per_px(g, cell_px)  # worked out again with each step's g
-        while margin is None or (fit_blur and self._choose_again(sigma, per_px, margin, fitted - chosen_at, cell_px)):
-            margin, chosen_at = self._margin(sigma, per_px), fitted
-            chosen = self._pixels(*box, per_px, g, margin, sigma, binning)
+        per_px = samples_per_px(g, cell_px)  # worked out again with each step's g
+        while margin is None or (self._choose_again(sigma, per_px, margin, fitted - chosen_at, cell_px)):
+            margin, chosen_at = self.margin(sigma, per_px), fitted
+            chosen = self.pixels(*box, per_px, g, margin, sigma)
             if chosen is None:
                 return None
             local, values, sampled = chosen
-            work = np.empty((12 if fit_blur else 11, values.shape[0]), np.float32)
+            work = np.empty((12, values.shape[0]), np.float32)
             last = math.inf
-            for _ in range(iterations):
+            for _ in range(MAX_ITERATIONS):
                 step, sigma_step, contrast, residual = self._step(local, values, g, sigma, per_px, work, sampled)
                 sampled = None
                 if step is None:
                     return None
                 g = g + step
-                per_px = _per_px(g, cell_px)
+                per_px = samples_per_px(g, cell_px)
                 sigma = min(max(sigma + sigma_step, BLUR_RANGE_PX[0]), BLUR_RANGE_PX[1])
                 moved = _mapped_back(g, self.corners)
                 change = max(max(map(abs, (moved - fitted).ravel().tolist())) * cell_px, abs(sigma_step))
@@ -155,9 +146,8 @@ class TagTemplate:
                     break
         if contrast < MIN_CONTRAST or np.abs(fitted - start).max() > MAX_MOVE_CELLS:
             return None
-        fitted = fitted * cell_px + centre
-        blur_px = math.sqrt(max(sigma * sigma - extra, 0.0)) if extra else sigma  # the frame's own, unbinned
-        return Alignment(corners=pinhole.distorted(fitted), ideal=fitted, blur_px=blur_px, residual=residual / contrast)
+        corners = pinhole.distorted(fitted * cell_px + centre)
+        return Alignment(corners=corners, blur_px=sigma, residual=residual / contrast)
 
     @property
     def reach_cells(self) -> float:
@@ -167,15 +157,15 @@ class TagTemplate:
     def _choose_again(self, sigma: float, per_px: float, margin: float, moved: np.ndarray, cell_px: float) -> bool:
         """Whether a decode's pixels are chosen again: the blur fitted asks a wider margin than they were chosen by,
         or the corners moved (by `moved`, cells) further than RESELECT_MOVE_PX from where they were."""
-        return (self._margin(sigma, per_px) > margin + MARGIN_SLACK_CELLS
+        return (self.margin(sigma, per_px) > margin + MARGIN_SLACK_CELLS
                 or np.abs(moved).max() * cell_px > RESELECT_MOVE_PX)  # fmt: skip
 
-    def _margin(self, sigma: float, per_px: float) -> float:
+    def margin(self, sigma: float, per_px: float) -> float:
         """How far short of the plate's rim (cells) the fit reads, for a blur of sigma (px) at per_px template samples
         a frame pixel."""
         return max(RIM_MARGIN_CELLS, RIM_BLUR_SIGMAS * sigma * per_px / self.samples)
 
-    def _box(
+    def box(
         self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, centre: np.ndarray, cell_px: float,
         binning: int = 1,
     ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
@@ -203,7 +193,7 @@ class TagTemplate:
         xs, ys = np.arange(nx) * b + (x0 + first), np.arange(ny) * b + (y0 + first)
         return _ideal_box(pinhole, xs, ys, centre, cell_px), values
 
-    def _pixels(self, local: np.ndarray, values: np.ndarray, per_px: float, g: np.ndarray, margin: float,
+    def pixels(self, local: np.ndarray, values: np.ndarray, per_px: float, g: np.ndarray, margin: float,
                 sigma: float, binning: int = 1):  # fmt: skip
         """Of the box's pixels (local (3, n), values (n,) grey levels, each of binning x binning frame pixels),
         those the fit reads: those the homography g starts inside the plate's margin, the flat ones thinned: (local,
@@ -216,7 +206,7 @@ class TagTemplate:
         if len(inside) < MIN_PIXELS:
             return None
         uv = uv.take(inside, axis=1)
-        sampled = self._sampled(uv, sigma, per_px)
+        sampled = self.sampled(uv, sigma, per_px)
         # Where the pattern, blurred by sigma, is flat: one pixel in FLAT_KEEP is enough.
         mx, my = sampled[1], sampled[2]
         flat = FLAT_SLOPE / (per_px * binning)  # the pattern's change from one pixel of the box to the next
@@ -228,7 +218,7 @@ class TagTemplate:
         return local.take(chosen, axis=1), pixels, (uv.compress(keep, axis=1), w.take(chosen),
                                                      sampled.compress(keep, axis=1))  # fmt: skip
 
-    def _sampled(self, uv: np.ndarray, sigma: float, per_px: float) -> np.ndarray:
+    def sampled(self, uv: np.ndarray, sigma: float, per_px: float) -> np.ndarray:
         """The pattern blurred by sigma (px), its gradient and Laplacian, at template samples uv (2, n): (4, n).
         In float32, as the template and remap's maps are: the fit's pixels, places and Jacobian are too (the camera
         bench's figures the same to 0.0001 mm as in float64, the corners within 4e-6 px; a tracked frame's
@@ -246,11 +236,11 @@ class TagTemplate:
     def _step(self, local: np.ndarray, values: np.ndarray, g: np.ndarray, sigma: float, per_px: float,
               work: np.ndarray, sampled=None):  # fmt: skip
         """One Gauss-Newton step: (homography step (8,), blur step, the pattern's contrast, RMS residual). The
-        Jacobian's rows and the residual are written into `work` (12 or, without the blur, 11, n); `sampled`, the
+        Jacobian's rows and the residual are written into `work` (12, n); `sampled`, the
         pixels' (template places, w, the pattern's samples) under g where they are known already."""
         if sampled is None:
             uv, w = _mapped(g, local)
-            samples = self._sampled(uv, sigma, per_px)
+            samples = self.sampled(uv, sigma, per_px)
         else:
             uv, w, samples = sampled
         m = samples[0]
@@ -277,8 +267,7 @@ class TagTemplate:
         np.multiply(radial, local, out=rows[2])
         work[8] = 1.0
         work[9] = m
-        if len(work) == 12:
-            np.multiply(samples[3], contrast * sigma * per_px * per_px, out=work[10])
+        np.multiply(samples[3], contrast * sigma * per_px * per_px, out=work[10])
         # The Jacobian's normal matrix, its product with the residual, r r: work times a copy of itself, transposed
         # (numpy hands work @ work.T to OpenBLAS's ssyrk, 3x slower at these shapes than the general product:
         # 24 against 7.6 us at 11 x 1500, the copy included).
@@ -289,7 +278,7 @@ class TagTemplate:
         step = -step.ravel()
         if not math.isfinite(float(step.sum())):  # a NaN or an infinity anywhere reaches the sum
             return None, 0.0, 0.0, 0.0
-        blur_step = float(step[10]) if len(work) == 12 else 0.0
+        blur_step = float(step[10])
         return step[:8], blur_step, contrast, math.sqrt(float(normal[-1, -1]) / count)
 
     def _blur(self, sigma: float) -> np.ndarray:
@@ -351,7 +340,7 @@ def _mapped(g: np.ndarray, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mapped[:2] / w, w
 
 
-def _per_px(g: np.ndarray, cell_px: float) -> float:
+def samples_per_px(g: np.ndarray, cell_px: float) -> float:
     """Template samples per frame pixel under the homography g (from local places in cells of cell_px px), at the
     tag's centre: the blur's scale is the fitted pattern's, not the corners' the fit started from (aruco's, a few per
     cent small under defocus, took the fitted blur 0.09 px short)."""

@@ -21,6 +21,7 @@ from planner.bounds import bounded, check_bounds
 from sim.camera.alignment import TagTemplate
 from sim.camera.pinhole import PinholeModel
 from sim.camera.tag import TagConfig, dictionary
+from sim.camera.tracking import PlaneTracker
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -40,9 +41,10 @@ class DetectorConfig:
     edge_samples: int = bounded(24, 0, 64, "per side; 0 turns the edge fit off")
     edge_reach_px: float = bounded(2.0, 0.5, 5.0, "px across each edge")
     # The corners from the whole decoded pattern, blurred by a fitted point-spread and aligned to the frame
-    # (sim/camera/alignment.py), started from aruco's (from the edge fit's where that gives up); false: the edge
-    # fit's corners as they are (a tracked frame 0-10 % sooner, up to a fifth under motion blur, at several times
-    # the error under blur or defocus: BENCHMARKS.md "Camera").
+    # (sim/camera/alignment.py), started from aruco's (from the edge fit's where that gives up), and on a tracked
+    # frame fitted as the robot's pose on the plate's plane (sim/camera/tracking.py); false: the edge fit's corners
+    # as they are (a tracked frame 10-35 % slower than the pattern's, at several times the error under blur or
+    # defocus: BENCHMARKS.md "Camera").
     pattern_fit: bool = True
     # Tracking between decodes: with a full predicted pose, the pattern (without pattern_fit, the edges) is fitted
     # around the predicted corners without decoding; every `verify_every` frames the marker is decoded again (1:
@@ -127,6 +129,8 @@ class TagDetector:
         self.fallbacks.append(cv2.aruco.ArucoDetector(dictionary(), tolerant))
         self.layout = tag_layout(tag)
         self.template = TagTemplate(tag) if config.pattern_fit else None
+        # A tracked frame's pattern fitted as the robot's pose on the plate's plane (sim/camera/tracking.py).
+        self.tracker = PlaneTracker(self.template, pinhole, plate_height, self.layout) if self.template else None
         self.blur_px = INITIAL_BLUR_PX  # the point-spread's sigma the last decode's pattern fit found (px)
         self.decoded_misfit = 0.0  # and its misfit (RMS, a share of the pattern's contrast)
         # The plate's side in pixels at the plate's height, from the camera model.
@@ -152,16 +156,16 @@ class TagDetector:
     ) -> Detection | None:  # fmt: skip
         """The tag's pose in this frame, or None. predicted: (x, y) or (x, y, theta) of the robot, if known.
 
-        With a full predicted pose and a recent decode, the edges are tracked; else the marker is decoded
-        around the predicted position, and failing that (when `search`) in the whole frame. track / decode
-        false leave that stage out (a caller that reads the tag's surroundings only to track it, then more of
-        the frame to decode it).
+        With a full predicted pose and a recent decode, the tag is tracked (its pattern fitted as a pose, or its
+        edges); else the marker is decoded around the predicted position, and failing that (when `search`) in the
+        whole frame. track / decode false leave that stage out (a caller that reads the tag's surroundings only to
+        track it, then more of the frame to decode it).
         """
         if track and self.tracks(predicted):
             tracked = self._track(gray, np.asarray(predicted, dtype=float))
             if tracked is not None:
                 self.since_decode += 1
-                return dataclasses.replace(tracked, tracked=True)
+                return tracked
         if not decode:
             return None
         found = self._decode(gray, predicted, search)
@@ -213,28 +217,28 @@ class TagDetector:
         return self.config.edge_reach_px + EDGE_CROP_PX
 
     def _track(self, gray: np.ndarray, predicted: np.ndarray) -> Detection | None:
-        """The tag fitted round the corners the predicted pose projects to, without decoding: the whole pattern
-        (with pattern_fit; its misfit within TRACK_MISFIT_FACTOR of the last decode's), else the edges (each side's
-        profile clean); None unless the fit is clean and stays within track_max_shift_px of the prediction."""
+        """The tag fitted round the corners the predicted pose projects to, without decoding: the whole pattern as
+        the robot's pose on the plate's plane (with pattern_fit; its misfit within TRACK_MISFIT_FACTOR of the last
+        decode's), else the edges (each side's profile clean, the square's layout fitting them); None unless the
+        fit is clean and stays within track_max_shift_px of the prediction."""
         expected, expected_ideal = self._expected_both(predicted)
-        ideal = None
-        if self.template is not None:
-            aligned = self.template.align(gray, expected, self.pinhole, self.blur_px, fit_blur=False,
-                                          iterations=TRACK_ITERATIONS, ideal=expected_ideal,
-                                          binning=self.track_binning)  # fmt: skip
-            if aligned is None or aligned.residual > TRACK_MISFIT_FACTOR * self.decoded_misfit + TRACK_MISFIT_SLACK:
+        if self.tracker is not None:
+            fitted = self.tracker.fit(gray, predicted, expected, expected_ideal, self.blur_px, TRACK_ITERATIONS,
+                                      self.track_binning)  # fmt: skip
+            if fitted is None or fitted.residual > TRACK_MISFIT_FACTOR * self.decoded_misfit + TRACK_MISFIT_SLACK:
                 return None
-            corners, ideal = aligned.corners, aligned.ideal
-        else:
-            corners = self.refine_edges(gray, expected, strict=True)
-            if corners is None:
+            corners = self.pinhole.distorted(fitted.ideal)
+            if max(map(abs, (corners - expected).ravel().tolist())) > self.config.track_max_shift_px:
                 return None
-        if max(map(abs, (corners - expected).ravel().tolist())) > self.config.track_max_shift_px:
+            # The layout fits the fitted pose's corners exactly: the fit moved the square, it never bent it.
+            return Detection(corners=corners, pose=fitted.pose, residual_m=0.0, full_frame=False, tracked=True)
+        corners = self.refine_edges(gray, expected, strict=True)
+        if corners is None or max(map(abs, (corners - expected).ravel().tolist())) > self.config.track_max_shift_px:
             return None
-        found = self.fit(corners, full_frame=False, ideal=ideal)
+        found = self.fit(corners, full_frame=False)
         # A blurred tag's fitted square is as far from its layout when decoded: the gate scales with that misfit.
         gate = max(self.config.track_max_residual_m, TRACK_RESIDUAL_FACTOR * self.decoded_residual_m)
-        return found if found.residual_m <= gate else None
+        return dataclasses.replace(found, tracked=True) if found.residual_m <= gate else None
 
     def _decode_around(self, gray: np.ndarray, centre: np.ndarray) -> np.ndarray | None:
         half = int(math.ceil(self.config.roi_scale * self.plate_px / 2))
@@ -444,11 +448,9 @@ class TagDetector:
         edges = self.pinhole.ideal(edges.reshape(-1, 2)).reshape(edges.shape)
         return self.pinhole.distorted(_corners_of_lines(*_fit_lines(edges, found)))
 
-    def fit(self, corners: np.ndarray, full_frame: bool = True, ideal: np.ndarray | None = None) -> Detection:
-        """The robot's pose from the marker's four corners (4, 2), pixels in the marker's own order (ideal: their
-        ideal pinhole places, where the caller has them)."""
-        ideal = self.pinhole.ideal(corners) if ideal is None else ideal
-        world = self.pinhole.intersect_plane_ideal(ideal, self.plate_height)[:, :2]
+    def fit(self, corners: np.ndarray, full_frame: bool = True) -> Detection:
+        """The robot's pose from the marker's four corners (4, 2), pixels in the marker's own order."""
+        world = self.pinhole.intersect_plane(corners, self.plate_height)[:, :2]
         pose, _, residual = rigid_fit(self.layout, world)
         return Detection(corners=corners, pose=pose, residual_m=residual, full_frame=full_frame)
 
@@ -478,7 +480,7 @@ SEARCH_PLATE_PX = 12.0
 BLOB_MARGIN_PX = 6
 # The pattern fit's first guess at the point-spread's sigma (px): a defocus of about a pixel converges in 3-5 steps.
 INITIAL_BLUR_PX = 0.8
-# The most Gauss-Newton steps of a tracked frame's pattern fit, from the predicted corners at the last decode's blur
+# The most Gauss-Newton steps of a tracked frame's pattern fit, from the predicted pose at the last decode's blur
 # (it stops once converged: two or three in the loop). Started from the edge fit's corners instead it took two, but
 # the edge fit cost more than the step it saved (paper_ideal: 1.55 against 1.24 ms of detection a frame).
 TRACK_ITERATIONS = 4

@@ -1,0 +1,172 @@
+"""A tracked frame's tag fitted as a pose on the plate's plane: the decoded pattern moved rigidly, not warped.
+
+Between decodes the tag's pattern is known, and so is the plane it lies on (the plate, at its height, under the
+camera's model): the frame round it follows from the robot's pose alone. Gauss-Newton on that pose (the pattern
+moved and turned on its plane: three numbers, where the decode's fit has a homography's eight) and the two grey
+levels, at the blur the last decode found, fits the prediction to the plate's pixels (TagTemplate's choice of
+them, its blurred pattern). The pose is the fit's answer, not four corners for a pose to be fitted to afterwards;
+the corners are the pose projected. A step costs half the decode's (five unknowns against ten, no homography's
+division), and a square that the fit bent out of shape cannot come out of it.
+"""
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from sim.camera.alignment import BLOCK_SPREAD, CONVERGED_PX, MAX_MOVE_CELLS, MIN_CONTRAST, TagTemplate, samples_per_px
+from sim.camera.pinhole import PinholeModel
+from sim.camera.tag import MARKER_CELLS
+
+# A tracked frame reads the plate this much further (cells) short of its rim than a decode does: its start is off
+# by up to a pixel, and the floor past the rim, which the model does not know, must stay out of the pixels however
+# far the start is off.
+TRACK_MARGIN_CELLS = 0.1
+
+
+@dataclass(frozen=True)
+class PlaneFit:
+    pose: np.ndarray  # (x, y, theta) of the robot's axle centre in the world (m, rad)
+    ideal: np.ndarray  # (4, 2) the marker's corners at that pose, ideal pinhole pixels, the marker's own order
+    residual: float  # RMS misfit of the pixels, as a share of the pattern's contrast
+
+
+class PlaneTracker:
+    """The tag's pattern on the plate's plane as one camera model sees it; fit() finds its pose in a frame."""
+
+    def __init__(self, template: TagTemplate, pinhole: PinholeModel, plate_height: float, layout: np.ndarray) -> None:
+        self.template, self.pinhole, self.layout = template, pinhole, layout
+        rotation, position = pinhole.rotation, pinhole.position
+        # The plate's plane (world x, y, 1 at plate_height) to ideal pinhole pixels (homogeneous), and back.
+        columns = [rotation[:, 0], rotation[:, 1], rotation[:, 2] * plate_height - rotation @ position]
+        self.to_ideal = pinhole.K @ np.column_stack(columns)
+        self.to_plane = np.linalg.inv(self.to_ideal)
+        # The robot's frame (m, about the axle: the marker's centre) to template samples about the marker's centre:
+        # a similarity, mirrored (the texture's rows run down the image, the robot's y to its left).
+        self.centre = template.corners.mean(axis=0)
+        self.to_template = np.linalg.lstsq(layout, template.corners - self.centre, rcond=None)[0].T
+        self.from_template = np.linalg.inv(self.to_template)
+        # A turn of the pattern by phi on the template is a turn of the robot by -phi, or +phi through the mirror.
+        self.turn_sign = 1.0 if np.linalg.det(self.to_template) < 0 else -1.0
+        # How far a turn moves the marker's corners (samples a radian).
+        self.radius = float(np.hypot(*(template.corners[0] - self.centre)))
+
+    def fit(
+        self, gray: np.ndarray, pose: np.ndarray, corners: np.ndarray, ideal: np.ndarray, blur_px: float,
+        iterations: int, binning: int = 1,
+    ) -> PlaneFit | None:  # fmt: skip
+        """The robot's pose (x, y, theta) fitted from `pose`, whose marker corners are `corners` (4, 2) in the frame
+        (`ideal` their ideal pinhole places), at a blur of blur_px; None if the fit runs away. binning: the frame
+        read in blocks (TagTemplate.box)."""
+        template = self.template
+        xs, ys = ideal.T.tolist()
+        centre = (sum(xs) / 4, sum(ys) / 4)
+        cell_px = math.sqrt(abs(_shoelace(xs, ys))) / MARKER_CELLS
+        box = template.box(gray, corners, self.pinhole, np.array(centre), cell_px, binning)
+        # The box's places (cells about the tag's centre) to template samples at the start's pose: one homography.
+        g = self._homography(pose, centre, cell_px)
+        per_px = samples_per_px(g, cell_px)  # the same at every step: the pattern only moves and turns
+        extra = BLOCK_SPREAD * (binning * binning - 1) / 12  # a block's spread past a pixel's own (px^2)
+        sigma = math.sqrt(blur_px * blur_px + extra)
+        chosen = template.pixels(*box, per_px, g, template.margin(sigma, per_px) + TRACK_MARGIN_CELLS, sigma,
+                                  binning)  # fmt: skip
+        if chosen is None:
+            return None
+        _, values, (start, _, samples) = chosen
+        # Each pixel's template place at the start, about the marker's centre; the fit turns them by phi and moves
+        # them by (tu, tv) samples.
+        start = start - self.centre.astype(np.float32)[:, None]
+        work = np.empty((6, values.shape[0]), np.float32)
+        phi = tu = tv = contrast = residual = 0.0
+        last = math.inf
+        for _ in range(iterations):
+            if samples is None:
+                c, s = math.cos(phi), math.sin(phi)
+                here = np.array([[c, -s], [s, c]], np.float32) @ start
+                here[0] += tu
+                here[1] += tv
+                samples = template.sampled(here + self.centre.astype(np.float32)[:, None], sigma, per_px)
+            else:
+                here = start
+            solved = _step(here, values, samples, work)
+            if solved is None:
+                return None
+            (du, dv, dphi), contrast, residual = solved
+            samples = None
+            # The step's turn about the marker's centre, then its move, after what the fit had.
+            c, s = math.cos(dphi), math.sin(dphi)
+            tu, tv, phi = c * tu - s * tv + du, s * tu + c * tv + dv, phi + dphi
+            change = (math.hypot(du, dv) + abs(dphi) * self.radius) / per_px  # the most a corner moved (px)
+            # Converged as TagTemplate.align is: this step, or the steps still to come at the rate so far.
+            rate, last = change / last, change
+            if change < CONVERGED_PX or (0 < rate < 1 and change * rate / (1 - rate) < CONVERGED_PX):
+                break
+        moved_cells = (math.hypot(tu, tv) + abs(phi) * self.radius) / template.samples
+        if contrast < MIN_CONTRAST or moved_cells > MAX_MOVE_CELLS:
+            return None
+        fitted = self._pose(pose, phi, tu, tv)
+        return PlaneFit(pose=fitted, ideal=self.ideal_corners(fitted), residual=residual / contrast)
+
+    def ideal_corners(self, pose: np.ndarray) -> np.ndarray:
+        """The marker's corners (4, 2) with the robot at pose (x, y, theta), ideal pinhole pixels."""
+        x, y, theta = pose.tolist()
+        c, s = math.cos(theta), math.sin(theta)
+        placed = self.to_ideal @ np.array([[c, -s, x], [s, c, y], [0.0, 0.0, 1.0]])
+        projected = placed[:, :2] @ self.layout.T + placed[:, 2:]
+        return (projected[:2] / projected[2]).T
+
+    def _homography(self, pose: np.ndarray, centre: tuple[float, float], cell_px: float) -> np.ndarray:
+        """g (8,: h with h[2, 2] = 1) from the box's places (cells of cell_px about `centre`, ideal pixels) to
+        template samples with the robot at `pose`: to the plane, to the robot's frame, to the template."""
+        x, y, theta = pose.tolist()
+        c, s = math.cos(theta), math.sin(theta)
+        a = self.to_template
+        robot_to_template = np.array([[*a[0], self.centre[0]], [*a[1], self.centre[1]], [0.0, 0.0, 1.0]])
+        world_to_robot = np.array([[c, s, -(c * x + s * y)], [-s, c, s * x - c * y], [0.0, 0.0, 1.0]])
+        local_to_ideal = np.array([[cell_px, 0.0, centre[0]], [0.0, cell_px, centre[1]], [0.0, 0.0, 1.0]])
+        h = robot_to_template @ world_to_robot @ self.to_plane @ local_to_ideal
+        return (h / h[2, 2]).ravel()[:8]
+
+    def _pose(self, pose: np.ndarray, phi: float, tu: float, tv: float) -> np.ndarray:
+        """The pose whose pattern is the start's turned by phi about the marker's centre and moved by (tu, tv)
+        samples: a turn of turn_sign * phi, and the move taken back to the world through the turned robot."""
+        x, y, theta = pose.tolist()
+        theta += self.turn_sign * phi
+        (du, dv) = (self.from_template @ np.array([tu, tv])).tolist()  # in the fitted robot's own frame (m)
+        c, s = math.cos(theta), math.sin(theta)
+        return np.array([x - (c * du - s * dv), y - (s * du + c * dv), theta])
+
+
+def _step(here: np.ndarray, values: np.ndarray, samples: np.ndarray, work: np.ndarray):
+    """One Gauss-Newton step on the pattern's move (tu, tv) and turn (phi), with the levels in closed form:
+    ((du, dv, dphi), the pattern's contrast, RMS residual), or None. here (2, n): the pixels' template places about
+    the marker's centre; samples (4, n): the blurred pattern there (TagTemplate.sampled); work (6, n): scratch."""
+    m = samples[0]
+    count = len(m)
+    centred = m - float(m.sum()) / count
+    spread = float(centred @ centred)
+    contrast = float(centred @ values) / spread if spread > 0 else 0.0
+    residual = work[5]
+    np.multiply(centred, contrast, out=residual)
+    residual -= values
+    # d(model)/d(tu, tv): the pattern's gradient; d/d(phi): the gradient across the radius (u, v) -> (-v, u).
+    np.multiply(samples[1], contrast, out=work[0])
+    np.multiply(samples[2], contrast, out=work[1])
+    np.multiply(work[1], here[0], out=work[2])
+    work[2] -= work[0] * here[1]
+    work[3] = 1.0
+    work[4] = m
+    normal = (work.copy() @ work.T).astype(float)  # the general product, as TagTemplate's step (not ssyrk)
+    solved, step = cv2.solve(normal[:5, :5], normal[:5, 5:], flags=cv2.DECOMP_LU)
+    if not solved:
+        return None
+    du, dv, dphi = (-step[:3, 0]).tolist()
+    if not math.isfinite(du + dv + dphi):
+        return None
+    return (du, dv, dphi), contrast, math.sqrt(float(normal[5, 5]) / count)
+
+
+def _shoelace(xs: list[float], ys: list[float]) -> float:
+    """The signed area of the polygon through (xs, ys)."""
+    return 0.5 * sum(xs[i - 1] * ys[i] - xs[i] * ys[i - 1] for i in range(len(xs)))
