@@ -201,9 +201,12 @@ class TagDetector:
         """expected_corners(), and their ideal pinhole places (4, 2)."""
         key = tuple(predicted.tolist())
         if self._expected is None or self._expected[0] != key:
-            c, s = math.cos(key[2]), math.sin(key[2])
-            xy = self.layout @ np.array([[c, s], [-s, c]]) + predicted[:2]
-            ideal = self.pinhole.project_ideal(np.column_stack([xy, np.full(4, self.plate_height)]))
+            if self.tracker is not None:
+                ideal = self.tracker.ideal_corners(predicted)
+            else:
+                c, s = math.cos(key[2]), math.sin(key[2])
+                xy = self.layout @ np.array([[c, s], [-s, c]]) + predicted[:2]
+                ideal = self.pinhole.project_ideal(np.column_stack([xy, np.full(4, self.plate_height)]))
             self._expected = key, (self.pinhole.distorted(ideal), ideal)
         return self._expected[1]
 

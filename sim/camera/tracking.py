@@ -51,6 +51,7 @@ class PlaneTracker:
         self.turn_sign = 1.0 if np.linalg.det(self.to_template) < 0 else -1.0
         # How far a turn moves the marker's corners (samples a radian).
         self.radius = float(np.hypot(*(template.corners[0] - self.centre)))
+        self._to_ideal, self._layout = self.to_ideal.ravel().tolist(), layout.tolist()  # for a few points in floats
 
     def fit(
         self, gray: np.ndarray, pose: np.ndarray, corners: np.ndarray, ideal: np.ndarray, blur_px: float,
@@ -109,23 +110,33 @@ class PlaneTracker:
         return PlaneFit(pose=fitted, ideal=self.ideal_corners(fitted), residual=residual / contrast)
 
     def ideal_corners(self, pose: np.ndarray) -> np.ndarray:
-        """The marker's corners (4, 2) with the robot at pose (x, y, theta), ideal pinhole pixels."""
+        """The marker's corners (4, 2) with the robot at pose (x, y, theta), ideal pinhole pixels (in floats: four
+        points cost numpy more than the arithmetic)."""
         x, y, theta = pose.tolist()
         c, s = math.cos(theta), math.sin(theta)
-        placed = self.to_ideal @ np.array([[c, -s, x], [s, c, y], [0.0, 0.0, 1.0]])
-        projected = placed[:, :2] @ self.layout.T + placed[:, 2:]
-        return (projected[:2] / projected[2]).T
+        h0, h1, h2, h3, h4, h5, h6, h7, h8 = self._to_ideal
+        corners = []
+        for lx, ly in self._layout:
+            wx, wy = x + c * lx - s * ly, y + s * lx + c * ly
+            w = h6 * wx + h7 * wy + h8
+            corners.append([(h0 * wx + h1 * wy + h2) / w, (h3 * wx + h4 * wy + h5) / w])
+        return np.array(corners)
 
     def _homography(self, pose: np.ndarray, centre: tuple[float, float], cell_px: float) -> np.ndarray:
         """g (8,: h with h[2, 2] = 1) from the box's places (cells of cell_px about `centre`, ideal pixels) to
         template samples with the robot at `pose`: to the plane, to the robot's frame, to the template."""
         x, y, theta = pose.tolist()
         c, s = math.cos(theta), math.sin(theta)
-        a = self.to_template
-        robot_to_template = np.array([[*a[0], self.centre[0]], [*a[1], self.centre[1]], [0.0, 0.0, 1.0]])
-        world_to_robot = np.array([[c, s, -(c * x + s * y)], [-s, c, s * x - c * y], [0.0, 0.0, 1.0]])
-        local_to_ideal = np.array([[cell_px, 0.0, centre[0]], [0.0, cell_px, centre[1]], [0.0, 0.0, 1.0]])
-        h = robot_to_template @ world_to_robot @ self.to_plane @ local_to_ideal
+        (a00, a01), (a10, a11) = self.to_template.tolist()
+        # The world to template samples: the template's similarity after the robot's frame (R(theta)^T (w - t)).
+        m00, m01, m10, m11 = a00 * c - a01 * s, a00 * s + a01 * c, a10 * c - a11 * s, a10 * s + a11 * c
+        u0, v0 = self.centre.tolist()
+        world_to_template = np.array(
+            [[m00, m01, u0 - m00 * x - m01 * y], [m10, m11, v0 - m10 * x - m11 * y], [0.0, 0.0, 1.0]]
+        )
+        local_to_plane = self.to_plane * [cell_px, cell_px, 1.0]  # the box's cells about `centre` to the plane
+        local_to_plane[:, 2] = self.to_plane @ [centre[0], centre[1], 1.0]
+        h = world_to_template @ local_to_plane
         return (h / h[2, 2]).ravel()[:8]
 
     def _pose(self, pose: np.ndarray, phi: float, tu: float, tv: float) -> np.ndarray:
