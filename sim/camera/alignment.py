@@ -49,12 +49,6 @@ LENS_GRID = 6
 # come would not, at the rate the last two shrank by (0.001 px gave the camera bench's figures to 0.001 mm; the
 # rate saves a step a tracked frame in two: 2.15 steps at 640 x 480), or after MAX_ITERATIONS.
 CONVERGED_PX, MAX_ITERATIONS = 0.01, 10
-# A block of b x b pixels averaged spreads the frame by a box b wide against a pixel's 1: (b^2 - 1) / 12 px^2 more
-# variance, and the Gaussian that stands for it fits best a half wider still (the camera bench's 1280 x 960 frames,
-# each tracked from 2 mm and 0.5 deg off by draws of its own, ideal / motion blur / defocus 1 px: 0.019 / 0.034 /
-# 0.007 mm at 1 times the variance, 0.010 / 0.030 / 0.006 at 1.5, 0.016 / 0.026 / 0.007 at 2; 0.009 / 0.038 / 0.006 mm
-# reading every pixel).
-BLOCK_SPREAD = 1.5
 # The range the blur is fitted in (px).
 BLUR_RANGE_PX = (0.0, 4.0)
 # A fit is given up (the caller keeps its corners) if a corner moved further than this from where it started
@@ -101,7 +95,7 @@ class TagTemplate:
         ideal = pinhole.ideal(corners)
         xs, ys = ideal.T.tolist()
         centre = np.array([sum(xs) / len(xs), sum(ys) / len(ys)])
-        cell_px = math.sqrt(abs(_area(ideal))) / MARKER_CELLS
+        cell_px = math.sqrt(abs(polygon_area(ideal))) / MARKER_CELLS
         # The homography from the pixels' ideal places (about the tag's centre, in cells) to template samples.
         h = cv2.getPerspectiveTransform(
             ((ideal - centre) / cell_px).astype(np.float32), self.corners.astype(np.float32)
@@ -118,7 +112,7 @@ class TagTemplate:
         box = self.box(gray, corners, pinhole, centre, cell_px)
         margin = chosen_at = None
         per_px = samples_per_px(g, cell_px)  # worked out again with each step's g
-        while margin is None or (self._choose_again(sigma, per_px, margin, fitted - chosen_at, cell_px)):
+        while margin is None or self._choose_again(sigma, per_px, margin, fitted - chosen_at, cell_px):
             margin, chosen_at = self.margin(sigma, per_px), fitted
             chosen = self.pixels(*box, per_px, g, margin, sigma)
             if chosen is None:
@@ -369,7 +363,7 @@ def _mapped_back(g: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def _area(points: np.ndarray) -> float:
+def polygon_area(points: np.ndarray) -> float:
     """The polygon's signed area (shoelace), for points (n, 2)."""
     xy = points.tolist()
     return 0.5 * sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in zip(xy, xy[1:] + xy[:1]))

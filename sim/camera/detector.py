@@ -489,10 +489,9 @@ INITIAL_BLUR_PX = 0.8
 TRACK_ITERATIONS = 4
 # A tracked frame's pattern fit reads the frame in blocks of b x b pixels, their means, b the most that leaves a cell
 # this many blocks wide: 1 at 640 x 480 (cells 2.7 px), 2 at 1280 x 960. A decode reads every pixel; a tracked frame
-# needs a hundredth of a pixel, and a quarter of the pixels carry it (the camera bench at 1280 x 960, tracked from
-# 2 mm and 0.5 deg off: 0.017 / 0.028 / 0.008 mm ideal / motion blur / defocus 1 px against 0.010 / 0.048 / 0.009 mm
-# on every pixel, in a step fewer under motion blur, the fit's time less than half; AprilTag 3's 0.060 / 0.054 /
-# 0.047 mm).
+# needs a hundredth of a pixel, and a quarter of the pixels carry it (the camera bench's 1280 x 960 frames, each
+# tracked from 2 mm and 0.5 deg off: 0.011 / 0.022 / 0.005 mm ideal / motion blur / defocus 1 px against 0.012 /
+# 0.042 / 0.005 mm on every pixel, in two-thirds of the time; AprilTag 3's 0.060 / 0.054 / 0.047 mm).
 TRACK_BINNED_CELL_PX = 2.5
 # A tracked frame's pattern fit is kept if its misfit is within this many times the last decode's, plus this share
 # of the contrast (the paper's chain: decodes 0.029, tracked frames 0.022 at the median, 0.032 at most).

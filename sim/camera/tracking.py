@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from sim.camera.alignment import BLOCK_SPREAD, CONVERGED_PX, MAX_MOVE_CELLS, MIN_CONTRAST, TagTemplate, samples_per_px
+from sim.camera.alignment import CONVERGED_PX, MAX_MOVE_CELLS, MIN_CONTRAST, TagTemplate, polygon_area, samples_per_px
 from sim.camera.pinhole import PinholeModel
 from sim.camera.tag import MARKER_CELLS
 
@@ -23,6 +23,11 @@ from sim.camera.tag import MARKER_CELLS
 # by up to a pixel, and the floor past the rim, which the model does not know, must stay out of the pixels however
 # far the start is off.
 TRACK_MARGIN_CELLS = 0.1
+# A block of b x b pixels averaged spreads the frame by a box b wide against a pixel's 1: (b^2 - 1) / 12 px^2 more
+# variance, and the Gaussian that stands for it fits best a half wider still (the camera bench's 1280 x 960 frames,
+# each tracked from 2 mm and 0.5 deg off by draws of its own, ideal / motion blur / defocus 1 px: 0.018 / 0.024 /
+# 0.005 mm at 1 times the variance, 0.011 / 0.022 / 0.005 at 1.5, 0.013 / 0.021 / 0.006 at 2).
+BLOCK_SPREAD = 1.5
 
 
 @dataclass(frozen=True)
@@ -63,7 +68,7 @@ class PlaneTracker:
         template = self.template
         xs, ys = ideal.T.tolist()
         centre = (sum(xs) / 4, sum(ys) / 4)
-        cell_px = math.sqrt(abs(_shoelace(xs, ys))) / MARKER_CELLS
+        cell_px = math.sqrt(abs(polygon_area(ideal))) / MARKER_CELLS
         box = template.box(gray, corners, self.pinhole, np.array(centre), cell_px, binning)
         # The box's places (cells about the tag's centre) to template samples at the start's pose: one homography.
         g = self._homography(pose, centre, cell_px)
@@ -176,8 +181,3 @@ def _step(here: np.ndarray, values: np.ndarray, samples: np.ndarray, work: np.nd
     if not math.isfinite(du + dv + dphi):
         return None
     return (du, dv, dphi), contrast, math.sqrt(float(normal[5, 5]) / count)
-
-
-def _shoelace(xs: list[float], ys: list[float]) -> float:
-    """The signed area of the polygon through (xs, ys)."""
-    return 0.5 * sum(xs[i - 1] * ys[i] - xs[i] * ys[i - 1] for i in range(len(xs)))
