@@ -57,6 +57,7 @@ class PlaneTracker:
         # How far a turn moves the marker's corners (samples a radian).
         self.radius = float(np.hypot(*(template.corners[0] - self.centre)))
         self._to_ideal, self._layout = self.to_ideal.ravel().tolist(), layout.tolist()  # for a few points in floats
+        self._centre_column = self.centre.astype(np.float32)[:, None]  # for the pixels' places, float32 as theirs
 
     def fit(
         self, gray: np.ndarray, pose: np.ndarray, corners: np.ndarray, ideal: np.ndarray, blur_px: float,
@@ -82,7 +83,7 @@ class PlaneTracker:
         _, values, (start, _, samples) = chosen
         # Each pixel's template place at the start, about the marker's centre; the fit turns them by phi and moves
         # them by (tu, tv) samples.
-        start = start - self.centre.astype(np.float32)[:, None]
+        start = start - self._centre_column
         work = np.empty((6, values.shape[0]), np.float32)
         phi = tu = tv = contrast = residual = 0.0
         last = math.inf
@@ -92,7 +93,7 @@ class PlaneTracker:
                 here = np.array([[c, -s], [s, c]], np.float32) @ start
                 here[0] += tu
                 here[1] += tv
-                samples = template.sampled(here + self.centre.astype(np.float32)[:, None], sigma, per_px)
+                samples = template.sampled(here + self._centre_column, sigma, per_px)
             else:
                 here = start
             solved = _step(here, values, samples, work)
