@@ -1,6 +1,7 @@
 """`diffbot bench --only camera`: the decoder under each imperfection of a real camera, beside AprilTag 3.
 
-Random robot poses over the `open` arena; each condition alone on the ideal 640 x 480 camera. Every frame goes
+Random robot poses over the `open` arena; each condition alone on the ideal 640 x 480 camera, then the paper's chain
+(all of its at once), and all of them again at 1280 x 960. Every frame goes
 through the scenario's own chain (renders over the exposure, lens, noise, stream) and is decoded three ways:
 around a prediction 1 cm off (the loop after a miss), with no prediction (the full-frame search), and tracked
 from a pose 2 mm / 0.5 deg off after a decode (the loop's usual path); and a fourth, from the window the
@@ -47,12 +48,10 @@ CONDITIONS = (
     ("distortion k1 -0.2, truth", {"distortion": (-0.2, 0.0, 0.0, 0.0, 0.0)}, None),
     ("distortion k1 -0.2, decoder not told", {"distortion": (-0.2, 0.0, 0.0, 0.0, 0.0)}, "untold"),
 )
-# The same decoder on a camera of twice the resolution (the tag's cells 5.4 px wide): each blur alone.
+# The same decoder on a camera of twice the resolution (the tag's cells 5.4 px wide): each imperfection alone again.
 LARGE = {"width": 1280, "height": 960}
-LARGE_CONDITIONS = (
-    ("1280 x 960: ideal", LARGE, None),
-    ("1280 x 960: motion blur 30 ms, 0.35 m/s + 1 rad/s", {**LARGE, "exposure_s": 0.03}, BLUR_MOTION),
-    ("1280 x 960: defocus 1 px", {**LARGE, "defocus_px": 1.0}, None),
+LARGE_CONDITIONS = tuple(
+    (f"1280 x 960: {label}", {**settings, **LARGE}, motion) for label, settings, motion in CONDITIONS
 )
 RENDERS_PER_EXPOSURE = 6
 PREDICTION_OFF_M, TRACK_OFF_M, TRACK_OFF_RAD = 0.01, 0.002, math.radians(0.5)
@@ -66,8 +65,10 @@ def bench_camera(quick: bool) -> list[Table]:
     theirs = _apriltag3()
     # The paper's own chain (models/scenarios/paper.toml's [camera]: every imperfection at once, the board's
     # calibration), the robot moving as in the motion-blur row.
-    paper = ("the paper's chain (`paper`'s camera)", dataclasses.asdict(load_scenario("paper").camera), BLUR_MOTION)
-    conditions = (*CONDITIONS, paper, *LARGE_CONDITIONS)
+    paper_camera = dataclasses.asdict(load_scenario("paper").camera)
+    paper = ("the paper's chain (`paper`'s camera)", paper_camera, BLUR_MOTION)
+    paper_large = ("1280 x 960: the paper's chain", {**paper_camera, **LARGE}, BLUR_MOTION)
+    conditions = (*CONDITIONS, paper, *LARGE_CONDITIONS, paper_large)
     # Every decoder on one thread, as AprilTag 3 is (OpenCV would otherwise spread our filters over the cores).
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
