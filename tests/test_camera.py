@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 from conftest import scenario_dict
 
+from sim.camera.config import CameraConfig
 from sim.camera.detector import DetectorConfig, TagDetector, _components, tag_layout
+from sim.camera.optics import Optics
 from sim.camera.render import OverheadCamera
 from sim.control.estimator import EstimatorConfig
 from sim.control.frame_velocity import PoseTracker
@@ -189,3 +191,20 @@ def test_a_frame_at_half_brightness_decodes_as_a_full_one():
         rig.detector.since_decode = 1
         tracked = rig.detector.detect(dim, half.pose)
         assert tracked is not None and tracked.tracked
+
+
+def test_the_search_finds_a_dim_blurred_tag_at_the_arenas_corners_at_1280_x_960():
+    """Through the paper's lens, vignetting and defocus at 1280 x 960, the full-frame search (no prediction) finds
+    the tag at the arena's corners, where the lens foreshortens and dims the plate: shrunk for the search, its thin
+    ring breaks into specks there (three of these five poses were lost before the search's last, full-resolution
+    pass); each within 0.1 mm (measured 0.061-0.079 mm)."""
+    paper_lens = [-0.30678, 0.0825017, 0.0028784, -0.00015829, 0.0]
+    camera = {"width": 1280, "height": 960, "distortion": paper_lens, "vignetting": 0.35, "defocus_px": 0.75}
+    rig = Rig(camera=camera)
+    optics = Optics(CameraConfig(**camera))
+    assert rig.detector.search_scale > 1
+    for x, y, theta in [(3.69, 0.68, 1.97), (3.7, 0.3, 0.8), (0.3, 2.7, -2.4), (3.7, 2.7, 0.78), (0.3, 0.3, 2.3)]:
+        found = rig.detector.detect(optics.lens(rig.place(x, y, theta)), None)
+        assert found is not None and found.full_frame
+        assert math.hypot(found.pose[0] - x, found.pose[1] - y) < 1e-4
+    rig.camera.close()

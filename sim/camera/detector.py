@@ -295,12 +295,13 @@ class TagDetector:
         window of its own, as the whole frame would have found it: the same centres at a quarter of the cost or
         less (connectedComponentsWithStats and the adaptive threshold were three quarters of a search). The first
         kind's blobs are measured first in the windows of the shrunk frame's first kind, then (if none decodes) in
-        those of its second too (shrinking dims a plate's thin ring of white below plate_level)."""
+        those of its second too (shrinking dims a plate's thin ring of white below plate_level), and last round the
+        shrunk frame's specks of the first kind."""
         white = _frame_white(gray, self.white_pixels)
         if self.search_scale == 1:
             for kind in (0, 1):
-                yield from (centre for _, centre, _ in self._blobs(gray, white, (0, 0), self.plate_px, PLATE_BOUNDS,
-                                                                   (kind,)))  # fmt: skip
+                blobs = self._blobs(gray, white, (0, 0), self.plate_px, PLATE_BOUNDS, (kind,))
+                yield from (centre for _, centre, _, _ in blobs)
             return
         k = self.search_scale
         height, width = gray.shape
@@ -314,23 +315,42 @@ class TagDetector:
                 if all(np.abs(np.subtract(centre, other)).max() > 0.5 for _, other in found[kind]):
                     found[kind].append((area, centre))
 
-        def rough(kind: int) -> Iterator[np.ndarray]:
-            for _, centre, _ in self._blobs(small, white, (0, 0), self.plate_px / k, ROUGH_BOUNDS, (kind,)):
+        def rough(blobs: list, bounds: tuple) -> Iterator[np.ndarray]:
+            (side_lo, side_hi), (area_lo, area_hi) = bounds
+            for _, centre, area, side in blobs:
+                if not (side_lo <= side <= side_hi and area_lo <= area / (self.plate_px / k) ** 2 <= area_hi):
+                    continue
                 near = centre * k + (k - 1) / 2
                 if all(np.abs(near - other).max() > k for other in measured):
                     measured.append(near)
                     yield near
 
-        for near in list(rough(0)):
+        # The shrunk frame's first kind down to its specks (the search's last try), its rough blobs first.
+        specks = self._blobs(small, white, (0, 0), self.plate_px / k, SPECK_BOUNDS, (0,))
+        for near in list(rough(specks, ROUGH_BOUNDS)):
             measure(near, (0,))
         given = len(found[0])  # found[0] keeps the order the blobs were found in
         yield from (np.array(centre) for _, centre in sorted(found[0], key=lambda c: -c[0]))
         for near in list(measured):
             measure(near, (1,))
-        for near in list(rough(1)):
+        brighter = self._blobs(small, white, (0, 0), self.plate_px / k, ROUGH_BOUNDS, (1,))
+        for near in list(rough(brighter, ROUGH_BOUNDS)):
             measure(near, (0, 1))
         yield from (np.array(centre) for _, centre in sorted(found[0][given:], key=lambda c: -c[0]))
         yield from (np.array(centre) for _, centre in sorted(found[1], key=lambda c: -c[0]))
+        # Last, round the shrunk frame's specks of the first kind: shrunk, a plate's thin ring can break into pieces
+        # smaller than a rough blob, and its second kind run into the dark past a lens's corner (the paper's chain
+        # at 1280 x 960 lost a frame of 150 so, its plate vignetted and foreshortened at the image's edge).
+        # Only a blob with the marker's black inside it is worth a decode here (the floor's noise under a dim
+        # frame's white makes blobs of this kind too).
+        tried = len(found[0]), len(found[1])
+        for near in list(rough(specks, SPECK_BOUNDS)):
+            if self._dark_inside(gray, near, white, self.plate_px):  # a speck lies within a plate of the marker
+                measure(near, (0, 1))
+        for kind in (0, 1):
+            for _, centre in sorted(found[kind][tried[kind] :], key=lambda c: -c[0]):
+                if self._dark_inside(gray, centre, white, self.plate_px / 3):
+                    yield np.array(centre)
 
     def _masks(
         self, gray: np.ndarray, white: float, plate_px: float, kinds: tuple[int, ...]
@@ -357,9 +377,9 @@ class TagDetector:
     def _blobs(
         self, gray: np.ndarray, white: float, offset: tuple[int, int], plate_px: float, bounds: tuple,
         kinds: tuple[int, ...],
-    ) -> list[tuple[int, np.ndarray, float]]:  # fmt: skip
+    ) -> list[tuple[int, np.ndarray, float, float]]:  # fmt: skip
         """Every blob of the masks of `kinds` about the plate's size (bounds: side and area, in plates), as (kind,
-        centre in the frame, area in pixels): each kind's largest first."""
+        centre in the frame, area in pixels, side in plates): each kind's largest first."""
         out = []
         (side_lo, side_hi), (area_lo, area_hi) = bounds
         for kind, mask in self._masks(gray, white, plate_px, kinds):
@@ -369,7 +389,7 @@ class TagDetector:
             area = stats[:, cv2.CC_STAT_AREA] / plate_px**2
             keep = [i for i in range(1, count) if side_lo <= side[i] <= side_hi and area_lo <= area[i] <= area_hi]
             keep.sort(key=lambda i: -stats[i, cv2.CC_STAT_AREA])
-            out += [(kind, centroids[i] + offset, float(stats[i, cv2.CC_STAT_AREA])) for i in keep]
+            out += [(kind, centroids[i] + offset, float(stats[i, cv2.CC_STAT_AREA]), float(side[i])) for i in keep]
         return out
 
     def _blobs_near(
@@ -401,6 +421,14 @@ class TagDetector:
                     continue
                 found.append((kind, float(area), (float(centroids[i][0]) + x0, float(centroids[i][1]) + y0)))
         return found
+
+    def _dark_inside(self, gray: np.ndarray, centre, white: float, reach_px: float) -> bool:
+        """Whether the frame within reach_px of `centre` (px) holds a pixel under SPECK_DARK of the frame's white, as
+        round a marker's black cells, and not on a patch of floor."""
+        reach = int(reach_px)
+        x, y = int(round(centre[0])), int(round(centre[1]))
+        window = gray[max(y - reach, 0) : y + reach + 1, max(x - reach, 0) : x + reach + 1]
+        return window.size > 0 and int(window.min()) < SPECK_DARK * white
 
     def refine_edges(self, gray: np.ndarray, corners: np.ndarray, strict: bool = False) -> np.ndarray | None:
         """Corners re-estimated as intersections of lines fitted to each side's sub-pixel edge (4, 2).
@@ -477,6 +505,11 @@ FALLBACK_THRESHOLD_CONSTANTS = (10.0, 4.0)
 # shrunk frame's blobs are taken more loosely, each then measured at full resolution (PLATE_BOUNDS).
 PLATE_BOUNDS = ((0.5, 1.8), (0.08, 3.0))
 ROUGH_BOUNDS = ((0.35, 2.2), (0.04, 3.6))
+# The search's last try measures the shrunk frame's specks this size (plates) at full resolution: the pieces of a
+# plate's ring (0.22 and 0.30 plates across in the frame that prompted it).
+SPECK_BOUNDS = ((0.15, 2.2), (0.02, 3.6))
+# and decodes only those with a pixel under this share of the frame's white round their centre (the marker's black).
+SPECK_DARK = 0.5
 # The full-frame search looks for plate blobs in the frame shrunk until a plate spans no fewer than this (px), and
 # measures each again at full resolution with this much room (px) past the filters' own reach round it.
 SEARCH_PLATE_PX = 12.0
