@@ -12,7 +12,7 @@ from sim.camera.alignment import TagTemplate
 from sim.camera.config import CameraConfig
 from sim.camera.detector import TagDetector, tag_layout
 from sim.camera.optics import Optics
-from sim.camera.tracking import PlaneTracker
+from sim.camera.tracking import PlaneTracker, PlateView
 from sim.camera.windows import window_over
 
 
@@ -174,7 +174,8 @@ def test_a_binned_box_is_each_blocks_mean_at_its_centre(rig):
     places = local[:2].reshape(2, ny, nx)[:, : 2 * ny2, : 2 * nx2].reshape(2, ny2, 2, nx2, 2).mean(axis=(2, 4))
     assert np.abs(binned[:2] - places.reshape(2, -1)).max() < 1e-5
     # A plate just past the frame's edge, or far off it, leaves too few blocks: no fit, and no error.
-    tracker = PlaneTracker(template, rig.pinhole, rig.params.plate_height, tag_layout(rig.scenario.robot.tag))
+    plate = PlateView(rig.pinhole, rig.params.plate_height, tag_layout(rig.scenario.robot.tag))
+    tracker = PlaneTracker(template, plate)
     frame = np.random.default_rng(4).integers(0, 256, (480, 640), dtype=np.uint8)
     for centre_px in ([-25.0, 240.0], [-400.0, -400.0]):
         x, y, _ = rig.pinhole.intersect_plane(np.array([centre_px]), rig.params.plate_height)[0]

@@ -9,7 +9,7 @@ from test_camera import Rig, poses
 
 from sim.camera.alignment import TagTemplate
 from sim.camera.detector import tag_layout
-from sim.camera.tracking import PlaneTracker
+from sim.camera.tracking import PlaneTracker, PlateView
 from sim.world.state import true_pose
 
 
@@ -20,7 +20,7 @@ def rig() -> Rig:
 
 def tracker_of(rig: Rig) -> PlaneTracker:
     tag = rig.scenario.robot.tag
-    return PlaneTracker(TagTemplate(tag), rig.pinhole, rig.params.plate_height, tag_layout(tag))
+    return PlaneTracker(TagTemplate(tag), PlateView(rig.pinhole, rig.params.plate_height, tag_layout(tag)))
 
 
 def test_a_poses_corners_are_the_pinholes_projection_of_its_layout(rig):
@@ -31,7 +31,7 @@ def test_a_poses_corners_are_the_pinholes_projection_of_its_layout(rig):
     for x, y, theta in poses(5, 3):
         c, s = math.cos(theta), math.sin(theta)
         world = np.column_stack([layout @ np.array([[c, s], [-s, c]]) + [x, y], np.full(4, rig.params.plate_height)])
-        assert np.abs(tracker.ideal_corners(np.array([x, y, theta])) - rig.pinhole.project_ideal(world)).max() < 1e-9
+        assert np.abs(tracker.plate.ideal_corners(np.array([x, y, theta])) - rig.pinhole.project(world)).max() < 1e-9
     a = tracker.to_template
     assert np.abs(layout @ a.T - (tracker.template.corners - tracker.centre)).max() < 1e-9
     assert np.allclose(a @ a.T, abs(np.linalg.det(a)) * np.eye(2)) and np.linalg.det(a) < 0
@@ -45,7 +45,7 @@ def test_the_pattern_turned_and_moved_is_the_pose_the_fit_reports(rig):
     places = np.vstack([rng.uniform(-8, 8, (2, 20)), np.ones(20)])  # cells about the tag's centre
     for x, y, theta in poses(4, 7):
         start = np.array([x, y, theta])
-        centre, cell_px = tuple(tracker.ideal_corners(start).mean(axis=0)), 2.7
+        centre, cell_px = tuple(tracker.plate.ideal_corners(start).mean(axis=0)), 2.7
         phi, tu, tv = rng.normal(0, 0.01), *rng.normal(0, 2.0, 2)
         before = mapped(tracker._homography(start, centre, cell_px), places) - tracker.centre[:, None]
         c, s = math.cos(phi), math.sin(phi)
@@ -76,6 +76,6 @@ def test_the_fit_finds_the_rendered_pose_from_a_start_off_by_a_third_of_a_pixel(
         assert fitted is not None
         assert math.hypot(*(fitted.pose[:2] - truth[:2])) < 1e-4
         assert abs(math.degrees(fitted.pose[2] - truth[2])) < 0.05
-        assert np.abs(fitted.ideal - tracker.ideal_corners(fitted.pose)).max() == 0
+        assert np.abs(fitted.ideal - tracker.plate.ideal_corners(fitted.pose)).max() == 0
     blank = np.full_like(gray, 90)
     assert tracker.fit(blank, start, corners, ideal, detector.blur_px, iterations=4) is None

@@ -242,12 +242,7 @@ class TagTemplate:
         # gradient of either across the tag, vignetting's, was tried: the vignetting row's error fell from 0.046 to
         # 0.015 mm, but the blurred rows' rose by half and the board-calibration row's past AprilTag 3's.)
         count = len(m)
-        centred = m - float(m.sum()) / count
-        spread = float(centred @ centred)
-        contrast = float(centred @ values) / spread if spread > 0 else 0.0
-        residual = work[-1]
-        np.multiply(centred, contrast, out=residual)
-        residual -= values
+        contrast = fit_levels(m, values, work[-1])
         # d(model)/d(g): the pattern's gradient (u, v and their mix by the division by w) times the homography's
         # (p, q, 1) terms; the black level's and the contrast's; the blur's (a Gaussian's heat equation: d/d sigma
         # = sigma times its Laplacian, in template samples). Rows 0-8 are the gradient's three terms times (p, q,
@@ -321,6 +316,18 @@ def _powers(t: np.ndarray) -> np.ndarray:
 _GRID = np.linspace(-1.0, 1.0, LENS_GRID)
 LENS_GRID_U, LENS_GRID_V = (axis.ravel() for axis in np.meshgrid(_GRID, _GRID))
 LENS_FIT = np.linalg.pinv(np.einsum("iv,ju->vuij", _powers(_GRID), _powers(_GRID)).reshape(LENS_GRID**2, 16))
+
+
+def fit_levels(m: np.ndarray, values: np.ndarray, residual: np.ndarray) -> float:
+    """The pattern's contrast by least squares in closed form, the model being black + contrast * m for the pattern's
+    samples m (n,) and the pixels' values (n, about their mean: the black level needs no more); the model's misfit
+    (model - values) is written into residual (n,)."""
+    centred = m - float(m.sum()) / len(m)
+    spread = float(centred @ centred)
+    contrast = float(centred @ values) / spread if spread > 0 else 0.0
+    np.multiply(centred, contrast, out=residual)
+    residual -= values
+    return contrast
 
 
 def _mapped(g: np.ndarray, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

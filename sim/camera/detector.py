@@ -21,7 +21,7 @@ from planner.bounds import bounded, check_bounds
 from sim.camera.alignment import TagTemplate
 from sim.camera.pinhole import PinholeModel
 from sim.camera.tag import TagConfig, dictionary
-from sim.camera.tracking import PlaneTracker
+from sim.camera.tracking import PlaneTracker, PlateView
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -129,8 +129,10 @@ class TagDetector:
         self.fallbacks.append(cv2.aruco.ArucoDetector(dictionary(), tolerant))
         self.layout = tag_layout(tag)
         self.template = TagTemplate(tag) if config.pattern_fit else None
-        # A tracked frame's pattern fitted as the robot's pose on the plate's plane (sim/camera/tracking.py).
-        self.tracker = PlaneTracker(self.template, pinhole, plate_height, self.layout) if self.template else None
+        # The plate's plane in this camera (a pose's expected corners), and a tracked frame's pattern fitted as the
+        # robot's pose on it (sim/camera/tracking.py).
+        self.plate = PlateView(pinhole, plate_height, self.layout)
+        self.tracker = PlaneTracker(self.template, self.plate) if self.template else None
         self.blur_px = INITIAL_BLUR_PX  # the point-spread's sigma the last decode's pattern fit found (px)
         self.decoded_misfit = 0.0  # and its misfit (RMS, a share of the pattern's contrast)
         # The plate's side in pixels at the plate's height, from the camera model.
@@ -201,12 +203,7 @@ class TagDetector:
         """expected_corners(), and their ideal pinhole places (4, 2)."""
         key = tuple(predicted.tolist())
         if self._expected is None or self._expected[0] != key:
-            if self.tracker is not None:
-                ideal = self.tracker.ideal_corners(predicted)
-            else:
-                c, s = math.cos(key[2]), math.sin(key[2])
-                xy = self.layout @ np.array([[c, s], [-s, c]]) + predicted[:2]
-                ideal = self.pinhole.project_ideal(np.column_stack([xy, np.full(4, self.plate_height)]))
+            ideal = self.plate.ideal_corners(predicted)
             self._expected = key, (self.pinhole.distorted(ideal), ideal)
         return self._expected[1]
 

@@ -50,13 +50,9 @@ class PinholeModel:
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """World points (n, 3) to pixels (n, 2)."""
-        return self.distorted(self.project_ideal(points))
-
-    def project_ideal(self, points: np.ndarray) -> np.ndarray:
-        """World points (n, 3) to where the ideal pinhole puts them (n, 2): project() before the lens."""
         cam = (points - self.position) @ self.rotation.T
         uv = cam @ self.K.T
-        return uv[:, :2] / uv[:, 2:3]
+        return self.distorted(uv[:, :2] / uv[:, 2:3])
 
     def ideal(self, pixels: np.ndarray) -> np.ndarray:
         """Pixels (n, 2) where an ideal pinhole with this K would have seen what the lens put at `pixels`."""
@@ -77,14 +73,15 @@ class PinholeModel:
 
     def intersect_plane(self, pixels: np.ndarray, z: float) -> np.ndarray:
         """World points (n, 3) where the rays through pixels (n, 2) meet the plane at height z."""
-        return self.intersect_plane_ideal(self.ideal(pixels), z)
-
-    def intersect_plane_ideal(self, ideal: np.ndarray, z: float) -> np.ndarray:
-        """intersect_plane() for the pixels' ideal pinhole places (n, 2), where the caller has them already."""
         to_world = self._pixel_to_world
-        directions = ideal @ to_world[:2] + to_world[2]  # along the rays, not unit
+        directions = self.ideal(pixels) @ to_world[:2] + to_world[2]  # along the rays, not unit
         t = (z - self.position[2]) / directions[:, 2]
         return self.position + directions * t[:, None]
+
+    def plane_to_ideal(self, z: float) -> np.ndarray:
+        """(3, 3): the horizontal plane at height z (world x, y, 1) to ideal pinhole pixels, homogeneous."""
+        r = self.rotation
+        return self.K @ np.column_stack([r[:, 0], r[:, 1], r[:, 2] * z - r @ self.position])
 
     @cached_property
     def _pixel_to_world(self) -> np.ndarray:

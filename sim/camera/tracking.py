@@ -15,7 +15,15 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from sim.camera.alignment import CONVERGED_PX, MAX_MOVE_CELLS, MIN_CONTRAST, TagTemplate, polygon_area, samples_per_px
+from sim.camera.alignment import (
+    CONVERGED_PX,
+    MAX_MOVE_CELLS,
+    MIN_CONTRAST,
+    TagTemplate,
+    fit_levels,
+    polygon_area,
+    samples_per_px,
+)
 from sim.camera.pinhole import PinholeModel
 from sim.camera.tag import MARKER_CELLS
 
@@ -37,16 +45,36 @@ class PlaneFit:
     residual: float  # RMS misfit of the pixels, as a share of the pattern's contrast
 
 
+class PlateView:
+    """The plate's plane as one camera model sees it: the marker's corners at a robot pose, in ideal pixels."""
+
+    def __init__(self, pinhole: PinholeModel, plate_height: float, layout: np.ndarray) -> None:
+        self.pinhole, self.layout = pinhole, layout
+        # The plate's plane (world x, y, 1 at plate_height) to ideal pinhole pixels (homogeneous), and back.
+        self.to_ideal = pinhole.plane_to_ideal(plate_height)
+        self.to_plane = np.linalg.inv(self.to_ideal)
+        self._to_ideal, self._layout = self.to_ideal.ravel().tolist(), layout.tolist()  # for a few points in floats
+
+    def ideal_corners(self, pose: np.ndarray) -> np.ndarray:
+        """The marker's corners (4, 2) with the robot at pose (x, y, theta), ideal pinhole pixels (in floats: four
+        points cost numpy more than the arithmetic)."""
+        x, y, theta = pose.tolist()
+        c, s = math.cos(theta), math.sin(theta)
+        h0, h1, h2, h3, h4, h5, h6, h7, h8 = self._to_ideal
+        corners = []
+        for lx, ly in self._layout:
+            wx, wy = x + c * lx - s * ly, y + s * lx + c * ly
+            w = h6 * wx + h7 * wy + h8
+            corners.append([(h0 * wx + h1 * wy + h2) / w, (h3 * wx + h4 * wy + h5) / w])
+        return np.array(corners)
+
+
 class PlaneTracker:
     """The tag's pattern on the plate's plane as one camera model sees it; fit() finds its pose in a frame."""
 
-    def __init__(self, template: TagTemplate, pinhole: PinholeModel, plate_height: float, layout: np.ndarray) -> None:
-        self.template, self.pinhole, self.layout = template, pinhole, layout
-        rotation, position = pinhole.rotation, pinhole.position
-        # The plate's plane (world x, y, 1 at plate_height) to ideal pinhole pixels (homogeneous), and back.
-        columns = [rotation[:, 0], rotation[:, 1], rotation[:, 2] * plate_height - rotation @ position]
-        self.to_ideal = pinhole.K @ np.column_stack(columns)
-        self.to_plane = np.linalg.inv(self.to_ideal)
+    def __init__(self, template: TagTemplate, plate: PlateView) -> None:
+        self.template, self.plate, self.pinhole = template, plate, plate.pinhole
+        layout = plate.layout
         # The robot's frame (m, about the axle: the marker's centre) to template samples about the marker's centre:
         # a similarity, mirrored (the texture's rows run down the image, the robot's y to its left).
         self.centre = template.corners.mean(axis=0)
@@ -56,7 +84,6 @@ class PlaneTracker:
         self.turn_sign = 1.0 if np.linalg.det(self.to_template) < 0 else -1.0
         # How far a turn moves the marker's corners (samples a radian).
         self.radius = float(np.hypot(*(template.corners[0] - self.centre)))
-        self._to_ideal, self._layout = self.to_ideal.ravel().tolist(), layout.tolist()  # for a few points in floats
         self._centre_column = self.centre.astype(np.float32)[:, None]  # for the pixels' places, float32 as theirs
 
     def fit(
@@ -113,20 +140,7 @@ class PlaneTracker:
         if contrast < MIN_CONTRAST or moved_cells > MAX_MOVE_CELLS:
             return None
         fitted = self._pose(pose, phi, tu, tv)
-        return PlaneFit(pose=fitted, ideal=self.ideal_corners(fitted), residual=residual / contrast)
-
-    def ideal_corners(self, pose: np.ndarray) -> np.ndarray:
-        """The marker's corners (4, 2) with the robot at pose (x, y, theta), ideal pinhole pixels (in floats: four
-        points cost numpy more than the arithmetic)."""
-        x, y, theta = pose.tolist()
-        c, s = math.cos(theta), math.sin(theta)
-        h0, h1, h2, h3, h4, h5, h6, h7, h8 = self._to_ideal
-        corners = []
-        for lx, ly in self._layout:
-            wx, wy = x + c * lx - s * ly, y + s * lx + c * ly
-            w = h6 * wx + h7 * wy + h8
-            corners.append([(h0 * wx + h1 * wy + h2) / w, (h3 * wx + h4 * wy + h5) / w])
-        return np.array(corners)
+        return PlaneFit(pose=fitted, ideal=self.plate.ideal_corners(fitted), residual=residual / contrast)
 
     def _homography(self, pose: np.ndarray, centre: tuple[float, float], cell_px: float) -> np.ndarray:
         """g (8,: h with h[2, 2] = 1) from the box's places (cells of cell_px about `centre`, ideal pixels) to
@@ -140,8 +154,8 @@ class PlaneTracker:
         world_to_template = np.array(
             [[m00, m01, u0 - m00 * x - m01 * y], [m10, m11, v0 - m10 * x - m11 * y], [0.0, 0.0, 1.0]]
         )
-        local_to_plane = self.to_plane * [cell_px, cell_px, 1.0]  # the box's cells about `centre` to the plane
-        local_to_plane[:, 2] = self.to_plane @ [centre[0], centre[1], 1.0]
+        local_to_plane = self.plate.to_plane * [cell_px, cell_px, 1.0]  # the box's cells about `centre` to the plane
+        local_to_plane[:, 2] = self.plate.to_plane @ [centre[0], centre[1], 1.0]
         h = world_to_template @ local_to_plane
         return (h / h[2, 2]).ravel()[:8]
 
@@ -161,12 +175,7 @@ def _step(here: np.ndarray, values: np.ndarray, samples: np.ndarray, work: np.nd
     the marker's centre; samples (4, n): the blurred pattern there (TagTemplate.sampled); work (6, n): scratch."""
     m = samples[0]
     count = len(m)
-    centred = m - float(m.sum()) / count
-    spread = float(centred @ centred)
-    contrast = float(centred @ values) / spread if spread > 0 else 0.0
-    residual = work[5]
-    np.multiply(centred, contrast, out=residual)
-    residual -= values
+    contrast = fit_levels(m, values, work[5])
     # d(model)/d(tu, tv): the pattern's gradient; d/d(phi): the gradient across the radius (u, v) -> (-v, u).
     np.multiply(samples[1], contrast, out=work[0])
     np.multiply(samples[2], contrast, out=work[1])
