@@ -76,6 +76,7 @@ def bench_camera(quick: bool) -> list[Table]:
         rows = [_condition(label, settings, motion, count, theirs) for label, settings, motion in conditions]
     finally:
         cv2.setNumThreads(threads)
+        _release(theirs)
     header = ["condition", "poses", "decoded % (predicted)", "decoded % (none)", "tracked %", "decoded % (window)",
               "RMS mm (predicted)", "RMS mm (none)", "RMS mm (tracked)", "RMS mm (window)", "max mm", "heading RMS deg",
               "AprilTag 3 decoded %", "AprilTag 3 RMS mm", "AprilTag 3 heading RMS deg", "decode ms", "AprilTag 3 ms",
@@ -213,6 +214,22 @@ def _error(detection, truth: np.ndarray):
 
 def _rms(errors: list[float]):
     return 1e3 * math.sqrt(np.mean(np.square(errors))) if errors else "-"
+
+
+def _release(detector) -> None:
+    """Free AprilTag 3's detector, then its tag families: pupil-apriltags' own __del__ frees the families first, and
+    the detector's destroy then reads them (a use-after-free in libapriltag's quick_decode_uninit, pupil-labs/apriltags
+    issue 46, that killed one camera bench of seven here with SIGSEGV once its rows were measured)."""
+    if detector is None or detector.tag_detector_ptr is None:
+        return
+    library = detector.libc
+    library.apriltag_detector_destroy.restype = None
+    library.apriltag_detector_destroy(detector.tag_detector_ptr)
+    for family, pointer in detector.tag_families.items():
+        destroy = getattr(library, f"{family}_destroy")
+        destroy.restype = None
+        destroy(pointer)
+    detector.tag_detector_ptr = None  # its __del__ then frees nothing
 
 
 def _apriltag3_corners(detector, gray: np.ndarray, tag_id: int) -> np.ndarray | None:
