@@ -223,3 +223,15 @@ def test_the_camera_sees_the_box_once_it_is_put_down(tmp_path):
             u, v = simulation.pinhole.project(np.array([[2.4, 1.5, variant.sim.obstacle_height]]))[0]
         pixels.append(result.outcome.last_frame[int(round(v)), int(round(u))].astype(int))
     assert np.abs(pixels[0] - pixels[1]).sum() > 60
+
+
+@pytest.mark.parametrize("motion", [None, [[0.0, 2.0, 1.5], [10.0, 2.0, 1.6]]])
+def test_a_tall_obstacle_that_never_appears_is_not_there_for_physics_or_the_camera(motion):
+    """A 2 m cylinder on the straight way that appears only after the run: the robot drives through where it would
+    stand without touching it, and the camera sees the tag in every frame (it waits wholly under the floor)."""
+    obstacle = {"radius": 0.2, "appears_s": 3600.0, **({"x": 2.0, "y": 1.5} if motion is None else {"motion": motion})}
+    raw = scenario_dict(obstacles=[obstacle], sim={"obstacle_height": 2.0})
+    summary = sim.run(parse_scenario(raw, "tall.toml"), seed=0).summary
+    assert summary["status"] == "goal reached" and summary["collision"] is False
+    pose = summary["pose_estimate"]
+    assert pose["detected"] == pose["frames"] > 0

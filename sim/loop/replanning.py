@@ -83,7 +83,7 @@ class MovingWorld:
     ) -> None:
         """others: a fleet's other robots as this one knows them at a sim time (None: a robot alone)."""
         self.scenario, self.robot, self.others = scenario, robot, others
-        self.movers = Movers(scenario.obstacles)
+        self.movers = Movers(scenario.obstacles, scenario.sim.obstacle_height)
         self.latency = scenario.camera.latency_s
         self.inflation = inflation
         self.horizon = self.latency + PREDICTION_HORIZON_S

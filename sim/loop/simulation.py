@@ -64,7 +64,7 @@ from sim.scenario.validate import check_world
 from sim.world.build import TOUCH_SENSOR, build_model, touch_sensors
 from sim.world.config import SimConfig
 from sim.world.kinematics import body_velocity, wheel_speeds
-from sim.world.motion import ABSENT_Z
+from sim.world.motion import there as mocap_there
 from sim.world.motor import motor_params
 from sim.world.robot import RobotIds, RobotParams, resolve_ids, robot_params
 from sim.world.state import true_pose, true_velocity
@@ -527,7 +527,7 @@ class Simulation:
             record = self.records_frames  # a fleet's frames are recorded whole by its first robot's lane alone
         if record and self.moving is not None and self.moving.movers.any and self.recording:
             where = self.data.mocap_pos
-            there = where[:, 2] > ABSENT_Z / 2
+            there = mocap_there(where[:, 2])
             self.log.movers(st.step, now, self.mover_rows, there, where[:, :2], self.obstacle_radii[self.mover_rows],
                             self.scenario.sim.obstacle_height)  # fmt: skip
         predicted = self.estimator.pose
@@ -711,7 +711,7 @@ class Simulation:
             where = self.data.mocap_pos
             centres[self.mover_rows] = where[:, :2]
             there = np.ones(len(radii), dtype=bool)
-            there[self.mover_rows] = where[:, 2] > ABSENT_Z / 2
+            there[self.mover_rows] = mocap_there(where[:, 2])
             centres, radii = centres[there], radii[there]
         bound = np.hypot(centres[:, 0] - truth[0], centres[:, 1] - truth[1]) - radii - self.robot.circumscribed_radius
         near = bound < st.min_clearance

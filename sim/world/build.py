@@ -14,7 +14,7 @@ from sim.camera.pinhole import CAMERA, MJ_TO_CV, fitted_camera_matrix, set_intri
 from sim.camera.tag import TagConfig, tag_image
 from sim.world import robot as names
 from sim.world.config import MotorConfig, Placement, Pose, World
-from sim.world.motion import ABSENT_Z, position, present
+from sim.world.motion import absent_z, position, present
 
 FLOOR = "floor"
 OBSTACLE_PREFIX = "obstacle_"
@@ -127,7 +127,7 @@ def _add_movers(spec: mujoco.MjSpec, world: World, height: float) -> None:
     for i, obstacle in enumerate(world.obstacles):
         if not obstacle.dynamic:
             continue
-        x, y, z = (*position(obstacle, 0.0), 0.0 if present(obstacle, 0.0) else ABSENT_Z)
+        x, y, z = (*position(obstacle, 0.0), 0.0 if present(obstacle, 0.0) else absent_z(height))
         body = spec.worldbody.add_body(name=f"{MOVER_PREFIX}{i}", mocap=True, pos=[x, y, z])
         size = [obstacle.radius, height / 2, 0.0]
         body.add_geom(

@@ -7,9 +7,20 @@ import numpy as np
 
 from sim.world.config import Obstacle
 
-# How far under the floor an obstacle waits before it appears (m): below the robot's reach, hidden from the camera
-# by the floor, and near enough that the model's extent (which sets the renderer's clipping planes) keeps its size.
-ABSENT_Z = -1.0
+# How far under the floor an absent obstacle's top waits (m): its whole height goes under with it, so however tall it
+# is, nothing of it reaches the robot or shows over the floor, and the model's extent (which sets the renderer's
+# clipping planes) grows by no more than the obstacles' own height.
+ABSENT_GAP = 0.05
+
+
+def absent_z(height: float) -> float:
+    """Where an absent obstacle of this height (m) waits: its base's height (m), its top ABSENT_GAP under the floor."""
+    return -(height + ABSENT_GAP)
+
+
+def there(z: np.ndarray) -> np.ndarray:
+    """Which mocap heights (m) are an obstacle that is there: present ones stand at 0, absent ones at absent_z."""
+    return z > -ABSENT_GAP / 2
 
 
 def phase(obstacle: Obstacle, t: float) -> tuple[float, float]:
@@ -65,8 +76,10 @@ class Movers:
 
     Fixed obstacles are in it too (they never move), so an index is the scenario's `obstacles[i]`."""
 
-    def __init__(self, obstacles: tuple[Obstacle, ...]) -> None:
+    def __init__(self, obstacles: tuple[Obstacle, ...], height: float) -> None:
+        """height: the obstacles' height (m), which sets how deep an absent one waits."""
         self.obstacles = obstacles
+        self.absent_z = absent_z(height)
         self.radii = np.array([o.radius for o in obstacles], dtype=float).reshape(-1)
         self.dynamic = np.array([o.dynamic for o in obstacles], dtype=bool).reshape(-1)
         self.indices = np.flatnonzero(self.dynamic)  # the obstacles MuJoCo holds as mocap bodies, in mocap order
@@ -89,10 +102,10 @@ class Movers:
         return centres, velocities, here
 
     def mocap(self, t: float) -> np.ndarray:
-        """The mocap bodies' positions (k, 3) at sim time t, in mocap order: an absent obstacle waits ABSENT_Z under
-        the floor."""
+        """The mocap bodies' positions (k, 3) at sim time t, in mocap order: an absent obstacle waits under the floor
+        (absent_z)."""
         out = np.empty((len(self.indices), 3))
         for row, i in enumerate(self.indices):
             obstacle = self.obstacles[i]
-            out[row] = (*position(obstacle, t), 0.0 if present(obstacle, t) else ABSENT_Z)
+            out[row] = (*position(obstacle, t), 0.0 if present(obstacle, t) else self.absent_z)
         return out
