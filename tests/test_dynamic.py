@@ -235,3 +235,18 @@ def test_a_tall_obstacle_that_never_appears_is_not_there_for_physics_or_the_came
     assert summary["status"] == "goal reached" and summary["collision"] is False
     pose = summary["pose_estimate"]
     assert pose["detected"] == pose["frames"] > 0
+
+
+def test_a_goal_on_the_start_in_a_moving_world_or_for_a_fleets_robot_is_reached_where_it_stands():
+    """A goal at the start (position and heading): a path of one point, which the replanning checks, the safety layer
+    and the fleet's bookkeeping take like any other (it raised argmin's ValueError as an internal error)."""
+    crossing = sim.load_scenario("crossing")
+    crossing = dataclasses.replace(crossing, goal=crossing.start)
+    summary = sim.run(crossing, seed=0).summary
+    assert summary["status"] == "goal reached" and summary["plan"]["length_m"] == 0.0
+    fleet = sim.load_scenario("paper_three")
+    first = fleet.robots[0]
+    fleet = dataclasses.replace(fleet, robots=(dataclasses.replace(first, goal=first.start), *fleet.robots[1:]))
+    summary = sim.run(fleet, seed=0).summary
+    assert summary["status"] == "goal reached"
+    assert [robot["status"] for robot in summary["robots"]] == ["goal reached"] * 3

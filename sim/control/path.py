@@ -67,6 +67,9 @@ def path_errors(path: PathGeometry, pose: np.ndarray, hint: int) -> tuple[int, f
     Searches the stretch from SEARCH_BEHIND_M behind `hint`'s point to SEARCH_AHEAD_M ahead of it, by arc length
     (a path's points may lie 2 cm or 4 um apart), so the robot never jumps to a far part of the path.
     """
+    if len(path.points) == 1:  # start on the goal: the point itself, in the frame of its heading (0)
+        rx, ry, heading = float(pose[0] - path.points[0, 0]), float(pose[1] - path.points[0, 1]), float(path.heading[0])
+        return 0, 0.0, -math.sin(heading) * rx + math.cos(heading) * ry, wrap_angle(pose[2] - heading), 0.0
     here = path.s[hint]
     lo = max(int(np.searchsorted(path.s, here - SEARCH_BEHIND_M)) - 1, 0)
     hi = min(max(int(np.searchsorted(path.s, here + SEARCH_AHEAD_M, side="right")), lo + 1), len(path.points) - 1)
