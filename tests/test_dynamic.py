@@ -180,6 +180,11 @@ def test_the_recording_holds_the_movers_each_plan_version_and_the_events(tmp_pat
             "one of",
         ),
         ({"radius": 0.2, "motion": [[0.0, 2.0, 0.5], [0.5, 2.0, 2.5]]}, "obstacles[0].motion[1]", "m/s"),
+        (
+            {"radius": 0.2, "motion": [[0.0, 1.0, 0.5], [1.0, 2.25, 0.5]], "repeat": "loop"},
+            "obstacles[0].repeat",
+            "a jump of 1.25 m",
+        ),
         ({"radius": 0.2, "x": 2.0, "motion": [[0.0, 2.0, 0.5]]}, "obstacles[0].x", "drop x and y"),
         ({"x": 2.0, "y": 1.0, "radius": 0.2, "appears_s": -1.0}, "obstacles[0].appears_s", "[0, 3600]"),
     ],
@@ -188,6 +193,14 @@ def test_bad_motion_is_refused_naming_its_field(obstacle, field, words):
     with pytest.raises(sim.ScenarioError) as error:
         parse_scenario(scenario_dict(obstacles=[obstacle]), "unit.toml")
     assert f"unit.toml: {field}:" in str(error.value) and words in str(error.value)
+
+
+def test_exactly_the_speed_limit_and_a_closed_loop_are_allowed():
+    """2 m/s exactly however it rounds (0.2 to 0.8 m in 0.3 s is 2.0000000000000004 m/s), and a loop that ends where
+    it starts."""
+    motion = [[0.0, 0.2, 0.2], [0.3, 0.8, 0.2], [0.6, 0.2, 0.2]]
+    scenario = parse_scenario(scenario_dict(obstacles=[{"radius": 0.1, "motion": motion, "repeat": "loop"}]), "u.toml")
+    assert scenario.obstacles[0].repeat == "loop"
 
 
 def test_an_obstacle_on_the_start_at_t0_and_a_budget_out_of_range_are_refused_by_the_cli(tmp_path):

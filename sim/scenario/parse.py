@@ -48,6 +48,7 @@ RADIUS_RANGE_M = (1e-3, 10.0)
 APPEARS_RANGE_S = (0.0, 3600.0)
 MAX_KEYFRAMES = 1000
 MAX_OBSTACLE_SPEED = 2.0  # m/s: a person walking briskly; the robot's own top speed is a fraction of it
+LOOP_CLOSED_M = 1e-6  # m: how near a loop's last keyframe must come to its first, which it wraps to at once
 SHIPPED_NAME = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
 # A fleet's robots: names that can be entity paths and folder names, and as many as one camera usefully tracks.
 ROBOT_NAME = re.compile(r"^[A-Za-z0-9_-]{1,40}$")
@@ -444,6 +445,13 @@ def _obstacle(item: Any, where: str, fail, arena: tuple[float, float]) -> Obstac
         fail(f"{where}.repeat", f"must be one of {', '.join(map(repr, REPEATS))}, not {repeat!r}")
     if "repeat" in item and len(motion) < 2:
         fail(f"{where}.repeat", "a single keyframe does not move: give two or more to repeat")
+    gap = math.hypot(motion[-1][1] - motion[0][1], motion[-1][2] - motion[0][2])
+    if repeat == "loop" and gap > LOOP_CLOSED_M:
+        fail(
+            f"{where}.repeat",
+            f'"loop" goes from the last keyframe back to the first at once, a jump of {gap:.3g} m here: end the '
+            'keyframes where they start, or use "pingpong"',
+        )
     x, y = motion[0][1], motion[0][2]
     return Obstacle(x=x, y=y, radius=radius, motion=motion, repeat=repeat, appears_s=appears)
 
@@ -467,7 +475,7 @@ def _motion(value: Any, where: str, fail, arena: tuple[float, float]) -> tuple[t
             if t <= t0:
                 fail(f"{where}[{k}]", f"time {t:g} s does not come after the keyframe before it ({t0:g} s)")
             speed = math.hypot(x - x0, y - y0) / (t - t0)
-            if speed > MAX_OBSTACLE_SPEED:
+            if speed > MAX_OBSTACLE_SPEED * (1.0 + 1e-9):  # the limit itself is allowed, whatever its rounding
                 fail(
                     f"{where}[{k}]",
                     f"{speed:.3g} m/s from the keyframe before it, over {MAX_OBSTACLE_SPEED:g} m/s (a person walking)",
