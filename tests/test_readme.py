@@ -3,6 +3,11 @@
 import re
 from pathlib import Path
 
+import mujoco
+import pytest
+
+from sim.world.robot import ROBOT_XML
+
 README = Path(__file__).resolve().parent.parent / "README.md"
 
 
@@ -37,3 +42,23 @@ def test_the_table_of_ranges_is_the_configs_own():
     text = README.read_text()
     for key, interval, why in range_rows():
         assert f"| `{key}` | {interval} | {why} |" in text, key
+
+
+def test_the_heights_min_clearance_m_is_explained_by_are_the_robots():
+    """The README says what min_clearance_m means under a low obstacle by the robot's own heights: the plate's top and
+    underside and the deck's underside, as MuJoCo places them on the floor."""
+    model = mujoco.MjModel.from_xml_path(str(ROBOT_XML))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    plate, deck = model.geom("plate"), model.geom("deck")
+    z = data.geom_xpos[:, 2]
+    text = README.read_text()
+    heights = {
+        "the plate's top": z[plate.id] + plate.size[2],
+        "under the plate": z[plate.id] - plate.size[2],
+        "the deck": z[deck.id] - deck.size[2],
+    }
+    said = re.search(r"robot's height \((\S+) m, the plate's top\).*under the plate \(from (\S+) m\) or the deck "
+                     r"\(from (\S+) m\)", text)  # fmt: skip
+    assert said is not None
+    assert [float(v) for v in said.groups()] == pytest.approx(list(heights.values()), abs=5e-4)
