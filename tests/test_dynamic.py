@@ -263,3 +263,15 @@ def test_a_goal_on_the_start_in_a_moving_world_or_for_a_fleets_robot_is_reached_
     summary = sim.run(fleet, seed=0).summary
     assert summary["status"] == "goal reached"
     assert [robot["status"] for robot in summary["robots"]] == ["goal reached"] * 3
+
+
+def test_a_world_whose_only_way_is_shut_at_the_start_holds_the_robot_until_it_opens():
+    """`door` with the door shut from the start until 3 s: no path at t = 0 is a hold on the start and replanning,
+    not "no path" before the loop; the robot goes once the door is open and reaches the goal untouched."""
+    scenario = sim.load_scenario("door")
+    shut = ((0.0, 2.0, 1.5), (3.0, 2.0, 1.5), (5.0, 2.0, 2.6))
+    door = dataclasses.replace(scenario.obstacles[-1], motion=shut, repeat="hold")
+    summary = sim.run(dataclasses.replace(scenario, obstacles=(*scenario.obstacles[:-1], door)), seed=0).summary
+    assert summary["status"] == "goal reached" and summary["collision"] is False
+    assert summary["plan"]["length_m"] == 0.0 and summary["safety_stops"] == 1 and summary["replans"] >= 1
+    assert summary["min_clearance_m"] > 0.0 and summary["sim_time_s"] > 4.0

@@ -262,10 +262,17 @@ class Simulation:
                 mujoco.mj_forward(model, d)
             self.moving.forget()
             problem = self.moving.problem(0.0, problem.start)
-        self.plan = make_plan(
-            self.planner, problem, np.random.default_rng([seed, *key] if key else seed), s.planner.spacing_m,
-            self.planner_name,
-        )  # fmt: skip
+        try:
+            self.plan = make_plan(
+                self.planner, problem, np.random.default_rng([seed, *key] if key else seed), s.planner.spacing_m,
+                self.planner_name,
+            )  # fmt: skip
+        except NoPathError:
+            # In a world that moves, no path now is no path yet: the robot holds on its start and plans again, as it
+            # does for a replan that finds none (a door shut for the run's first seconds).
+            if self.moving is None or self.replan_mode == "never":
+                raise
+            self.plan = Plan.of_path(problem, problem.start_xy[None].copy(), 0.0)
         self.replan_rng = np.random.default_rng([seed, 3, *key])
         self._settle_all()  # a run stopped early leaves no frame behind in the capture
         self.capture.reset(seed, key)
@@ -292,6 +299,8 @@ class Simulation:
         if self.moving is not None:
             self.state.planned_with = self.moving.planned_velocities(0.0)
             self.state.next_replan = s.planner.replan_period_s
+            if len(self.plan.path) == 1 and not np.allclose(problem.start_xy, problem.goal_xy):
+                self._stop(0.0, "no path", "no path at the start: holding, planning again")
         return self.plan
 
     @property
@@ -438,6 +447,7 @@ class Simulation:
             replan_times=np.array(st.replan_times),
             safety_stops=st.safety_stops,
             min_clearance=st.min_clearance,
+            max_tilt_deg=math.degrees(math.acos(max(-1.0, min(1.0, st.least_upright)))),
         )
 
     def close(self) -> None:
@@ -877,6 +887,8 @@ class Simulation:
             raise failed("controller", self.controller_name, error) from None
         if st.hold == "no path":
             self._release(t, "a path opened")
+            # A robot held for want of a path has the time its new path needs from now on.
+            self.timeout = max(self.timeout, t + run_timeout(s.sim, s.controller, plan.length))
         elif st.hold == "safety":
             st.next_replan = t + MIN_REPLAN_INTERVAL_S  # held, it looks for a way out at the fastest rate
         st.replanned_since_stop = True
@@ -908,6 +920,7 @@ class Simulation:
         obstacle."""
         st, sensors = self.state, self._sensors
         t0 = time.perf_counter()
+        st.least_upright = min(st.least_upright, self.data.xmat.item(self.ids.chassis, 8))  # the body's z, up's share
         if self.moving is None:
             touching = is_touching(sensors, self.touch_sensor)
         else:  # the fixed obstacles' sensor and each mover's
@@ -988,6 +1001,7 @@ class _RunState:
     path_index: int = 0  # the estimate's nearest point on the path in force
     planned_with: np.ndarray | None = None  # the known obstacle velocities the path in force was planned with
     min_clearance: float = math.inf
+    least_upright: float = 1.0  # the smallest cosine of the body's tilt yet (its z axis against the world's)
 
 
 def _shown(value: object) -> str:
