@@ -54,6 +54,7 @@ class Outcome:
     replan_times: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (replans,) wall seconds each took
     safety_stops: int = 0  # times the robot was held: a predicted obstacle, or no path
     min_clearance: float = math.inf  # smallest true gap (m) between footprint and obstacle, in the plane; < 0 on contact
+    max_tilt_deg: float = 0.0  # the body's largest tilt from upright (deg) over every physics step: pitch and roll
     control: dict | None = None  # an external controller's link: what it carried (sim/external.py)
 
     @property

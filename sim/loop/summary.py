@@ -79,6 +79,7 @@ def summarise(scenario: Scenario, seed: int, plan: Plan, outcome: Outcome, rrd: 
         },
         "safety_stops": outcome.safety_stops,
         "min_clearance_m": rounded(outcome.min_clearance, 6),
+        "max_tilt_deg": round(outcome.max_tilt_deg, 3),
         "timing": {key: round(value, 3) for key, value in vars(outcome.timing).items()},
         "rrd": rrd,
     }
@@ -139,6 +140,7 @@ def figures(summary: dict) -> dict:
         "sim_time_s": summary["sim_time_s"],
         "real_time_factor": summary["real_time_factor"],
         "min_clearance_m": summary["min_clearance_m"],
+        "max_tilt_deg": summary["max_tilt_deg"],
         "replans": summary["replans"],
         "safety_stops": summary["safety_stops"],
         "min_separation_m": None,  # a fleet's: no other robot to keep from
@@ -169,6 +171,7 @@ def fleet_figures(summary: dict) -> dict:
         "sim_time_s": summary["sim_time_s"],
         "real_time_factor": summary["real_time_factor"],
         "min_clearance_m": worst("min_clearance_m", min),
+        "max_tilt_deg": worst("max_tilt_deg"),
         "replans": sum(f["replans"] for f in each),
         "safety_stops": sum(f["safety_stops"] for f in each),
         "min_separation_m": summary["min_separation_m"],

@@ -39,6 +39,7 @@ class Expectations:
     fused_position_rms_m_max: float | None = None
     detected_fraction_min: float | None = None
     min_clearance_m_min: float | None = None
+    max_tilt_deg_max: float | None = None  # the body's largest pitch or roll (deg)
     min_separation_m_min: float | None = None  # a fleet's: the smallest gap between two robots
 
     def failures(self, measured: dict) -> list[str]:
