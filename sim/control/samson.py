@@ -54,8 +54,13 @@ class ControllerConfig:
         check_bounds(self)
 
 
-# A replan's path that leaves the robot's course by more than this is turned onto in place (deg).
+# A replan's path that leaves the robot's course by more than this is turned onto in place (deg): at rest at once; at
+# speed once the robot has braked, along the path it was on, to where the new one starts.
 FOLLOW_TURN_DEG = 45.0
+# That stop brakes at this many times the controller's acceleration: at 2 (1.2 m/s^2 by default) the robot pitches
+# under 1 deg (a fleet's measured limit, sim/loop/simulation.py's SLEW_FACTOR), and it comes to rest in a quarter of a
+# second from cruise, which a mover coming at it leaves it little more than.
+BRAKE_FACTOR = 2.0
 
 
 class PathController:
@@ -72,6 +77,7 @@ class PathController:
         self.goal_heading = float(goal[2])
         self.phase = Phase.ALIGN if self.path.length > 0 else Phase.TURN
         self.index = 0
+        self.pending: tuple[PathGeometry, float] | None = None  # a path to turn onto once stopped at s (m) on this
         self.v = 0.0
         self.omega = 0.0
         self.cross_track = 0.0
@@ -82,12 +88,20 @@ class PathController:
         new path leaves at more than FOLLOW_TURN_DEG from the path's heading here, when it turns onto it first."""
         tracking = self.phase is Phase.TRACK and self.path is not None
         heading = self.path.heading[min(self.index, len(self.path.heading) - 1)] if tracking else 0.0
-        self.path = path_geometry(np.asarray(path, dtype=float))
+        new = path_geometry(np.asarray(path, dtype=float))
+        sharp = abs(wrap_angle(new.heading[0] - heading)) > math.radians(FOLLOW_TURN_DEG)
+        if tracking and sharp and self.v > 0.0 and new.length > self.config.goal_tolerance_m:
+            # Brake along the path in force to the new one's start, then turn onto it: stopping at once from cruise
+            # pitches the robot onto its nose.
+            start = np.array([*new.points[0], 0.0])
+            self.pending = new, path_errors(self.path, start, self.index)[1]
+            return
+        self.path, self.pending = new, None
         self.goal = self.path.points[-1]
         self.index = 0
         if self.path.length <= self.config.goal_tolerance_m:  # on the goal already: only the final turn is left
             self.phase = Phase.TURN
-        elif not tracking or abs(wrap_angle(self.path.heading[0] - heading)) > math.radians(FOLLOW_TURN_DEG):
+        elif not tracking or sharp:
             self.phase, self.v = Phase.ALIGN, 0.0
 
     @property
@@ -114,13 +128,20 @@ class PathController:
             self.cross_track = e_y
             to_goal = math.hypot(*(self.goal - pose[:2]))
             remaining = max(self.path.length - s, 0.0)
+            braking = c.acceleration
+            if self.pending is not None:  # braking to where the path it turns onto starts
+                remaining, braking = min(remaining, max(self.pending[1] - s, 0.0)), BRAKE_FACTOR * c.acceleration
+                if remaining < c.goal_tolerance_m:
+                    self.path, self.pending, self.index, self.phase, self.v = self.pending[0], None, 0, Phase.ALIGN, 0.0
+                    self.goal = self.path.points[-1]
+                    return self._turn(wrap_angle(self.path.heading[0] - pose[2]), dt)
             if remaining < c.goal_tolerance_m or (remaining < 0.02 and to_goal < c.goal_tolerance_m):
                 self.phase = Phase.TURN
                 self.v = 0.0
             else:
                 v_target = min(
                     c.cruise_speed,
-                    math.sqrt(2 * c.acceleration * remaining),
+                    math.sqrt(2 * braking * remaining),
                     math.sqrt(c.lateral_acceleration / max(abs(kappa), 1e-6)),
                 )
                 self.v = min(v_target, self.v + c.acceleration * dt) if v_target > self.v else v_target

@@ -39,7 +39,7 @@ from sim.control.plugins import (
     make_planner,
     plugin_name,
 )
-from sim.control.samson import ControllerConfig
+from sim.control.samson import BRAKE_FACTOR, FOLLOW_TURN_DEG, ControllerConfig
 from sim.control.wheel_pi import WheelSpeedPI
 from sim.links.external import ControllerSilent, ExternalController
 from sim.loop.capture import CameraChain, FrameJob, FrameResult
@@ -79,9 +79,13 @@ BLUR_STEP_PX, MAX_EXPOSURE_RENDERS = 0.5, 8
 # the controller's acceleration and turn acceleration, and no faster; held, it brakes at SAFETY_DECELERATION.
 # Measured on `crossing` and `four_cross` under every imperfection: at 2x (1.2 m/s^2 by default) the robot pitches
 # under 1 deg; at 2.5x 6.6 deg, at 3x 13.5 deg (the caster lifts); at once 27 deg, the deck striking the floor and the
-# tilted plate read 4 cm off, so the filter rejects the camera for seconds. A robot alone still stops at once: with
-# this, `patrol` seed 4 ends in contact (a mover turns at the robot while it slows to turn on the spot).
+# tilted plate read 4 cm off, so the filter rejects the camera for seconds. A robot alone is not slewed (this cost
+# `crossing` 3.5 -> 13 mm of cross-track and `patrol` seed 4 a contact): held, it brakes at SAFETY_DECELERATION too,
+# and a replan that would turn it round plans from where it comes to rest braking along its path (_braking_rest).
 SLEW_FACTOR = 2.0
+# A robot braking to a stop before it turns onto its new path is not replanned until it should have stopped and this
+# much more (s): the controller's stop on the path in force and the plan from its end belong together.
+BRAKING_GRACE_S = 0.1
 # Wheel-speed setpoints keep this margin below the no-load speed at the supply voltage.
 WHEEL_SPEED_MARGIN = 0.8
 
@@ -645,10 +649,10 @@ class Simulation:
                 self._guard(estimate, d.time)
             if st.status is not None:
                 return
-            # A fleet's robot brakes and follows a command that jumps no harder than its tyres and its caster carry
-            # (a robot alone still stops at once, as it always has: SLEW_FACTOR says what that costs it).
+            # A held robot brakes no harder than its tyres and its caster carry; a fleet's robot also follows a command
+            # that jumps no faster (a robot alone is planned for from where it stops instead: _braking_rest).
             if st.hold is not None:
-                st.setpoints = (0.0, 0.0) if self.lane is None else self._braked(st.setpoints)
+                st.setpoints = self._braked(st.setpoints)
             elif self.lane is None:
                 st.setpoints = self._command(estimate, d.time)
             else:
@@ -760,6 +764,7 @@ class Simulation:
                 or w.path_blocked(t, estimate[:2], self.path, st.path_index)
             )
         near_goal = math.hypot(estimate[0] - self.scenario.goal.x, estimate[1] - self.scenario.goal.y) < NO_REPLAN_M
+        due = due and t >= st.braking_until  # braking onto a corner it turns on there: committed to it until then
         if due and t - st.last_replan >= MIN_REPLAN_INTERVAL_S - 1e-9 and (st.hold is not None or not near_goal):
             self._replan(estimate, t)
             if st.status is not None:
@@ -848,17 +853,15 @@ class Simulation:
         st, s = self.state, self.scenario
         st.last_replan, st.replan_now = t, False
         st.next_replan = t + (s.planner.replan_period_s if self.replan_mode == "periodic" else MIN_REPLAN_INTERVAL_S)
-        problem = self.moving.problem(t, estimate)
         started = time.perf_counter()
         try:
-            plan = replan(
-                self.planner,
-                problem,
-                self.replan_rng,
-                s.planner.replan_budget_s,
-                s.planner.spacing_m,
-                self.planner_name,
-            )
+            plan = self._plan_from(self.moving.problem(t, estimate))
+            # A robot alone at speed that the new path would turn round brakes along the path in force first, and
+            # is planned for from where it comes to rest: stopping at once from cruise pitched it 27 deg.
+            rest = self._braking_rest(estimate, plan.path)
+            if rest is not None:
+                plan = self._plan_from(self.moving.problem(t, rest))
+                st.braking_until = t + self._commanded_speed() / self._braking() + BRAKING_GRACE_S
         except NoPathError:
             st.replans += 1
             st.replan_times.append(time.perf_counter() - started)
@@ -874,15 +877,15 @@ class Simulation:
         st.replans += 1
         st.replan_times.append(elapsed)
         self.path = plan.path
-        self.scoring_path = path_geometry(plan.path)
+        self.scoring_path = path_geometry(self.path)
         st.path_hint = st.path_index = 0
         st.planned_with = self.moving.planned_velocities(t)
         follow = getattr(self.controller, "follow", None)
         try:
             if callable(follow):
-                follow(plan.path.copy())
+                follow(self.path.copy())
             else:
-                self.controller.reset(plan.path.copy(), np.array([s.goal.x, s.goal.y, s.goal.theta]))
+                self.controller.reset(self.path.copy(), np.array([s.goal.x, s.goal.y, s.goal.theta]))
         except (Exception, SystemExit) as error:  # a user's controller may raise anything, exit included
             raise failed("controller", self.controller_name, error) from None
         if st.hold == "no path":
@@ -892,10 +895,33 @@ class Simulation:
         elif st.hold == "safety":
             st.next_replan = t + MIN_REPLAN_INTERVAL_S  # held, it looks for a way out at the fastest rate
         st.replanned_since_stop = True
-        self.log.plan_version(st.step, t, plan.path)
+        self.log.plan_version(st.step, t, self.path)
         self.log.event(
             "/events/replans", st.step, t, f"replan {st.replans}: {1e3 * elapsed:.1f} ms, {plan.length:.3f} m"
         )
+
+    def _plan_from(self, problem) -> Plan:
+        """A replan of this problem, at the scenario's budget and spacing."""
+        p = self.scenario.planner
+        return replan(self.planner, problem, self.replan_rng, p.replan_budget_s, p.spacing_m, self.planner_name)
+
+    def _braking(self) -> float:
+        """The deceleration (m/s^2) the robot stops at before a turn: the controller's (BRAKE_FACTOR times its
+        acceleration), or SAFETY_DECELERATION held."""
+        return SAFETY_DECELERATION if self.state.hold is not None else BRAKE_FACTOR * self.scenario.controller.acceleration
+
+    def _braking_rest(self, estimate: np.ndarray, path: np.ndarray) -> np.ndarray | None:
+        """Where a robot alone at speed comes to rest braking along the path in force, as a pose (3,), when `path`
+        (a replan's, from the estimate) leaves that path's course by more than FOLLOW_TURN_DEG; else None."""
+        speed, course = self._commanded_speed(), self.scoring_path
+        if self.lane is not None or speed <= STOPPED_SPEED or course.length == 0.0 or len(path) < 2:
+            return None
+        _, s, *_ = path_errors(course, estimate, self.state.path_index)
+        _, heading = _point_on(course, s)
+        if abs(wrap_angle(math.atan2(*(path[1] - path[0])[::-1]) - heading)) <= math.radians(FOLLOW_TURN_DEG):
+            return None
+        rest, heading = _point_on(course, min(s + speed * speed / (2.0 * self._braking()), course.length))
+        return np.array([*rest, heading])
 
     def _stopped(self) -> bool:
         velocity = true_velocity(self.data, self.ids)
@@ -1001,7 +1027,16 @@ class _RunState:
     path_index: int = 0  # the estimate's nearest point on the path in force
     planned_with: np.ndarray | None = None  # the known obstacle velocities the path in force was planned with
     min_clearance: float = math.inf
+    braking_until: float = -math.inf  # a robot braking onto a sharp corner of its path is not replanned before this
     least_upright: float = 1.0  # the smallest cosine of the body's tilt yet (its z axis against the world's)
+
+
+def _point_on(path: PathGeometry, s: float) -> tuple[np.ndarray, float]:
+    """The path's point (2,) at arc length s (m, within its length) and its heading there (rad)."""
+    k = min(int(np.searchsorted(path.s, s, side="right")) - 1, len(path.s) - 2)
+    span = path.s[k + 1] - path.s[k]
+    share = (s - path.s[k]) / span if span > 0 else 0.0
+    return path.points[k] + share * (path.points[k + 1] - path.points[k]), float(path.heading[k])
 
 
 def _shown(value: object) -> str:
