@@ -6,6 +6,8 @@ import json
 import math
 import re
 import socket
+import subprocess
+import sys
 import threading
 from pathlib import Path
 
@@ -299,3 +301,24 @@ def test_set_reaches_into_a_robots_table_by_its_index():
                        ("arena[0].size", "arena is not an array of tables")):  # fmt: skip
         with pytest.raises(sim.ScenarioError, match=re.escape(words)):
             apply(pair(), {key: 1})
+
+
+def test_a_corridor_one_robot_wide_holds_both_robots_and_the_cli_says_why(tmp_path):
+    """corridor_swap narrowed to one robot's width under `prioritized`: the second robot has no path at the start and
+    holds (not "no path" before the loop), the first is stopped by the safety layer in front of it; the run times out
+    and the CLI's line names each robot's hold, not "the controller never finished"."""
+    shipped = (Path(__file__).resolve().parent.parent / "models" / "scenarios" / "corridor_swap.toml").read_text()
+    narrow = tmp_path / "narrow.toml"
+    narrow.write_text(shipped.replace("size = [4.0, 1.2]", "size = [4.0, 0.62]").replace("y = 0.6,", "y = 0.31,"))
+    done = subprocess.run(
+        [sys.executable, "-m", "sim.cli", "run", str(narrow), "--out", str(tmp_path / "out"), "--record", "summary",
+         "--set", "sim.timeout_base_s=4", "--set", "sim.timeout_per_m_s=1"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 1, done.stderr
+    last = done.stderr.strip().splitlines()[-1]
+    assert "west: timed out" in last and "no path to the goal" in last and "held since 0.00 s" in last
+    assert "east: timed out" in last and "never finished" not in last
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert [robot["status"] for robot in summary["robots"]] == ["timeout", "timeout"]
+    assert summary["collision"] is False

@@ -28,7 +28,7 @@ class Outcome:
     """
 
     status: str
-    failure: str | None  # what ended the run when its controller failed (status "controller failed")
+    failure: str | None  # what ended it: a controller that failed ("controller failed"), or a hold ("timeout")
     planner: str  # its `kind`, or the class of the object passed in
     controller: str
     reached_goal: bool

@@ -83,6 +83,11 @@ BLUR_STEP_PX, MAX_EXPOSURE_RENDERS = 0.5, 8
 # `crossing` 3.5 -> 13 mm of cross-track and `patrol` seed 4 a contact): held, it brakes at SAFETY_DECELERATION too,
 # and a replan that would turn it round plans from where it comes to rest braking along its path (_braking_rest).
 SLEW_FACTOR = 2.0
+# Why the loop holds a robot, as a run that ends held says it.
+HOLD_REASONS = {
+    "safety": "the safety layer stopped it for an obstacle predicted in its way, and no replan found a way round",
+    "no path": "no path to the goal in the world as known (planning again every replan period)",
+}
 # A robot braking to a stop before it turns onto its new path is not replanned until it should have stopped and this
 # much more (s): the controller's stop on the path in force and the plan from its end belong together.
 BRAKING_GRACE_S = 0.1
@@ -375,6 +380,8 @@ class Simulation:
         if st.status is None and self.data.time > self.timeout:
             self._settle_all()
             st.status = "timeout" if st.detected else "never decoded"
+            if st.hold is not None:  # not the controller's doing: the loop held the robot, and says why
+                st.failure = f"held since {st.held_since:.2f} s sim: {HOLD_REASONS[st.hold]}"
 
     def _arrivals(self) -> None:
         """What each physics step begins with: the frame that is due handed to the capture, and the poses whose
@@ -837,6 +844,7 @@ class Simulation:
         st = self.state
         if st.hold is None:
             st.safety_stops += 1
+            st.held_since = t
             self.log.event("/events/safety", st.step, t, text, warn=True)
         st.hold = why
         st.replanned_since_stop = False
@@ -1016,7 +1024,8 @@ class _RunState:
     mover_end: tuple[float, np.ndarray] | None = None  # (sim time, mocap positions) at the end of the period
     next_look: float = 0.0  # when the safety layer looks next
     replan_now: bool = False  # the safety layer asks for a way out
-    hold: str | None = None  # "safety" or "no path": the robot is held at rest
+    hold: str | None = None  # "safety" or "no path" (HOLD_REASONS): the robot is held at rest
+    held_since: float = 0.0  # when the hold in force began (s sim)
     replanned_since_stop: bool = False  # a safety stop ends only with a replan whose path is clear
     replans: int = 0
     replan_times: list = field(default_factory=list)

@@ -247,4 +247,6 @@ def failure_line(summary: dict) -> str:
             f"the controller stopped {where}, outside the tolerance "
             f"{1e3 * final['tolerance_m']:.1f} mm / {final['tolerance_deg']:g} deg"
         )
+    if summary.get("failure"):  # held by the loop until the timeout
+        return f"timed out after {summary['sim_time_s']:.2f} s sim, {where}: {summary['failure']}"
     return f"timed out after {summary['sim_time_s']:.2f} s sim, {where} (the controller never finished)"
