@@ -1,22 +1,28 @@
 # Quick start: `make run` (default scenario, writes out/run.rrd and out/summary.json), `make test`.
 # The test environment has the ray, ompl, gym and rosbag extras: CI runs a small sweep on a local Ray instance, plans
 # with OMPL, checks the Gymnasium environment and reads back the ROS 2 bags runs write.
+# `make run` needs the core alone (mujoco, numpy, OpenCV, Rerun, python-osc); `make test` adds the test extras.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+CORE := $(VENV)/.core
 STAMP := $(VENV)/.installed
 
 .PHONY: install run test bench lint clean
 
-$(STAMP): pyproject.toml
+$(CORE): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e .
+	touch $(CORE)
+
+$(STAMP): $(CORE)
 	$(BIN)/pip install --quiet -e ".[test,ray,ompl,gym,rosbag]"
 	touch $(STAMP)
 
 install: $(STAMP)
 
-run: $(STAMP)
+run: $(CORE)
 	$(BIN)/diffbot run paper --out out
 
 # One worker per core; each test holds itself to its own processes and files, so the order does not matter.

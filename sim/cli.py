@@ -458,7 +458,9 @@ def _fail(message: str, code: int) -> int:
 def console() -> int:
     """The `diffbot` command: main(), then the process's end. Its outputs are whole by then, and the interpreter's
     teardown (MuJoCo's EGL display, the recording's sinks) runs exit handlers, where Python's Ctrl-C would surface as
-    a KeyboardInterrupt traceback: a late Ctrl-C ends the process by the signal instead, as a late SIGTERM does."""
+    a KeyboardInterrupt traceback: a late Ctrl-C ends the process by the signal instead, as a late SIGTERM does.
+    The current folder comes first on sys.path, as under `python -m sim.cli`: a plug-in module there is found."""
+    sys.path.insert(0, os.getcwd())
     return main(exiting=True)
 
 

@@ -14,7 +14,7 @@ from conftest import SHORT, scenario_dict, short_scenario
 from sim.control.samson import ControllerConfig, PathController, Phase
 from sim.loop.experiment import run
 from sim.loop.simulation import Simulation
-from sim.outputs.figure import DRIVEN_BGR
+from sim.outputs.figure import DRIVEN_BGR, PLAN_BGR
 from sim.scenario.parse import parse_scenario
 from sim.world.kinematics import integrate_odometry
 
@@ -30,7 +30,14 @@ def test_short_scenario_reaches_the_goal_pose(short_run):
     assert json.loads((out / "summary.json").read_text()) == summary
     figure = cv2.imread(str(out / "plan.png"))
     assert figure.shape == (960, 1280, 3)  # the 640 x 480 frame, twice over
-    assert (np.abs(figure.astype(int) - DRIVEN_BGR).sum(axis=2) < 30).sum() > 100  # the driven path is drawn
+    green = np.abs(figure.astype(int) - DRIVEN_BGR).sum(axis=2) < 30
+    assert green.sum() > 100  # the driven path is drawn
+    # ... under the plan's line, which shows through it: black pixels with the trail on both sides of them.
+    black = np.abs(figure.astype(int) - PLAN_BGR).sum(axis=2) < 60
+    inside = black[3:-3, 3:-3] & (
+        (green[:-6, 3:-3] & green[6:, 3:-3]) | (green[3:-3, :-6] & green[3:-3, 6:])
+    )  # fmt: skip
+    assert inside.sum() > 100
 
 
 def test_the_runs_voltages_replayed_on_bare_physics_end_it_where_the_loop_did():

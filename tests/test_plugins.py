@@ -3,10 +3,14 @@ loop ran writes the outputs a failed run writes."""
 
 import json
 import math
+import subprocess
+import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
+import sim
 from sim.cli import main
 
 PLUGINS = textwrap.dedent(
@@ -147,3 +151,23 @@ def test_a_planner_that_fails_is_blamed_by_name_and_nothing_claims_success(tmp_p
     exit_code, line, files = run_cli(tmp_path, capsys, planner=kind)
     assert exit_code == code and what in line and "internal error" not in line, line
     assert "summary.json" not in files
+
+
+def test_the_diffbot_command_finds_a_plug_in_in_the_current_folder(tmp_path):
+    """`diffbot plan` (the installed console script, not `python -m`) run where mine.py is, with a scenario elsewhere
+    naming mine:Straight, plans with it: the current folder is on the import path as under `python -m`."""
+    (tmp_path / "mine.py").write_text(PLUGINS)
+    elsewhere = tmp_path / "scenarios"
+    elsewhere.mkdir()
+    scenario = elsewhere / "plug.toml"
+    scenario.write_text(SCENARIO.format(planner="mine:Straight", controller="samson"))
+    diffbot = Path(sys.executable).parent / "diffbot"
+    done = subprocess.run([str(diffbot), "plan", str(scenario)], cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert len(json.loads(done.stdout)["path"]) > 2  # the straight line, densified
+
+
+def test_a_fleet_given_one_robots_plug_in_is_bad_input():
+    """sim.run(fleet, controller=obj) is refused as sim.BadInput (exit 2 from the CLI), naming the keys to use."""
+    with pytest.raises(sim.BadInput, match="robot's own"):
+        sim.run(sim.load_scenario("paper_three"), controller=object())

@@ -87,7 +87,7 @@ def run(
     lockstep, or as they come with realtime; it replaces the scenario's controller. rosbag: also out/rosbag/, the
     run as a ROS 2 bag (sim/outputs/rosbag.py; the rosbags extra), with either `record`."""
     if rosbag and out is None:
-        raise ValueError("sim.run(rosbag=True) needs out: the bag is written in the run's folder")
+        raise BadInput("sim.run(rosbag=True) needs out: the bag is written in the run's folder")
     if scenario.is_fleet:
         _refuse_for_fleet(scenario, planner, controller, control, rosbag)
     bag = BagLog() if rosbag else None  # a missing extra is bad input, found before anything is built
@@ -182,7 +182,7 @@ def _result(scenario: Scenario, seed: int, plan, outcome, rrd: str | None) -> "R
 def _refuse_for_fleet(scenario: Scenario, planner, controller, control: str | None, rosbag: bool) -> None:
     """What a fleet's run does not take, refused before anything is built."""
     if planner is not None or controller is not None:
-        raise ValueError(
+        raise BadInput(
             "sim.run(planner=..., controller=...) replaces one robot's; a scenario with [[robots]] names each "
             'robot\'s own: planner = {kind = "..."} in its table'
         )

@@ -55,9 +55,11 @@ def _draw(frame_rgb: np.ndarray, pinhole: PinholeModel, rows: list[tuple], scale
         return np.round((pinhole.project(world) + 0.5) * scale * 16 - 8).astype(np.int32)
 
     for plan, driven, start, goal, name in rows:
-        cv2.polylines(image, [pixels(plan)], False, PLAN_BGR, 2 * scale, cv2.LINE_AA, shift=4)
+        # The driven trail as a wide band under the plan's thin line: the robot drives within millimetres of its
+        # plan, so the one drawn over the other at its width would hide it.
         if len(driven) > 1:
-            cv2.polylines(image, [pixels(driven)], False, DRIVEN_BGR, scale, cv2.LINE_AA, shift=4)
+            cv2.polylines(image, [pixels(driven)], False, DRIVEN_BGR, 4 * scale, cv2.LINE_AA, shift=4)
+        cv2.polylines(image, [pixels(plan)], False, PLAN_BGR, scale, cv2.LINE_AA, shift=4)
         s, g = pixels(start[None])[0] // 16, pixels(goal[None])[0] // 16
         cv2.drawMarker(image, tuple(int(v) for v in s), START_BGR, cv2.MARKER_TILTED_CROSS, 14 * scale, 2 * scale)
         cv2.drawMarker(image, tuple(int(v) for v in g), GOAL_BGR, cv2.MARKER_DIAMOND, 14 * scale, 2 * scale)
