@@ -329,3 +329,38 @@ def test_a_suite_kept_in_one_folder_refuses_two_scenarios_of_one_name(cli, tmp_p
     code, _, stderr = cli("suite", str(tmp_path / "a.toml"), str(tmp_path / "b.toml"), "--out", str(tmp_path / "o"))
     assert code == 2 and "two scenarios are named as 'open'" in stderr.strip().splitlines()[-1]
     assert not (tmp_path / "o").exists()
+
+
+def test_a_bag_that_cannot_be_written_is_named_and_nothing_is_left(tmp_path, monkeypatch, capsys):
+    """The disk fills while the bag is written: exit 1, the last line names out/rosbag (where it would have been), and
+    the folder keeps nothing, no run.interrupted.rrd (the run was not interrupted: it failed)."""
+    from rosbags.rosbag2 import Writer
+
+    from sim.cli import main
+
+    written, write = [0], Writer.write
+
+    def full_disk(self, *args, **kwargs):
+        written[0] += 1
+        if written[0] == 300:
+            raise OSError(28, "No space left on device")
+        return write(self, *args, **kwargs)
+
+    monkeypatch.setattr(Writer, "write", full_disk)
+    out = tmp_path / "out"
+    assert main(["run", "open", "--rosbag", "--out", str(out), "--quiet"]) == 1
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert f"{out / 'rosbag'}: cannot write the ROS 2 bag (No space left on device)" in last
+    assert not out.exists() or [p.name for p in out.iterdir()] == []
+
+
+def test_a_sweep_or_suite_with_rosbag_refuses_a_fleet_before_any_run(tmp_path):
+    """`sweep corridor_swap --rosbag` and `suite` of a fleet with --rosbag: exit 2 at once, one line naming the
+    scenario, nothing written."""
+    for command in (["sweep", "corridor_swap", "--rosbag", "--out", str(tmp_path / "sweep")],
+                    ["suite", "models/scenarios/corridor_swap.toml", "--rosbag", "--out", str(tmp_path / "suite")]):  # fmt: skip
+        done = subprocess.run([*DIFFBOT, *command], cwd=Path(__file__).resolve().parent.parent, capture_output=True,
+                              text=True, timeout=60)  # fmt: skip
+        assert done.returncode == 2 and "Traceback" not in done.stderr
+        assert "'corridor_swap' has [[robots]]" in done.stderr.strip().splitlines()[-1]
+    assert not (tmp_path / "sweep").exists() and not (tmp_path / "suite").exists()

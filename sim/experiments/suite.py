@@ -14,6 +14,7 @@ from pathlib import Path
 
 from sim.errors import BadInput
 from sim.experiments.runner import RunRecord, RunSpec, run_name, run_one
+from sim.loop.experiment import check_rosbag
 from sim.loop.summary import figures
 from sim.scenario.model import Expectations, Scenario, ScenarioError
 from sim.scenario.parse import load_scenario
@@ -92,6 +93,8 @@ def run_suite(
         check_writable(Path(junit))
     files = scenario_files(paths)
     scenarios = [load_scenario(str(path)) for path in files]  # every file is checked before any run starts
+    for scenario in scenarios if rosbag else ():
+        check_rosbag(scenario)
     if out is not None:
         folders = [run_name(scenario.name, 0, {}) for scenario in scenarios]
         if len(set(folders)) != len(folders):

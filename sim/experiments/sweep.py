@@ -25,6 +25,7 @@ from sim.env import run_env
 from sim.errors import BadInput
 from sim.experiments.runner import Children, Interrupted, RunRecord, RunSpec, run_name, run_one
 from sim.experiments.sweep_plot import plot_aggregate
+from sim.loop.experiment import check_rosbag
 from sim.loop.summary import figures
 from sim.outputs.folder import FolderLock
 from sim.scenario.model import ScenarioError
@@ -74,7 +75,10 @@ def plan_sweep(
         path = str(resolve_path(scenario))
         for combo in combos:
             overrides = dict(zip(keys, combo))
-            names[path] = load_scenario(path, overrides).name  # every key and value is checked here
+            scenario = load_scenario(path, overrides)  # every key and value is checked here
+            names[path] = scenario.name
+            if rosbag:
+                check_rosbag(scenario)
         for seed, combo in itertools.product(seeds, combos):
             overrides = dict(zip(keys, combo))
             run_id = run_name(names[path], seed, overrides)

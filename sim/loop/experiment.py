@@ -37,6 +37,7 @@ from sim.outputs.recording import (
     open_recording,
 )
 from sim.outputs.rosbag import BagLog, BagWorld
+from sim.outputs.rosbag import require as require_rosbags
 from sim.scenario.model import Scenario
 
 
@@ -189,8 +190,17 @@ def _refuse_for_fleet(scenario: Scenario, planner, controller, control: str | No
     if control is not None:
         raise BadInput("--control: an external controller drives one robot, and this scenario has [[robots]]")
     if rosbag:
+        check_rosbag(scenario)
+
+
+def check_rosbag(scenario: Scenario) -> None:
+    """BadInput unless this scenario's runs can be written as a ROS 2 bag: the rosbags extra, one robot. What
+    `--rosbag` on a run, a suite or a sweep checks before any run starts."""
+    require_rosbags()
+    if scenario.is_fleet:
         raise BadInput(
-            "--rosbag: a scenario with [[robots]] is not written as a ROS 2 bag yet; run it without --rosbag"
+            f"--rosbag: {scenario.name!r} has [[robots]], and a fleet is not written as a ROS 2 bag yet; run it "
+            "without --rosbag"
         )
 
 
@@ -278,7 +288,7 @@ def _bag_of_run(bag: BagLog | None, folder: OutputDir, scenario: Scenario, simul
     if bag is None:
         yield
         return
-    bag.open(folder.temporary_folder(ROSBAG), bag_world(scenario, simulation))
+    bag.open(folder.temporary_folder(ROSBAG), bag_world(scenario, simulation), shown=folder.path / ROSBAG)
     try:
         yield
     except KeyboardInterrupt:
@@ -296,16 +306,19 @@ def _recorded(
 ) -> Outcome:
     """The run with its recording (opened by the caller, closed here) and figure written to the folder, pending its
     commit."""
-    finished = False
+    interrupted = False
     try:
         _log_static(rec, scenario, simulation, plan)
         outcome = _drive(simulation, progress)
-        finished = True
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the recording so far is kept, under a name that says so
+        interrupted = True
+        raise
     finally:
-        # Whatever ended the run (done, an error, Ctrl-C, SIGTERM): send what is buffered, write the footer.
+        # Whatever ended the run (done, an error, Ctrl-C, SIGTERM): send what is buffered, write the footer. A run
+        # that failed (a bag it could not write, say) keeps nothing: its error is what it leaves.
         log.close()
         recording = close_recording(rec, memory)
-        if not finished:
+        if interrupted:
             folder.keep_interrupted(recording)
     folder.write(RECORDING, recording)
     if outcome.last_frame is not None:

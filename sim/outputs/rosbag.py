@@ -142,11 +142,12 @@ class BagLog(NullLog):
         self.image_heads: dict[tuple, cdr.Packer] = {}
 
     @_timed
-    def open(self, path: Path, world: BagWorld) -> None:
-        """Start the bag in `path` (a new folder the writer makes), with what never changes."""
+    def open(self, path: Path, world: BagWorld, shown: Path | None = None) -> None:
+        """Start the bag in `path` (a new folder the writer makes), with what never changes; `shown`: the path its
+        errors name (where it is published once whole; default `path`)."""
         from rosbags.rosbag2 import StoragePlugin, Writer
 
-        self.path, self.world = path, world
+        self.path, self.world, self.shown = path, world, path if shown is None else shown
         try:
             self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
             self.writer.open()
@@ -312,7 +313,7 @@ class BagLog(NullLog):
 
     def _failed(self, error: Exception) -> OutputError:
         reason = error.strerror if isinstance(error, OSError) and error.strerror else str(error) or type(error).__name__
-        return OutputError(f"{self.path}: cannot write the ROS 2 bag ({reason})")
+        return OutputError(f"{self.shown}: cannot write the ROS 2 bag ({reason})")
 
     def _stamp(self, time: float):
         sec, nanosec = _stamp(time)
