@@ -19,7 +19,7 @@ from sim.loop.planning import default_robot
 from sim.loop.replanning import MovingWorld, footprint_clearance
 from sim.scenario.parse import parse_scenario
 from sim.world.config import Obstacle
-from sim.world.motion import position, present, velocity
+from sim.world.motion import Movers, position, present, velocity
 
 DIFFBOT = [sys.executable, "-m", "sim.cli"]
 DYNAMIC = ("crossing", "box_drop", "door", "patrol", "head_on", "overtake")
@@ -275,3 +275,25 @@ def test_a_world_whose_only_way_is_shut_at_the_start_holds_the_robot_until_it_op
     assert summary["status"] == "goal reached" and summary["collision"] is False
     assert summary["plan"]["length_m"] == 0.0 and summary["safety_stops"] == 1 and summary["replans"] >= 1
     assert summary["min_clearance_m"] > 0.0 and summary["sim_time_s"] > 4.0
+
+
+def test_the_worlds_movers_at_once_are_each_movers_keyframes_bit_for_bit():
+    """Movers works out every mover's place and velocity at once (padded keyframe arrays): over 40 random movers of
+    each repeat, late or not, at 4000 times and at every keyframe's, the same bits as position(), velocity() and
+    present() one by one."""
+    rng = np.random.default_rng(0)
+    obstacles = []
+    for i in range(40):
+        n = int(rng.integers(2, 8))
+        times = np.maximum.accumulate(np.maximum(np.cumsum(rng.uniform(0.1, 2.0, n)) - 0.5 * (i % 2), 0) + 1e-3 * np.arange(n))
+        motion = tuple(zip(times.tolist(), rng.uniform(0, 4, n).tolist(), rng.uniform(0, 3, n).tolist()))
+        obstacles.append(Obstacle(x=motion[0][1], y=motion[0][2], radius=0.1, motion=motion,
+                                  repeat=("hold", "loop", "pingpong")[i % 3], appears_s=(0.0, 1.3)[i % 2]))  # fmt: skip
+    obstacles += [Obstacle(x=1.0, y=1.0, radius=0.2), Obstacle(x=2.0, y=1.0, radius=0.2, appears_s=2.0)]
+    movers = Movers(tuple(obstacles), 0.2)
+    keyframes = [k[0] for o in obstacles for k in o.motion]
+    for t in [*np.linspace(0.0, 40.0, 4001).tolist(), *keyframes]:
+        centres, velocities, here = movers.at(t)
+        assert [tuple(c) for c in centres.tolist()] == [position(o, t) for o in obstacles]
+        assert [tuple(v) for v in velocities.tolist()] == [velocity(o, t) for o in obstacles]
+        assert here.tolist() == [present(o, t) for o in obstacles]

@@ -241,7 +241,7 @@ def test_fleet_without_robots_and_the_options_a_fleet_does_not_take_are_refused(
     code, _, err = cli("run", "paper", "--set", 'fleet.coordination="replan"', "--out", str(tmp_path / "o"))
     assert code == 2 and "fleet: coordinates several robots: give them as [[robots]] tables" in err
     path = _write(tmp_path, pair())
-    for option, words in (("--rosbag", "--rosbag: a scenario with [[robots]]"),
+    for option, words in (("--rosbag", "has [[robots]], and a fleet is not written as a ROS 2 bag"),
                           ("--control=127.0.0.1:0", "--control: an external controller drives one robot")):  # fmt: skip
         code, _, err = cli("run", str(path), option, "--out", str(tmp_path / "o"))
         assert code == 2 and words in err and len(err.strip().splitlines()) == 1

@@ -43,11 +43,13 @@ def inflation(robot: RobotParams, config: PlannerConfig) -> float:
     return robot.circumscribed_radius + config.safety_margin_m
 
 
-def problem_for(scenario: Scenario, robot: RobotParams) -> Problem:
-    """The planning problem of a scenario; raises ScenarioError if start or goal break the clearance."""
+def problem_for(scenario: Scenario, robot: RobotParams, fixed_only: bool = False) -> Problem:
+    """The planning problem of a scenario; raises ScenarioError if start or goal break the clearance. fixed_only:
+    among the obstacles that never move nor appear alone (what no waiting can open)."""
     clearance = inflation(robot, scenario.planner)
     check_clearance(scenario, clearance, robot.circumscribed_radius)
-    obstacles = np.array([[o.x, o.y, o.radius] for o in scenario.obstacles]).reshape(-1, 3)
+    kept = [o for o in scenario.obstacles if not (fixed_only and o.dynamic)]
+    obstacles = np.array([[o.x, o.y, o.radius] for o in kept]).reshape(-1, 3)
     start, goal = scenario.start, scenario.goal
     return make_problem(
         (start.x, start.y, start.theta),

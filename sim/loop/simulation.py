@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from planner.exact import exact_shortest_path
 from planner.geometry import wrap_angle
 from planner.problem import NoPathError
 from planner.pso_planner import Plan
@@ -279,8 +280,8 @@ class Simulation:
         except NoPathError:
             # In a world that moves, no path now is no path yet: the robot holds on its start and plans again, as it
             # does for a replan that finds none (a door shut for the run's first seconds).
-            if self.moving is None or self.replan_mode == "never":
-                raise
+            if self.moving is None or self.replan_mode == "never" or not _has_path(problem_for(s, self.robot, True)):
+                raise  # nothing that moves is in the way: waiting opens nothing
             self.plan = Plan.of_path(problem, problem.start_xy[None].copy(), 0.0)
         self.replan_rng = np.random.default_rng([seed, 3, *key])
         self._settle_all()  # a run stopped early leaves no frame behind in the capture
@@ -1038,6 +1039,15 @@ class _RunState:
     min_clearance: float = math.inf
     braking_until: float = -math.inf  # a robot braking onto a sharp corner of its path is not replanned before this
     least_upright: float = 1.0  # the smallest cosine of the body's tilt yet (its z axis against the world's)
+
+
+def _has_path(problem) -> bool:
+    """Whether any path keeps the problem's clearance (the exact planner's answer)."""
+    try:
+        exact_shortest_path(problem)
+    except NoPathError:
+        return False
+    return True
 
 
 def _point_on(path: PathGeometry, s: float) -> tuple[np.ndarray, float]:

@@ -74,7 +74,10 @@ def present(obstacle: Obstacle, t: float) -> bool:
 class Movers:
     """The world's obstacles over time, as arrays: centres (n, 2), velocities (n, 2), radii (n,), presence (n,).
 
-    Fixed obstacles are in it too (they never move), so an index is the scenario's `obstacles[i]`."""
+    Fixed obstacles are in it too (they never move), so an index is the scenario's `obstacles[i]`. The moving ones'
+    keyframes are held as padded arrays (m, k) and worked out for all of them at once: the same numbers as
+    position() and velocity() one by one (np.interp's formula), at a cost that does not grow with the keyframes'
+    count in Python (50 movers of 1000 keyframes each cost the loop 0.4x real time one by one)."""
 
     def __init__(self, obstacles: tuple[Obstacle, ...], height: float) -> None:
         """height: the obstacles' height (m), which sets how deep an absent one waits."""
@@ -84,28 +87,72 @@ class Movers:
         self.dynamic = np.array([o.dynamic for o in obstacles], dtype=bool).reshape(-1)
         self.indices = np.flatnonzero(self.dynamic)  # the obstacles MuJoCo holds as mocap bodies, in mocap order
         self._fixed = np.array([[o.x, o.y] for o in obstacles], dtype=float).reshape(-1, 2)
+        self._appears = np.array([o.appears_s for o in obstacles], dtype=float).reshape(-1)
+        self._moving = np.array([i for i, o in enumerate(obstacles) if o.moves], dtype=int)
+        frames = [np.array(obstacles[i].motion, dtype=float) for i in self._moving]
+        width = max((len(f) for f in frames), default=2)
+        self._keys = np.full((len(frames), width, 3), np.inf)  # (t, x, y) keyframes, padded with t = inf
+        for row, f in enumerate(frames):
+            self._keys[row, : len(f)] = f
+        self._count = np.array([len(f) for f in frames], dtype=int)
+        rows = np.arange(len(frames))
+        self._first = self._keys[:, 0, 0]
+        self._last = self._keys[rows, self._count - 1, 0] if len(frames) else np.zeros(0)
+        repeats = [obstacles[i].repeat for i in self._moving]
+        self._loop = np.array([r == "loop" for r in repeats], dtype=bool)
+        self._pingpong = np.array([r == "pingpong" for r in repeats], dtype=bool)
 
     @property
     def any(self) -> bool:
         """Whether anything in this world moves or appears."""
         return bool(self.dynamic.any())
 
+    def _phases(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """phase() of every moving obstacle at sim time t: (times along the keyframes (m,), directions (m,))."""
+        first, span = self._first, self._last - self._first
+        u = t - first
+        s, direction = first + u, np.ones_like(u)
+        held = ~(self._loop | self._pingpong) | (span <= 0.0)
+        done = held & (u >= span)
+        s[done], direction[done] = self._last[done], 0.0
+        loop = self._loop & ~held
+        s[loop] = first[loop] + np.fmod(u[loop], span[loop])
+        pong = self._pingpong & ~held
+        w = np.fmod(u[pong], 2.0 * span[pong])
+        back = w > span[pong]
+        s[pong] = np.where(back, first[pong] + 2.0 * span[pong] - w, first[pong] + w)
+        direction[pong] = np.where(back, -1.0, 1.0)
+        before = u <= 0.0
+        s[before], direction[before] = first[before], 0.0
+        return s, direction
+
+    def _tracks(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The moving obstacles' centres (m, 2) and velocities (m, 2) at sim time t."""
+        s, direction = self._phases(t)
+        keys, rows = self._keys, np.arange(len(s))
+        k = (keys[:, :, 0] <= s[:, None]).sum(axis=1) - 1  # np.interp's segment: t_k <= s < t_k+1
+        segment = np.clip(k, 0, self._count - 2)
+        a, b = keys[rows, segment], keys[rows, segment + 1]
+        slope = (b[:, 1:] - a[:, 1:]) / (b[:, :1] - a[:, :1])
+        centres = slope * (s - a[:, 0])[:, None] + a[:, 1:]
+        end = k >= self._count - 1
+        centres[end] = keys[rows[end], self._count[end] - 1, 1:]  # at (or past) the last keyframe: it, exactly
+        velocities = np.where(direction[:, None] == 0.0, 0.0, direction[:, None] * slope)
+        return centres, velocities
+
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(centres (n, 2), velocities (n, 2), present (n,)) at sim time t."""
         centres, velocities = self._fixed.copy(), np.zeros_like(self._fixed)
-        here = np.ones(len(self.obstacles), dtype=bool)
-        for i in self.indices:
-            obstacle = self.obstacles[i]
-            centres[i] = position(obstacle, t)
-            velocities[i] = velocity(obstacle, t)
-            here[i] = present(obstacle, t)
+        if len(self._moving):
+            centres[self._moving], velocities[self._moving] = self._tracks(t)
+        here = ~self.dynamic | (t + 1e-12 >= self._appears)
         return centres, velocities, here
 
     def mocap(self, t: float) -> np.ndarray:
         """The mocap bodies' positions (k, 3) at sim time t, in mocap order: an absent obstacle waits under the floor
         (absent_z)."""
+        centres, _, here = self.at(t)
         out = np.empty((len(self.indices), 3))
-        for row, i in enumerate(self.indices):
-            obstacle = self.obstacles[i]
-            out[row] = (*position(obstacle, t), 0.0 if present(obstacle, t) else self.absent_z)
+        out[:, :2] = centres[self.indices]
+        out[:, 2] = np.where(here[self.indices], 0.0, self.absent_z)
         return out
