@@ -298,7 +298,8 @@ def test_set_reaches_into_a_robots_table_by_its_index():
     assert scenario.robots[1].goal.x == 1.2 and scenario.robots[0].controller_kind == "pure_pursuit"
     assert PAIR["robots"][1]["goal"]["x"] == 1.0  # the document it was given is left as it was
     for key, words in (("robots[2].tag_id", "robots[2] is past the 2 the scenario has"),
-                       ("arena[0].size", "arena is not an array of tables")):  # fmt: skip
+                       ("arena[0].size", "arena is not an array of tables"),
+                       ("robots[-1].goal.x", "'robots[-1]' is not a table's name or name[i]")):  # fmt: skip
         with pytest.raises(sim.ScenarioError, match=re.escape(words)):
             apply(pair(), {key: 1})
 
@@ -317,8 +318,28 @@ def test_a_corridor_one_robot_wide_holds_both_robots_and_the_cli_says_why(tmp_pa
     )  # fmt: skip
     assert done.returncode == 1, done.stderr
     last = done.stderr.strip().splitlines()[-1]
-    assert "west: timed out" in last and "no path to the goal" in last and "held since 0.00 s" in last
-    assert "east: timed out" in last and "never finished" not in last
+    assert "robots[1] ('west'): timed out" in last and "no path to the goal" in last and "held since 0.00 s" in last
+    assert "robots[0] ('east'): timed out" in last and "never finished" not in last
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert [robot["status"] for robot in summary["robots"]] == ["timeout", "timeout"]
     assert summary["collision"] is False
+
+
+@pytest.mark.parametrize(
+    ("table", "words"),
+    [
+        ({"planner": {"kind": "mine:PlanRaises"}}, "robots[1] ('b'): planner 'mine:PlanRaises' raised ValueError"),
+        ({"controller": {"kind": "mine:StepRaises"}}, "robots[1] ('b'): controller 'mine:StepRaises' raised"),
+    ],
+)
+def test_a_fleet_robots_failing_plug_in_is_named_by_its_index(cli, tmp_path, table, words):
+    """Robot b's own planner or controller raises: exit 1, the last line names robots[1] ('b') and the plug-in."""
+    (tmp_path / "mine.py").write_text(
+        "class PlanRaises:\n    def plan(self, problem, rng):\n        raise ValueError('no idea')\n\n"
+        "class StepRaises:\n    done = False\n\n    def reset(self, path, goal):\n        pass\n\n"
+        "    def step(self, estimate, t):\n        raise RuntimeError('lost')\n"
+    )
+    raw = pair()
+    raw["robots"][1] = {**{k: v for k, v in raw["robots"][1].items() if k != "controller"}, **table}
+    code, _, err = cli("run", str(_write(tmp_path, raw)), "--out", str(tmp_path / "out"), "--quiet")
+    assert code == 1 and words in err.strip().splitlines()[-1]

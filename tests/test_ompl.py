@@ -115,3 +115,11 @@ def test_ompl_paths_go_through_omplsimplifier():
     result = simplified(problem, wander, 0.1)
     assert is_valid(problem, result)
     assert np.hypot(*np.diff(result, axis=0).T).sum() < 1.01 * optimum
+
+
+def test_an_ompl_table_under_another_planner_is_bad_input(tmp_path):
+    """[planner.ompl] with kind left at "pso" configures nothing: exit 2 naming planner.ompl, not silently ignored."""
+    path = tmp_path / "ignored.toml"
+    path.write_text(CLUTTERED.read_text() + '\n[planner.ompl]\nalgorithm = "BITstar"\n')
+    done = diffbot("plan", str(path), cwd=tmp_path)
+    assert done.returncode == 2 and "planner.ompl: configures kind = \"ompl\" alone" in done.stderr

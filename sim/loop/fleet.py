@@ -35,7 +35,7 @@ from planner.problem import NoPathError
 from planner.pso_planner import Plan
 from sim.camera.render import OverheadCamera
 from sim.control.path import path_errors
-from sim.control.plugins import FrameSink
+from sim.control.plugins import FrameSink, PluginError, PluginFailed
 from sim.loop.outcome import Outcome, Timing
 from sim.loop.planning import InvalidPathError, inflation
 from sim.loop.replanning import PREDICTION_HORIZON_S, Others
@@ -118,12 +118,14 @@ class Fleet:
                     others_prefixes=tuple(robot_prefix(j, o.name) for j, o in enumerate(scenario.robots) if j != i),
                     renderer=self.renderer,
                 )  # fmt: skip
-                self.lanes.append(
-                    Simulation(
+                try:
+                    simulation = Simulation(
                         scenario.lane(i), log=logs[i] if logs else None,
                         frame_sinks=(self.gather.sink(),) if frame_sinks else (), lane=lane,
-                    )
-                )  # fmt: skip
+                    )  # fmt: skip
+                except PluginError as error:  # whose planner or controller names nothing usable
+                    raise PluginError(f"robots[{i}] ({r.name!r}): {error}") from None
+                self.lanes.append(simulation)
         except BaseException:
             self.close()
             raise
@@ -154,7 +156,7 @@ class Fleet:
         for i, lane in enumerate(self.lanes):
             try:
                 plans[self.names[i]] = lane.reset(seed)
-            except (NoPathError, InvalidPathError) as error:  # which robot found none, and why
+            except (NoPathError, InvalidPathError, PluginFailed) as error:  # which robot found none, and why
                 raise type(error)(f"robots[{i}] ({self.names[i]!r}): {error}") from None
             self.state.ready = i + 1
         self.state.min_separation = self._separation(math.inf)

@@ -226,8 +226,8 @@ def failure_line(summary: dict) -> str:
     """Why a run that did not reach its goal failed, in words (the CLI's last stderr line on exit 1)."""
     if "robots" in summary:
         return "; ".join(
-            f"{robot['name']}: {failure_line({**robot, 'scenario': summary['scenario']})}"
-            for robot in summary["robots"] if not robot["reached_goal"]
+            f"robots[{i}] ({robot['name']!r}): {failure_line({**robot, 'scenario': summary['scenario']})}"
+            for i, robot in enumerate(summary["robots"]) if not robot["reached_goal"]
         )  # fmt: skip
     final, status = summary["final_error"], summary["status"]
     where = f"{1e3 * final['position_m']:.1f} mm and {final['heading_deg']:.2f} deg from the goal"

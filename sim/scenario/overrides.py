@@ -51,6 +51,12 @@ def apply(raw: dict, overrides: dict[str, Any]) -> dict:
     document = copy.deepcopy(raw)
     for key, value in overrides.items():
         *tables, last = key.split(".")
+        for part in (*tables, last):
+            if ("[" in part or "]" in part) and not INDEXED.match(part):
+                raise ScenarioError(
+                    f"--set {key}: {part!r} is not a table's name or name[i] with i a whole number from 0 "
+                    "(robots[0] is the first)"
+                )
         node = document
         for i, name in enumerate(tables):
             node = _element(node, name, key) if INDEXED.match(name) else node.setdefault(name, {})

@@ -204,6 +204,13 @@ def parse_scenario(raw: dict[str, Any], source: str) -> Scenario:
         key: _config(cls(), _table(raw, key, fail) if key in raw else {}, key, fail)
         for key, cls in OPTION_TABLES.items()
     }
+    kinds = {options["planner"].kind, *(r.planner_kind for r in robots)}
+    if isinstance(raw.get("planner"), dict) and "ompl" in raw["planner"] and "ompl" not in kinds:
+        fail(
+            "planner.ompl",
+            f'configures kind = "ompl" alone, and planner.kind is {options["planner"].kind!r}: set kind = "ompl", '
+            "or drop [planner.ompl]",
+        )
     placed = [
         (f"robots[{i}].{key}", pose)
         for i, r in enumerate(robots)
