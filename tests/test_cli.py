@@ -124,6 +124,28 @@ def test_a_lens_too_blurred_for_the_tag_is_bad_input_naming_the_keys(cli, tmp_pa
     assert code == 2 and "camera.defocus_px" in stderr and not (tmp_path / "out" / "summary.json").exists()
 
 
+def test_imperfections_each_within_its_limit_are_judged_together(cli, tmp_path):
+    """Defocus 1.66 px (its own limit 1.67) with read noise 16, JPEG 20 and vignetting 0.6 decoded none of 40 poses:
+    refused, one line naming every key; defocus 1.0 px under the same noise decoded 39 of 40 and is not. Alone, the
+    noise keeps no blur-free camera from decoding: noise 64 with JPEG 10, which decoded 30 of 40, passes."""
+    from sim.scenario.validate import MIN_CELL_CONTRAST, needed_contrast
+
+    assert needed_contrast(0.0, 0, 0.0, 480, 640) == MIN_CELL_CONTRAST  # each blur's own limit is the budget's
+    assert needed_contrast(64.0, 10, 0.9, 480, 640) > needed_contrast(16.0, 20, 0.6, 480, 640) > MIN_CELL_CONTRAST
+    scenario = tmp_path / "together.toml"
+    noisy = "noise_std = 16.0\nstream_jpeg_quality = 20\nvignetting = 0.6\n"
+    for camera, refused in ((f"defocus_px = 1.66\n{noisy}", True), (f"defocus_px = 1.0\n{noisy}", False),
+                            ("noise_std = 64.0\nstream_jpeg_quality = 10\n", False)):  # fmt: skip
+        scenario.write_text(VALID + f"[camera]\n{camera}")
+        code, _, stderr = cli("plan", str(scenario))
+        assert (code == 2) == refused, stderr
+        if refused:
+            last = stderr.strip().splitlines()[-1]
+            assert "camera: together the imperfections leave the tag's 2.70 px cells 15 %" in last
+            for key in ("camera.defocus_px", "camera.noise_std", "camera.stream_jpeg_quality", "camera.vignetting"):
+                assert key in last
+
+
 def test_an_exposure_that_smears_the_tags_cells_is_bad_input_naming_the_keys(cli, tmp_path):
     """At cruise (0.35 m/s) an 80 ms exposure smears the 2.7 px cells over 4.5 px, keeping 19 % of their contrast:
     no frame of 40 decoded; 70 ms (34 %) decoded 98 %, and is not refused."""

@@ -3,7 +3,9 @@
 import math
 
 import mujoco
+import numpy as np
 
+from sim.camera.optics import vignetting_gain
 from sim.camera.pinhole import pinhole_model
 from sim.scenario.model import Scenario, ScenarioError
 from sim.world.motion import position, present
@@ -22,6 +24,36 @@ MIN_CELL_CONTRAST = 0.15
 # random poses driven at 0.35 m/s: 0.41 kept decoded every frame (65 ms at 640 x 480), 0.34 kept 98 % (70 ms),
 # 0.19-0.21 kept none (80 ms at 640 x 480 and at 1280 x 960).
 MIN_MOTION_CONTRAST = 0.3
+
+
+# Together, the imperfections spend one budget. The blurs multiply (motion's share weighed so that its own limit
+# counts as defocus's: MOTION_WEIGHT), and the read noise and the stream's JPEG raise the contrast the blurs must
+# leave: MIN_CELL_CONTRAST x sqrt(sigma^2 + NOISE_FLOOR^2) / NOISE_FLOOR, sigma the noise (grey levels) over the
+# frame's median vignetting gain. Measured (40 random poses on `open` at 640 x 480, no prediction): the defocus that
+# halves the decoded share keeps 0.14 of the contrast without noise, 0.18 / 0.255 / 0.43 under read noise 8 / 16 / 32,
+# which NOISE_FLOOR = 11 grey levels fits within 0.01; JPEG decodes as read noise of JPEG_NOISE x the IJG quantiser's
+# scale / 100 (q 10 / 20 / 40 / 75 as noise 17 / 9 / 5 / 2); vignetting 0.3 / 0.6 / 0.9 with noise 16 as noise 16 /
+# 20 / 30 (the median gain's 18 / 22 / 44: on the safe side). The case it was made for: defocus 1.66 px (alone within
+# its limit) with noise 16, JPEG 20 and vignetting 0.6 decoded 0 of 40 poses; it is refused.
+NOISE_FLOOR = 11.0
+JPEG_NOISE = 3.5
+MOTION_WEIGHT = math.log(MIN_CELL_CONTRAST) / math.log(MIN_MOTION_CONTRAST)
+
+
+def jpeg_noise(quality: int) -> float:
+    """The read noise (grey levels, std) a JPEG stream of this quality (1-100; 0: none) decodes as."""
+    if quality == 0:
+        return 0.0
+    scale = 5000.0 / quality if quality < 50 else 200.0 - 2.0 * quality  # the IJG quantiser's scale (%)
+    return JPEG_NOISE * scale / 100.0
+
+
+def needed_contrast(noise_std: float, quality: int, vignetting: float, height: int, width: int) -> float:
+    """The share of its contrast the tag's finest pattern must keep through the blurs under this noise (the frame's
+    median vignetting gain darkening the signal under it)."""
+    gain = float(np.median(vignetting_gain(height, width, vignetting))) if vignetting > 0 else 1.0
+    sigma = math.hypot(noise_std, jpeg_noise(quality)) / gain
+    return MIN_CELL_CONTRAST * math.hypot(sigma, NOISE_FLOOR) / NOISE_FLOOR
 
 
 def cell_contrast(cell_px: float, defocus_px: float) -> float:
@@ -97,6 +129,17 @@ def check_world(scenario: Scenario, model: mujoco.MjModel, robot: RobotParams) -
             f"corners), keeping {100 * max(kept, 0.0):.0f} % of the contrast of its {cell_px:.2f} px cells; decoding "
             f"needs {100 * MIN_MOTION_CONTRAST:.0f} % (camera.exposure_s at most {max_exposure_s(cell_px, speed_px_s):.3f} "
             f"here): lower camera.exposure_s or the controller's speeds, or raise camera.width and camera.height"
+        )
+    cam = scenario.camera
+    together = cell_contrast(cell_px, defocus) * motion_contrast(cell_px, blur_px) ** MOTION_WEIGHT
+    needed = needed_contrast(cam.noise_std, cam.stream_jpeg_quality, cam.vignetting, cam.height, cam.width)
+    if together < needed:
+        raise ScenarioError(
+            f"{scenario.source}: camera: together the imperfections leave the tag's {cell_px:.2f} px cells "
+            f"{100 * together:.0f} % of their contrast (camera.defocus_px {defocus:g}, camera.exposure_s {exposure:g}), "
+            f"and under camera.noise_std {cam.noise_std:g}, camera.stream_jpeg_quality {cam.stream_jpeg_quality} and "
+            f"camera.vignetting {cam.vignetting:g} decoding needs {100 * needed:.0f} %: lower one of them, or raise "
+            "camera.width and camera.height"
         )
 
 
