@@ -62,7 +62,11 @@ def test_paper_and_paper_ideal_are_one_world_seen_through_two_chains():
     same = ("name", "source", "camera", "odometry")
     for field in dataclasses.fields(paper):
         if field.name not in same:
-            assert getattr(paper, field.name) == getattr(ideal, field.name), field.name
+            theirs, ours = getattr(paper, field.name), getattr(ideal, field.name)
+            if field.name == "expect":  # the share of frames decoded is the chain's: paper's camera drops 5 % of them
+                assert theirs.detected_fraction_min < ours.detected_fraction_min
+                theirs = dataclasses.replace(theirs, detected_fraction_min=ours.detected_fraction_min)
+            assert theirs == ours, field.name
     assert ideal.camera == CameraConfig() and ideal.odometry == OdometryConfig()
     chain = ("latency_s", "exposure_s", "dropout", "distortion", "defocus_px", "vignetting", "noise_std")
     assert all(getattr(paper.camera, key) != getattr(CameraConfig(), key) for key in chain)
