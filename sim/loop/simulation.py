@@ -772,7 +772,7 @@ class Simulation:
                 or w.path_blocked(t, estimate[:2], self.path, st.path_index)
             )
         near_goal = math.hypot(estimate[0] - self.scenario.goal.x, estimate[1] - self.scenario.goal.y) < NO_REPLAN_M
-        due = due and t >= st.braking_until  # braking onto a corner it turns on there: committed to it until then
+        due = due and t >= st.braking_until  # braking to the stop its path in force was planned from: committed
         if due and t - st.last_replan >= MIN_REPLAN_INTERVAL_S - 1e-9 and (st.hold is not None or not near_goal):
             self._replan(estimate, t)
             if st.status is not None:
@@ -886,15 +886,15 @@ class Simulation:
         st.replans += 1
         st.replan_times.append(elapsed)
         self.path = plan.path
-        self.scoring_path = path_geometry(self.path)
+        self.scoring_path = path_geometry(plan.path)
         st.path_hint = st.path_index = 0
         st.planned_with = self.moving.planned_velocities(t)
         follow = getattr(self.controller, "follow", None)
         try:
             if callable(follow):
-                follow(self.path.copy())
+                follow(plan.path.copy())
             else:
-                self.controller.reset(self.path.copy(), np.array([s.goal.x, s.goal.y, s.goal.theta]))
+                self.controller.reset(plan.path.copy(), np.array([s.goal.x, s.goal.y, s.goal.theta]))
         except (Exception, SystemExit) as error:  # a user's controller may raise anything, exit included
             raise failed("controller", self.controller_name, error) from None
         if st.hold == "no path":
@@ -904,7 +904,7 @@ class Simulation:
         elif st.hold == "safety":
             st.next_replan = t + MIN_REPLAN_INTERVAL_S  # held, it looks for a way out at the fastest rate
         st.replanned_since_stop = True
-        self.log.plan_version(st.step, t, self.path)
+        self.log.plan_version(st.step, t, plan.path)
         self.log.event(
             "/events/replans", st.step, t, f"replan {st.replans}: {1e3 * elapsed:.1f} ms, {plan.length:.3f} m"
         )
@@ -917,7 +917,9 @@ class Simulation:
     def _braking(self) -> float:
         """The deceleration (m/s^2) the robot stops at before a turn: the controller's (BRAKE_FACTOR times its
         acceleration), or SAFETY_DECELERATION held."""
-        return SAFETY_DECELERATION if self.state.hold is not None else BRAKE_FACTOR * self.scenario.controller.acceleration
+        if self.state.hold is not None:
+            return SAFETY_DECELERATION
+        return BRAKE_FACTOR * self.scenario.controller.acceleration
 
     def _braking_rest(self, estimate: np.ndarray, path: np.ndarray) -> np.ndarray | None:
         """Where a robot alone at speed comes to rest braking along the path in force, as a pose (3,), when `path`
