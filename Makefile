@@ -34,8 +34,10 @@ bench: $(STAMP)
 	$(BIN)/pip install --quiet -e ".[bench,rosbag]"
 	$(BIN)/diffbot bench
 
-lint: $(STAMP)
-	$(BIN)/pip install --quiet ruff
+# The formatter's check and the linter, as CI runs them after the tests.
+lint: $(CORE)
+	$(BIN)/pip install --quiet "ruff==0.17.8"
+	$(BIN)/ruff format --check sim planner scripts tests
 	$(BIN)/ruff check sim planner scripts tests
 
 clean:

@@ -16,8 +16,22 @@ def planner_swarm() -> PSOConfig:
 
 
 # OMPL 2.0's geometric planners that plan a path between two states (a user's own OMPL may have more).
-OMPL_ALGORITHMS = ("RRTstar", "InformedRRTstar", "SORRTstar", "BITstar", "AORRTC", "PRMstar", "PRM", "FMT", "BFMT",
-                   "RRT", "RRTConnect", "KPIECE1", "BKPIECE1", "LBKPIECE1")  # fmt: skip
+OMPL_ALGORITHMS = (
+    "RRTstar",
+    "InformedRRTstar",
+    "SORRTstar",
+    "BITstar",
+    "AORRTC",
+    "PRMstar",
+    "PRM",
+    "FMT",
+    "BFMT",
+    "RRT",
+    "RRTConnect",
+    "KPIECE1",
+    "BKPIECE1",
+    "LBKPIECE1",
+)
 OMPLAlgorithm = Literal[OMPL_ALGORITHMS]  # type: ignore[valid-type]
 
 

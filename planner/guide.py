@@ -30,10 +30,17 @@ _KNIGHT = [(1, 2), (2, 1), (-1, 2), (-2, 1), (1, -2), (2, -1), (-1, -2), (-2, -1
 MOVES = np.array(_KING + _KNIGHT)
 # A diagonal move passes between its two orthogonal neighbours, a knight's move through two cells: all must be
 # free, or a route would slip between two circles that overlap at a corner of the grid.
-_PASSED = [[] for _ in _KING[:4]] + [[(dy, 0), (0, dx)] for dy, dx in _KING[4:]] + [
-    [(dy // 2 if abs(dy) == 2 else 0, dx // 2 if abs(dx) == 2 else 0), (dy // 2 if abs(dy) == 2 else dy, dx // 2 if abs(dx) == 2 else dx)]
-    for dy, dx in _KNIGHT
-]  # fmt: skip
+_PASSED = (
+    [[] for _ in _KING[:4]]
+    + [[(dy, 0), (0, dx)] for dy, dx in _KING[4:]]
+    + [
+        [
+            (dy // 2 if abs(dy) == 2 else 0, dx // 2 if abs(dx) == 2 else 0),
+            (dy // 2 if abs(dy) == 2 else dy, dx // 2 if abs(dx) == 2 else dx),
+        ]
+        for dy, dx in _KNIGHT
+    ]
+)
 # The finest and coarsest cells (m), and the most cells a grid may have: the cell is the finest that keeps to it.
 MIN_CELL_M, MAX_CELL_M, MAX_CELLS = 0.05, 0.5, 5_000
 # Start and goal join the grid through the free cells they see within this many cells.

@@ -68,9 +68,14 @@ class PlainPSOPlanner:
             raise NoPathError(f"plain PSO's best polyline cuts the {problem.inflation:.3f} m clearance")
         path = densify(polylines(problem, run.best[None])[0], c.spacing_m)
         return Plan.of_path(
-            problem, path, time.perf_counter() - started, iterations=swarm_config.iterations,
-            evaluations=run.evaluations, cost_history=run.cost_history, swarm=swarm_polylines(problem, run),
-        )  # fmt: skip
+            problem,
+            path,
+            time.perf_counter() - started,
+            iterations=swarm_config.iterations,
+            evaluations=run.evaluations,
+            cost_history=run.cost_history,
+            swarm=swarm_polylines(problem, run),
+        )
 
     def plan(self, problem: Problem, rng: np.random.Generator) -> np.ndarray:
         return self.solve(problem, rng).path

@@ -48,10 +48,15 @@ class Plan:
     ) -> "Plan":
         """The plan of a path (n, 2) for this problem: its length and the clearance it keeps; no history by default."""
         return cls(
-            path=path, length=polyline_length(path), inflation=problem.inflation, plan_time_s=plan_time_s,
-            iterations=iterations, evaluations=evaluations,
-            cost_history=np.zeros(0) if cost_history is None else cost_history, swarm=swarm,
-        )  # fmt: skip
+            path=path,
+            length=polyline_length(path),
+            inflation=problem.inflation,
+            plan_time_s=plan_time_s,
+            iterations=iterations,
+            evaluations=evaluations,
+            cost_history=np.zeros(0) if cost_history is None else cost_history,
+            swarm=swarm,
+        )
 
 
 def swarm_polylines(problem: Problem, run) -> np.ndarray:
@@ -144,10 +149,14 @@ def guided_paths(problem: Problem, config: PlannerConfig, memo: dict) -> list[np
 
 def _plan_of_runs(problem: Problem, path: np.ndarray, started: float, runs: list[PSOResult]) -> Plan:
     return Plan.of_path(
-        problem, path, time.perf_counter() - started,
-        iterations=sum(len(run.positions) - 1 for run in runs), evaluations=sum(run.evaluations for run in runs),
-        cost_history=np.concatenate([run.cost_history for run in runs]), swarm=swarm_polylines(problem, runs[-1]),
-    )  # fmt: skip
+        problem,
+        path,
+        time.perf_counter() - started,
+        iterations=sum(len(run.positions) - 1 for run in runs),
+        evaluations=sum(run.evaluations for run in runs),
+        cost_history=np.concatenate([run.cost_history for run in runs]),
+        swarm=swarm_polylines(problem, runs[-1]),
+    )
 
 
 # A replan's swarm stops at this share of its budget; pulling its candidates taut takes the rest.

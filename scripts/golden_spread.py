@@ -39,10 +39,17 @@ def variants() -> list[dict[str, str]]:
     chosen = [{"OPENBLAS_CORETYPE": b} for b in BLAS]
     chosen += [{"NPY_DISABLE_CPU_FEATURES": n} for n in NUMPY[1:]]
     chosen += [{"OPENCV_CPU_DISABLE": c} for c in OPENCV[1:]]
-    chosen += [dict(zip(("OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES"), pair)) for pair in
-               itertools.product(("SkylakeX", "Sandybridge"), NUMPY[1:])]  # fmt: skip
-    chosen.append({"OPENBLAS_CORETYPE": "Sandybridge", "NPY_DISABLE_CPU_FEATURES": NUMPY[2], "OPENCV_CPU_DISABLE":
-                   "AVX512-SKX,AVX512-CLX,AVX2,FMA3,AVX,FP16,AVX_VNNI"})  # fmt: skip
+    chosen += [
+        dict(zip(("OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES"), pair))
+        for pair in itertools.product(("SkylakeX", "Sandybridge"), NUMPY[1:])
+    ]
+    chosen.append(
+        {
+            "OPENBLAS_CORETYPE": "Sandybridge",
+            "NPY_DISABLE_CPU_FEATURES": NUMPY[2],
+            "OPENCV_CPU_DISABLE": "AVX512-SKX,AVX512-CLX,AVX2,FMA3,AVX,FP16,AVX_VNNI",
+        }
+    )
     return chosen
 
 
@@ -58,8 +65,10 @@ def run_under(extra: dict[str, str]) -> dict:
     """Every golden summary, run in a fresh process under these variables ("" unsets one)."""
     env = {k: v for k, v in os.environ.items() if k not in extra}
     env.update({k: v for k, v in extra.items() if v})
-    code = "import json, sys; from test_golden import RUNS, golden_summary; " \
-           "json.dump({f'{n}_{s}': golden_summary(n, s) for n, s in RUNS}, sys.stdout)"  # fmt: skip
+    code = (
+        "import json, sys; from test_golden import RUNS, golden_summary; "
+        "json.dump({f'{n}_{s}': golden_summary(n, s) for n, s in RUNS}, sys.stdout)"
+    )
     out = subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT / "tests", capture_output=True, text=True)
     if out.returncode:
         raise SystemExit(f"the golden runs failed under {extra}: {out.stderr.strip().splitlines()[-1]}")

@@ -290,9 +290,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--rosbag", action="store_true", help="also write DIR/rosbag/, the run as a ROS 2 bag (MCAP)")
     run.add_argument("--control", metavar="HOST:PORT", help="listen here for an external controller's wheel commands")
     run.add_argument(
-        "--control-timeout", type=ranged(float, 0.1, 3600.0, " s"), default=5.0, metavar="S",
+        "--control-timeout",
+        type=ranged(float, 0.1, 3600.0, " s"),
+        default=5.0,
+        metavar="S",
         help="lockstep: end the run (exit 1) after this long without a command (default 5)",
-    )  # fmt: skip
+    )
     run.set_defaults(handler=cmd_run)
     plan = commands.add_parser("plan", help="plan only; print the plan as JSON")
     plan.add_argument("scenario")

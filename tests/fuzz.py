@@ -217,10 +217,27 @@ class ExplodesOnImport:
     def __init__(self):
         raise SystemExit(3)
 """
-PLANNER_KINDS = ["mine:Straight", "mine:PlanRaises", "mine:PlanExits", "mine:PlanNothing", "mine:PlanNaN",
-                 "mine:PlanArity", "mine:Nope", "nosuchmodule:X", "mine:ExplodesOnImport"]  # fmt: skip
-CONTROLLER_KINDS = ["mine:StepRaises", "mine:StepExits", "mine:StepNone", "mine:StepInf", "mine:StepHuge",
-                    "mine:ResetRaises", "mine:NoStep", "mine:ExplodesOnImport"]  # fmt: skip
+PLANNER_KINDS = [
+    "mine:Straight",
+    "mine:PlanRaises",
+    "mine:PlanExits",
+    "mine:PlanNothing",
+    "mine:PlanNaN",
+    "mine:PlanArity",
+    "mine:Nope",
+    "nosuchmodule:X",
+    "mine:ExplodesOnImport",
+]
+CONTROLLER_KINDS = [
+    "mine:StepRaises",
+    "mine:StepExits",
+    "mine:StepNone",
+    "mine:StepInf",
+    "mine:StepHuge",
+    "mine:ResetRaises",
+    "mine:NoStep",
+    "mine:ExplodesOnImport",
+]
 # Scenarios that name a calibration file get a mutated copy of conftest's.
 YAML_EXTREMES = ["0.", "-1.", "1e-300", "1e300", ".Inf", "-.Inf", ".NaN", "abc", "[ 1., 2. ]", ""]
 

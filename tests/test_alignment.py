@@ -206,8 +206,12 @@ def test_a_shadow_over_half_a_sides_quiet_zone_pulls_the_edges_not_the_pattern(r
     perspective): the edge fit's profiles run into it (measured 0.24 px worst-corner median), the pattern fit reads
     the plate short of it and holds the corners (0.005 px; within 0.05 px on every frame)."""
     config = rig.detector.config
-    detectors = [TagDetector(rig.pinhole, rig.scenario.robot.tag, rig.params.plate_height,
-                             dataclasses.replace(config, pattern_fit=fit)) for fit in (False, True)]  # fmt: skip
+    detectors = [
+        TagDetector(
+            rig.pinhole, rig.scenario.robot.tag, rig.params.plate_height, dataclasses.replace(config, pattern_fit=fit)
+        )
+        for fit in (False, True)
+    ]
     errors: list[list[float]] = [[], []]
     for k, (x, y, theta) in enumerate(poses(12, 21)):
         gray = rig.place(x, y, theta).copy()

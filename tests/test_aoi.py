@@ -151,9 +151,13 @@ def test_a_frame_recorded_at_a_windows_instant_is_the_window_over_the_static_sce
 
     monkeypatch.setattr(capture.backdrop, "render", rendered_again)
     job = FrameJob(
-        qpos=simulation.data.qpos.copy(), exposure_poses=np.zeros((0, 3)), still_pose=None,
-        predicted=simulation.estimator.pose.copy(), lost=False, record=True,
-    )  # fmt: skip
+        qpos=simulation.data.qpos.copy(),
+        exposure_poses=np.zeros((0, 3)),
+        still_pose=None,
+        predicted=simulation.estimator.pose.copy(),
+        lost=False,
+        record=True,
+    )
     result = capture.capture(job)
     assert result.found is not None and result.window is not None and result.full is not None
     full = cv2.cvtColor(capture.camera.render(capture.data), cv2.COLOR_RGB2GRAY).astype(int)
@@ -179,9 +183,13 @@ def _reads(capture, monkeypatch) -> list:
 
 def _job(simulation: Simulation, predicted: np.ndarray) -> FrameJob:
     return FrameJob(
-        qpos=simulation.data.qpos.copy(), exposure_poses=np.zeros((0, 3)), still_pose=None, predicted=predicted,
-        lost=False, record=False,
-    )  # fmt: skip
+        qpos=simulation.data.qpos.copy(),
+        exposure_poses=np.zeros((0, 3)),
+        still_pose=None,
+        predicted=predicted,
+        lost=False,
+        record=False,
+    )
 
 
 def test_a_tracked_frame_reads_only_the_tags_surroundings_and_a_failed_track_the_decoders_window(monkeypatch):

@@ -44,8 +44,21 @@ def test_an_output_that_cannot_be_written_is_refused_before_any_benchmark_runs(t
 def test_the_quick_planner_bench_writes_its_table_as_json_and_markdown(tmp_path, capsys):
     """`diffbot bench --only planner --quick` end to end (40 s): the printed tables are the ones in both files, and
     no planner's path, ours or OMPL's, breaks the clearance."""
-    assert main(["bench", "--only", "planner", "--quick", "--json", str(tmp_path / "b.json"),
-                 "--markdown", str(tmp_path / "B.md")]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "bench",
+                "--only",
+                "planner",
+                "--quick",
+                "--json",
+                str(tmp_path / "b.json"),
+                "--markdown",
+                str(tmp_path / "B.md"),
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     sparse, dense, halls, growth = json.loads((tmp_path / "b.json").read_text())
     for table in (sparse, dense, halls, growth):
@@ -65,8 +78,11 @@ def test_the_quick_rosbag_bench_measures_the_bag_beside_the_same_runs_without(ca
     (table,) = bench_rosbag(quick=True)
     rows = table.json()["rows"]
     assert [(row["scenario"], row["record"]) for row in rows] == [
-        ("paper", "full"), ("paper_ideal", "full"), ("paper", "summary"), ("paper_ideal", "summary")
-    ]  # fmt: skip
+        ("paper", "full"),
+        ("paper_ideal", "full"),
+        ("paper", "summary"),
+        ("paper_ideal", "summary"),
+    ]
     for row in rows:
         assert 0.5 < row["bag's own time %"] <= row["max %"] < 60
         assert row["messages"] > 5000 and 5 < row["bag MB"] < 30

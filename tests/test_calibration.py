@@ -154,10 +154,23 @@ def test_a_bad_calibration_file_is_bad_input_naming_the_key(tmp_path, text, says
 def test_diffbot_calibrate_writes_the_yaml_and_prints_the_contracts_json(tmp_path):
     out = tmp_path / "camera.yaml"
     done = subprocess.run(
-        [sys.executable, "-m", "sim.cli", "calibrate", "open", "--out", str(out), "--views", "12",
-         "--set", "camera.distortion=[-0.2, 0, 0, 0, 0]"],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "sim.cli",
+            "calibrate",
+            "open",
+            "--out",
+            str(out),
+            "--views",
+            "12",
+            "--set",
+            "camera.distortion=[-0.2, 0, 0, 0, 0]",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout)
     assert report["views"] == 12 and report["file"] == str(out)
@@ -170,10 +183,16 @@ def test_diffbot_calibrate_writes_the_yaml_and_prints_the_contracts_json(tmp_pat
 @pytest.mark.parametrize(
     ("old", "new", "named"),
     [
-        ("rows: 3\n   cols: 3\n   dt: d\n   data: [ 500., 0., 319.5, 0., 500., 239.5, 0., 0., 1. ]",
-         "rows: 2\n   cols: 2\n   dt: d\n   data: [ 500., 0., 0., 500. ]", "camera_matrix must be 3 x 3 values, not 4"),
-        ("camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 500., 0., 319.5, 0., 500., 239.5, 0., 0., 1. ]",
-         "camera_matrix:\n   rows: 3\n   cols: 3\n   data: [ 500., 0., 319.5, 0., 500. ]", "camera_matrix must be 3 x 3 values, not 5"),
+        (
+            "rows: 3\n   cols: 3\n   dt: d\n   data: [ 500., 0., 319.5, 0., 500., 239.5, 0., 0., 1. ]",
+            "rows: 2\n   cols: 2\n   dt: d\n   data: [ 500., 0., 0., 500. ]",
+            "camera_matrix must be 3 x 3 values, not 4",
+        ),
+        (
+            "camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 500., 0., 319.5, 0., 500., 239.5, 0., 0., 1. ]",
+            "camera_matrix:\n   rows: 3\n   cols: 3\n   data: [ 500., 0., 319.5, 0., 500. ]",
+            "camera_matrix must be 3 x 3 values, not 5",
+        ),
         ("image_width: 640", "image_width: .Inf", "image_width must lie in"),
         ("data: [ 500., 0., 319.5, 0., 500.,", "data: [ 1e-300, 0., 319.5, 0., 500.,", "camera_matrix fx must lie in"),
         ("data: [ 500., 0., 319.5, 0., 500.,", "data: [ 1e300, 0., 319.5, 0., 500.,", "camera_matrix fx must lie in"),
@@ -181,7 +200,7 @@ def test_diffbot_calibrate_writes_the_yaml_and_prints_the_contracts_json(tmp_pat
         ("data: [ 2., 1.5, 3. ]", "data: [ .NaN, 1.5, 3. ]", "camera_position x must lie in"),
         ("data: [ 2., 1.5, 3. ]", "data: [ 2., 1.5, 0.05 ]", "the camera is at or below the tag's plate"),
     ],
-)  # fmt: skip
+)
 def test_every_key_of_a_calibration_file_is_checked_as_a_scenarios_own(tmp_path, capsys, old, new, named):
     """Shapes and ranges, each a one-line bad input naming the key (these were internal errors, or accepted)."""
     from sim.cli import main

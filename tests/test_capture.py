@@ -13,8 +13,16 @@ from sim.loop.simulation import Simulation
 from sim.scenario.parse import parse_scenario
 
 # A camera with latency (so frames are captured in a process) and the chain's other imperfections.
-CHAIN = {"latency_s": 0.06, "exposure_s": 0.02, "dropout": 0.1, "dropout_burst_frames": 2.0, "defocus_px": 0.6,
-         "vignetting": 0.3, "stream_jpeg_quality": 80, "noise_std": 3.0}  # fmt: skip
+CHAIN = {
+    "latency_s": 0.06,
+    "exposure_s": 0.02,
+    "dropout": 0.1,
+    "dropout_burst_frames": 2.0,
+    "defocus_px": 0.6,
+    "vignetting": 0.3,
+    "stream_jpeg_quality": 80,
+    "noise_std": 3.0,
+}
 
 
 def capture_processes() -> set[int]:

@@ -134,8 +134,11 @@ def test_imperfections_each_within_its_limit_are_judged_together(cli, tmp_path):
     assert needed_contrast(64.0, 10, 0.9, 480, 640) > needed_contrast(16.0, 20, 0.6, 480, 640) > MIN_CELL_CONTRAST
     scenario = tmp_path / "together.toml"
     noisy = "noise_std = 16.0\nstream_jpeg_quality = 20\nvignetting = 0.6\n"
-    for camera, refused in ((f"defocus_px = 1.66\n{noisy}", True), (f"defocus_px = 1.0\n{noisy}", False),
-                            ("noise_std = 64.0\nstream_jpeg_quality = 10\n", False)):  # fmt: skip
+    for camera, refused in (
+        (f"defocus_px = 1.66\n{noisy}", True),
+        (f"defocus_px = 1.0\n{noisy}", False),
+        ("noise_std = 64.0\nstream_jpeg_quality = 10\n", False),
+    ):
         scenario.write_text(VALID + f"[camera]\n{camera}")
         code, _, stderr = cli("plan", str(scenario))
         assert (code == 2) == refused, stderr
@@ -161,7 +164,9 @@ def test_an_exposure_that_smears_the_tags_cells_is_bad_input_naming_the_keys(cli
         assert (code == 2) == refused, stderr
         if refused:
             last = stderr.strip().splitlines()[-1]
-            assert f"camera: an exposure of {exposure:g} s blurs the tag" in last and "camera.exposure_s at most" in last
+            assert (
+                f"camera: an exposure of {exposure:g} s blurs the tag" in last and "camera.exposure_s at most" in last
+            )
             assert "controller.cruise_speed" in last
 
 
@@ -242,9 +247,13 @@ def test_a_simulator_that_cannot_load_is_one_line_and_exit_1(tmp_path):
     import os
 
     result = subprocess.run(
-        [*DIFFBOT, "run", "paper", "--out", str(tmp_path / "out"), "--quiet"], capture_output=True, text=True,
-        cwd=tmp_path, timeout=120, env={**os.environ, "MUJOCO_GL": "no_such_backend"},
-    )  # fmt: skip
+        [*DIFFBOT, "run", "paper", "--out", str(tmp_path / "out"), "--quiet"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+        env={**os.environ, "MUJOCO_GL": "no_such_backend"},
+    )
     assert result.returncode == 1 and "Traceback" not in result.stderr
     assert "cannot load the simulator" in result.stderr and "MUJOCO_GL" in result.stderr.strip().splitlines()[-1]
     assert not (tmp_path / "out").exists()

@@ -285,10 +285,20 @@ def test_the_worlds_movers_at_once_are_each_movers_keyframes_bit_for_bit():
     obstacles = []
     for i in range(40):
         n = int(rng.integers(2, 8))
-        times = np.maximum.accumulate(np.maximum(np.cumsum(rng.uniform(0.1, 2.0, n)) - 0.5 * (i % 2), 0) + 1e-3 * np.arange(n))
+        times = np.maximum.accumulate(
+            np.maximum(np.cumsum(rng.uniform(0.1, 2.0, n)) - 0.5 * (i % 2), 0) + 1e-3 * np.arange(n)
+        )
         motion = tuple(zip(times.tolist(), rng.uniform(0, 4, n).tolist(), rng.uniform(0, 3, n).tolist()))
-        obstacles.append(Obstacle(x=motion[0][1], y=motion[0][2], radius=0.1, motion=motion,
-                                  repeat=("hold", "loop", "pingpong")[i % 3], appears_s=(0.0, 1.3)[i % 2]))  # fmt: skip
+        obstacles.append(
+            Obstacle(
+                x=motion[0][1],
+                y=motion[0][2],
+                radius=0.1,
+                motion=motion,
+                repeat=("hold", "loop", "pingpong")[i % 3],
+                appears_s=(0.0, 1.3)[i % 2],
+            )
+        )
     obstacles += [Obstacle(x=1.0, y=1.0, radius=0.2), Obstacle(x=2.0, y=1.0, radius=0.2, appears_s=2.0)]
     movers = Movers(tuple(obstacles), 0.2)
     keyframes = [k[0] for o in obstacles for k in o.motion]

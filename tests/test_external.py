@@ -40,19 +40,45 @@ def wired_run(
         plan.write_text(subprocess.run([*DIFFBOT, "plan", name], check=True, capture_output=True, text=True).stdout)
     tuio_port, control_port = free_port(), free_port()
     controller = subprocess.Popen(
-        [*CONTROLLER, "--plan", str(plan), "--calibration", str(calibration), "--tuio-port", str(tuio_port),
-         "--run", f"127.0.0.1:{control_port}", *controller_args],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
+        [
+            *CONTROLLER,
+            "--plan",
+            str(plan),
+            "--calibration",
+            str(calibration),
+            "--tuio-port",
+            str(tuio_port),
+            "--run",
+            f"127.0.0.1:{control_port}",
+            *controller_args,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     thrower = threading.Thread(target=_throw_junk, args=(control_port, junk), daemon=True) if junk else None
     if thrower:
         thrower.start()
     out = folder / f"out-{time.monotonic_ns()}"
     run = subprocess.run(
-        [*DIFFBOT, "run", name, "--out", str(out), "--record", "summary", "--tuio", f"127.0.0.1:{tuio_port}",
-         "--control", f"127.0.0.1:{control_port}", *run_args],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        [
+            *DIFFBOT,
+            "run",
+            name,
+            "--out",
+            str(out),
+            "--record",
+            "summary",
+            "--tuio",
+            f"127.0.0.1:{tuio_port}",
+            "--control",
+            f"127.0.0.1:{control_port}",
+            *run_args,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     controller.wait(timeout=30)
     summary = json.loads((out / "summary.json").read_text()) if run.returncode in (0, 1) else {}
     return run, summary
@@ -127,10 +153,21 @@ def test_a_tenth_of_the_commands_lost_still_reaches_the_goal_and_malformed_ones_
 
 def test_a_silent_controller_ends_the_run_with_exit_1_saying_so(tmp_path):
     run = subprocess.run(
-        [*DIFFBOT, "run", "paper", "--out", str(tmp_path / "out"), "--control", f"127.0.0.1:{free_port()}",
-         "--control-timeout", "0.5"],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+        [
+            *DIFFBOT,
+            "run",
+            "paper",
+            "--out",
+            str(tmp_path / "out"),
+            "--control",
+            f"127.0.0.1:{free_port()}",
+            "--control-timeout",
+            "0.5",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert run.returncode == 1
     last = run.stderr.strip().splitlines()[-1]
     assert "no controller said hello" in last and "Traceback" not in run.stderr
@@ -144,8 +181,10 @@ def test_a_control_address_that_cannot_be_bound_is_exit_2(tmp_path):
         for address in (f"127.0.0.1:{port}", "127.0.0.1", "127.0.0.1:http"):
             run = subprocess.run(
                 [*DIFFBOT, "run", "paper", "--out", str(tmp_path / "out"), "--control", address],
-                capture_output=True, text=True, timeout=60,
-            )  # fmt: skip
+                capture_output=True,
+                text=True,
+                timeout=60,
+            )
             assert run.returncode == 2, address
             assert len(run.stderr.strip().splitlines()) == 1 and "--control" in run.stderr
 
@@ -224,8 +263,21 @@ def test_a_controller_that_falls_silent_mid_run_leaves_the_summary_of_the_run_it
     peer = threading.Thread(target=_answer_then_fall_silent, args=(port, 20, stop), daemon=True)
     peer.start()
     try:
-        code = main(["run", "paper_ideal", "--out", str(tmp_path), "--quiet", "--record", "summary",
-                     "--control", f"127.0.0.1:{port}", "--control-timeout", "0.3"])  # fmt: skip
+        code = main(
+            [
+                "run",
+                "paper_ideal",
+                "--out",
+                str(tmp_path),
+                "--quiet",
+                "--record",
+                "summary",
+                "--control",
+                f"127.0.0.1:{port}",
+                "--control-timeout",
+                "0.3",
+            ]
+        )
     finally:
         stop.set()
         peer.join(timeout=5)

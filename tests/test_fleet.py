@@ -32,14 +32,23 @@ PAIR = {
     "name": "pair",
     "arena": {"size": [3.0, 2.0]},
     "robots": [
-        {"name": "a", "tag_id": 3, "start": {"x": 0.5, "y": 0.6, "theta_deg": 0.0},
-         "goal": {"x": 2.0, "y": 0.6, "theta_deg": 0.0}},
-        {"name": "b", "tag_id": 7, "start": {"x": 2.5, "y": 1.4, "theta_deg": 180.0},
-         "goal": {"x": 1.0, "y": 1.4, "theta_deg": 180.0}, "controller": {"kind": "pure_pursuit"}},
+        {
+            "name": "a",
+            "tag_id": 3,
+            "start": {"x": 0.5, "y": 0.6, "theta_deg": 0.0},
+            "goal": {"x": 2.0, "y": 0.6, "theta_deg": 0.0},
+        },
+        {
+            "name": "b",
+            "tag_id": 7,
+            "start": {"x": 2.5, "y": 1.4, "theta_deg": 180.0},
+            "goal": {"x": 1.0, "y": 1.4, "theta_deg": 180.0},
+            "controller": {"kind": "pure_pursuit"},
+        },
     ],
     "obstacles": [{"x": 1.5, "y": 1.0, "radius": 0.1}],
     "planner": {"replan_budget_s": 5.0},
-}  # fmt: skip
+}
 
 
 def pair(**changes) -> dict:
@@ -88,8 +97,12 @@ def streamed(tmp_path_factory):
     client = TuioClient(("127.0.0.1", 0))
     alive: list[tuple] = []
     sets: list[int] = []
-    client.map("/tuio/2Dobj", lambda address, kind, *args: (alive if kind == "alive" else sets).append(args)
-               if kind in ("alive", "set") else None)  # fmt: skip
+    client.map(
+        "/tuio/2Dobj",
+        lambda address, kind, *args: (
+            (alive if kind == "alive" else sets).append(args) if kind in ("alive", "set") else None
+        ),
+    )
     BlockingOSCUDPServer.__init__(client, ("127.0.0.1", 0), client)
     client.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
     serving = threading.Thread(target=client.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
@@ -153,8 +166,17 @@ def test_the_same_fleet_and_seed_give_the_same_numbers(streamed):
 
 
 def test_robots_after_the_first_yield_to_those_before_it_and_plan_round_their_paths():
-    three = pair(robots=[*PAIR["robots"], {"name": "c", "tag_id": 9, "start": {"x": 0.5, "y": 1.0, "theta_deg": 0.0},
-                                           "goal": {"x": 2.5, "y": 0.9, "theta_deg": 0.0}}])  # fmt: skip
+    three = pair(
+        robots=[
+            *PAIR["robots"],
+            {
+                "name": "c",
+                "tag_id": 9,
+                "start": {"x": 0.5, "y": 1.0, "theta_deg": 0.0},
+                "goal": {"x": 2.5, "y": 0.9, "theta_deg": 0.0},
+            },
+        ]
+    )
     for coordination in ("prioritized", "replan"):
         scenario = parse_scenario({**three, "fleet": {"coordination": coordination}}, "three.toml")
         with Fleet(scenario) as fleet:
@@ -215,19 +237,27 @@ BAD = [
     (pair(robots=[_robot(0), _robot(1, tag_id=3)]), "robots[1].tag_id: 3 is robots[0]'s already"),
     (pair(robots=[_robot(0, tag_id=587), _robot(1)]), "robots[0].tag_id: must be a whole number in [0, 586]"),
     (pair(robots=[_robot(0, name="a/b"), _robot(1)]), "robots[0].name: must be 1-40 letters"),
-    (pair(robots=[_robot(0), _robot(1, start={"x": 0.6, "y": 0.7, "theta_deg": 0.0})]),
-     "robots[1].start: overlaps robots[0] ('a') at the start"),
-    (pair(robots=[_robot(0), _robot(1, goal={"x": 2.1, "y": 0.8, "theta_deg": 0.0})]),
-     "robots[1].goal: is 0.224 m from robots[0]'s ('a') goal, within the clearance"),
-    (pair(robots=[_robot(0), _robot(1, start={"x": 1.6, "y": 1.1, "theta_deg": 0.0})]),
-     "robots[1].start: is 0.041 m from the edge of obstacles[0]"),
+    (
+        pair(robots=[_robot(0), _robot(1, start={"x": 0.6, "y": 0.7, "theta_deg": 0.0})]),
+        "robots[1].start: overlaps robots[0] ('a') at the start",
+    ),
+    (
+        pair(robots=[_robot(0), _robot(1, goal={"x": 2.1, "y": 0.8, "theta_deg": 0.0})]),
+        "robots[1].goal: is 0.224 m from robots[0]'s ('a') goal, within the clearance",
+    ),
+    (
+        pair(robots=[_robot(0), _robot(1, start={"x": 1.6, "y": 1.1, "theta_deg": 0.0})]),
+        "robots[1].start: is 0.041 m from the edge of obstacles[0]",
+    ),
     (pair(start={"x": 1.0, "y": 1.0, "theta_deg": 0.0}), "start: [[robots]] gives each robot its start and goal"),
     (pair(robot={"tag_id": 4}), "robot.tag_id: each [[robots]] table gives its robot's tag_id"),
     (pair(fleet={"coordination": "polite"}), "fleet.coordination: must be one of 'prioritized', 'replan'"),
     (pair(robots=[_robot(0, planner={"kind": "nope"}), _robot(1)]), "robots[0].planner.kind:"),
-    (pair(robots=[_robot(0, goal={"x": 5.0, "y": 0.6, "theta_deg": 0.0}), _robot(1)]),
-     "robots[0].goal: (5.0, 0.6) is outside the arena"),
-]  # fmt: skip
+    (
+        pair(robots=[_robot(0, goal={"x": 5.0, "y": 0.6, "theta_deg": 0.0}), _robot(1)]),
+        "robots[0].goal: (5.0, 0.6) is outside the arena",
+    ),
+]
 
 
 @pytest.mark.parametrize("raw, words", BAD, ids=[words.split(":")[0] for _, words in BAD])
@@ -241,8 +271,10 @@ def test_fleet_without_robots_and_the_options_a_fleet_does_not_take_are_refused(
     code, _, err = cli("run", "paper", "--set", 'fleet.coordination="replan"', "--out", str(tmp_path / "o"))
     assert code == 2 and "fleet: coordinates several robots: give them as [[robots]] tables" in err
     path = _write(tmp_path, pair())
-    for option, words in (("--rosbag", "has [[robots]], and a fleet is not written as a ROS 2 bag"),
-                          ("--control=127.0.0.1:0", "--control: an external controller drives one robot")):  # fmt: skip
+    for option, words in (
+        ("--rosbag", "has [[robots]], and a fleet is not written as a ROS 2 bag"),
+        ("--control=127.0.0.1:0", "--control: an external controller drives one robot"),
+    ):
         code, _, err = cli("run", str(path), option, "--out", str(tmp_path / "o"))
         assert code == 2 and words in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
@@ -281,10 +313,13 @@ def test_every_shipped_fleet_reaches_every_goal_over_five_seeds(name, coordinati
 
 def test_a_robot_with_no_path_is_named_and_nothing_looks_like_success(cli, tmp_path):
     ring = [
-        {"x": round(1.0 + 0.45 * math.cos(k * math.pi / 4), 4), "y": round(1.4 + 0.45 * math.sin(k * math.pi / 4), 4),
-         "radius": 0.1}
+        {
+            "x": round(1.0 + 0.45 * math.cos(k * math.pi / 4), 4),
+            "y": round(1.4 + 0.45 * math.sin(k * math.pi / 4), 4),
+            "radius": 0.1,
+        }
         for k in range(8)
-    ]  # fmt: skip
+    ]
     code, _, err = cli("run", str(_write(tmp_path, pair(obstacles=ring))), "--out", str(tmp_path / "out"))
     assert code == 1 and err.strip().splitlines()[-1].startswith("diffbot: no path: robots[1] ('b'): ")
     assert not (tmp_path / "out" / "summary.json").exists()
@@ -297,9 +332,11 @@ def test_set_reaches_into_a_robots_table_by_its_index():
     scenario = parse_scenario(raw, "pair.toml")
     assert scenario.robots[1].goal.x == 1.2 and scenario.robots[0].controller_kind == "pure_pursuit"
     assert PAIR["robots"][1]["goal"]["x"] == 1.0  # the document it was given is left as it was
-    for key, words in (("robots[2].tag_id", "robots[2] is past the 2 the scenario has"),
-                       ("arena[0].size", "arena is not an array of tables"),
-                       ("robots[-1].goal.x", "'robots[-1]' is not a table's name or name[i]")):  # fmt: skip
+    for key, words in (
+        ("robots[2].tag_id", "robots[2] is past the 2 the scenario has"),
+        ("arena[0].size", "arena is not an array of tables"),
+        ("robots[-1].goal.x", "'robots[-1]' is not a table's name or name[i]"),
+    ):
         with pytest.raises(sim.ScenarioError, match=re.escape(words)):
             apply(pair(), {key: 1})
 
@@ -312,10 +349,25 @@ def test_a_corridor_one_robot_wide_holds_both_robots_and_the_cli_says_why(tmp_pa
     narrow = tmp_path / "narrow.toml"
     narrow.write_text(shipped.replace("size = [4.0, 1.2]", "size = [4.0, 0.62]").replace("y = 0.6,", "y = 0.31,"))
     done = subprocess.run(
-        [sys.executable, "-m", "sim.cli", "run", str(narrow), "--out", str(tmp_path / "out"), "--record", "summary",
-         "--set", "sim.timeout_base_s=4", "--set", "sim.timeout_per_m_s=1"],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "sim.cli",
+            "run",
+            str(narrow),
+            "--out",
+            str(tmp_path / "out"),
+            "--record",
+            "summary",
+            "--set",
+            "sim.timeout_base_s=4",
+            "--set",
+            "sim.timeout_per_m_s=1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 1, done.stderr
     last = done.stderr.strip().splitlines()[-1]
     assert "robots[1] ('west'): timed out" in last and "no path to the goal" in last and "held since 0.00 s" in last

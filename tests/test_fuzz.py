@@ -91,8 +91,17 @@ def test_fuzzed_scenarios_through_run(tmp_path):
     assert fuzz("run", 40, tmp_path, seed=20) == {}
 
 
-SWEEP_KEYS = ["camera.fps", "camera.latency_s", "planner.pso.particles", "controller.kind", "estimator.kind",
-              "nosuch.key", "camera", "goal.x", "a..b"]  # fmt: skip
+SWEEP_KEYS = [
+    "camera.fps",
+    "camera.latency_s",
+    "planner.pso.particles",
+    "controller.kind",
+    "estimator.kind",
+    "nosuch.key",
+    "camera",
+    "goal.x",
+    "a..b",
+]
 SWEEP_VALUES = ["30", "0.1", "1e308", "nan", '"fused"', '"mine:X"', "true", "[1, 2]", "x", "", "-1", "1" + "0" * 30]
 SWEEP_SEEDS = ["0", "0-1", "3-1", "x", str(2**63), "0-20000", "-1"]
 
@@ -106,8 +115,15 @@ def sweep_cases(count: int, folder: Path, seed: int) -> list[list[str]]:
     out = []
     for i in range(count):
         values = ",".join(SWEEP_VALUES[int(v)] for v in rng.integers(len(SWEEP_VALUES), size=int(rng.integers(1, 3))))
-        args = [str(scenario), "--seeds", SWEEP_SEEDS[int(rng.integers(len(SWEEP_SEEDS)))], "--time-limit", "1",
-                "--out", str(folder / f"out{i}")]  # fmt: skip
+        args = [
+            str(scenario),
+            "--seeds",
+            SWEEP_SEEDS[int(rng.integers(len(SWEEP_SEEDS)))],
+            "--time-limit",
+            "1",
+            "--out",
+            str(folder / f"out{i}"),
+        ]
         if rng.random() < 0.8:
             args += ["--set", f"{SWEEP_KEYS[int(rng.integers(len(SWEEP_KEYS)))]}={values}"]
         out.append(args)

@@ -34,9 +34,7 @@ def test_short_scenario_reaches_the_goal_pose(short_run):
     assert green.sum() > 100  # the driven path is drawn
     # ... under the plan's line, which shows through it: black pixels with the trail on both sides of them.
     black = np.abs(figure.astype(int) - PLAN_BGR).sum(axis=2) < 60
-    inside = black[3:-3, 3:-3] & (
-        (green[:-6, 3:-3] & green[6:, 3:-3]) | (green[3:-3, :-6] & green[3:-3, 6:])
-    )  # fmt: skip
+    inside = black[3:-3, 3:-3] & ((green[:-6, 3:-3] & green[6:, 3:-3]) | (green[3:-3, :-6] & green[3:-3, 6:]))
     assert inside.sum() > 100
 
 

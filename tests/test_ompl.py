@@ -86,8 +86,10 @@ def test_a_free_straight_line_is_the_plan_whatever_the_algorithm(tmp_path, algor
     there, deaf to SIGTERM, and AORRTC returned two goal states)."""
     path = tmp_path / "open.toml"
     shipped = Path(__file__).resolve().parent.parent / "models" / "scenarios" / "open.toml"
-    path.write_text(shipped.read_text() + f'\n[planner]\nkind = "ompl"\n\n[planner.ompl]\nalgorithm = "{algorithm}"\n'
-                    "time_budget_s = 0.2\n")  # fmt: skip
+    path.write_text(
+        shipped.read_text() + f'\n[planner]\nkind = "ompl"\n\n[planner.ompl]\nalgorithm = "{algorithm}"\n'
+        "time_budget_s = 0.2\n"
+    )
     done = diffbot("plan", str(path), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     points = np.array(json.loads(done.stdout)["path"])
@@ -122,4 +124,4 @@ def test_an_ompl_table_under_another_planner_is_bad_input(tmp_path):
     path = tmp_path / "ignored.toml"
     path.write_text(CLUTTERED.read_text() + '\n[planner.ompl]\nalgorithm = "BITstar"\n')
     done = diffbot("plan", str(path), cwd=tmp_path)
-    assert done.returncode == 2 and "planner.ompl: configures kind = \"ompl\" alone" in done.stderr
+    assert done.returncode == 2 and 'planner.ompl: configures kind = "ompl" alone' in done.stderr

@@ -33,8 +33,14 @@ def blur_width_px(exposure: float, speed: float) -> float:
         simulation.state.times.append(now - dt)
         simulation.state.true_poses.append(pose - np.array([speed * dt, 0.0, 0.0]))
     poses = simulation._exposure_poses(exposure) if exposure > 0 else np.zeros((0, 3))
-    job = FrameJob(qpos=simulation.data.qpos.copy(), exposure_poses=poses, still_pose=None, predicted=None,
-                   lost=False, record=False)  # fmt: skip
+    job = FrameJob(
+        qpos=simulation.data.qpos.copy(),
+        exposure_poses=poses,
+        still_pose=None,
+        predicted=None,
+        lost=False,
+        record=False,
+    )
     frame = simulation.capture.capture.rendered(job, None)
     gray = cv2.cvtColor(frame, cv2.COLOR_RGB2GRAY).astype(float)
     pinhole, plate = simulation.pinhole, scenario.robot.tag.plate_side_m
@@ -88,8 +94,15 @@ def test_the_decoder_decodes_a_half_bright_frame_as_a_full_one():
     gaps = []
     for _ in range(20):
         x, y, theta = rng.uniform([0.3, 0.3, -math.pi], [3.7, 2.7, math.pi])
-        data.qpos[ids.qpos_root : ids.qpos_root + 7] = [x, y, data.qpos[ids.qpos_root + 2], math.cos(theta / 2), 0, 0,
-                                                        math.sin(theta / 2)]  # fmt: skip
+        data.qpos[ids.qpos_root : ids.qpos_root + 7] = [
+            x,
+            y,
+            data.qpos[ids.qpos_root + 2],
+            math.cos(theta / 2),
+            0,
+            0,
+            math.sin(theta / 2),
+        ]
         mujoco.mj_forward(model, data)
         gray = cv2.cvtColor(simulation.camera.render(data), cv2.COLOR_RGB2GRAY)
         half = (gray // 2).astype(np.uint8)

@@ -58,7 +58,10 @@ def test_the_heights_min_clearance_m_is_explained_by_are_the_robots():
         "under the plate": z[plate.id] - plate.size[2],
         "the deck": z[deck.id] - deck.size[2],
     }
-    said = re.search(r"robot's height \((\S+) m, the plate's top\).*under the plate \(from (\S+) m\) or the deck "
-                     r"\(from (\S+) m\)", text)  # fmt: skip
+    said = re.search(
+        r"robot's height \((\S+) m, the plate's top\).*under the plate \(from (\S+) m\) or the deck "
+        r"\(from (\S+) m\)",
+        text,
+    )
     assert said is not None
     assert [float(v) for v in said.groups()] == pytest.approx(list(heights.values()), abs=5e-4)

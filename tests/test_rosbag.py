@@ -132,8 +132,13 @@ def test_the_estimate_carries_the_filters_covariance_and_the_frames_form_one_tre
     edges = {(t.header.frame_id, t.child_frame_id) for t in static.transforms}
     for _, message in topics["/tf"]:
         edges |= {(t.header.frame_id, t.child_frame_id) for t in message.transforms}
-    assert edges == {("map", "odom"), ("map", "camera"), ("odom", "base_link"),
-                     ("base_link", "wheel_left_link"), ("base_link", "wheel_right_link")}  # fmt: skip
+    assert edges == {
+        ("map", "odom"),
+        ("map", "camera"),
+        ("odom", "base_link"),
+        ("base_link", "wheel_left_link"),
+        ("base_link", "wheel_right_link"),
+    }
     camera = next(t for t in static.transforms if t.child_frame_id == "camera").transform
     assert camera.translation.z == pytest.approx(3.0, abs=0.05)  # over the arena, its optical axis down
     q = camera.rotation
@@ -164,8 +169,12 @@ def test_a_moving_world_bag_has_its_obstacles_appear_and_move(tmp_path):
         + "appears_s = 1.0\n"
     )
     out = tmp_path / "out"
-    done = subprocess.run([*DIFFBOT, "run", str(scenario), "--out", str(out), "--quiet", "--record", "summary",
-                           "--rosbag"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    done = subprocess.run(
+        [*DIFFBOT, "run", str(scenario), "--out", str(out), "--quiet", "--record", "summary", "--rosbag"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
     assert sorted(p.name for p in out.iterdir()) == ["rosbag", "summary.json"]
     topics = read_bag(out / "rosbag")
@@ -186,8 +195,13 @@ def test_a_signal_mid_run_closes_the_bag_as_it_closes_the_recording(tmp_path):
     scenario = tmp_path / "slow.toml"
     scenario.write_text(SLOW_TOML)
     out = tmp_path / "out"
-    process = subprocess.Popen([*DIFFBOT, "run", str(scenario), "--out", str(out), "--quiet", "--rosbag"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)  # fmt: skip
+    process = subprocess.Popen(
+        [*DIFFBOT, "run", str(scenario), "--out", str(out), "--quiet", "--rosbag"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=default_sigint,
+    )
     partial = out / ".rosbag.partial" / "rosbag" / "rosbag.mcap"
     deadline = time.monotonic() + 120
     # The loop is running once its per-step messages reach the file (the writer's header and static topics are
@@ -217,8 +231,13 @@ def test_a_bag_that_cannot_be_written_is_exit_1_naming_it(tmp_path):
     scenario = tmp_path / "slow.toml"
     scenario.write_text(SLOW_TOML)
     out = tmp_path / "out"
-    done = subprocess.run([*DIFFBOT, "run", str(scenario), "--out", str(out), "--quiet", "--record", "summary",
-                           "--rosbag"], capture_output=True, text=True, timeout=300, preexec_fn=limited)  # fmt: skip
+    done = subprocess.run(
+        [*DIFFBOT, "run", str(scenario), "--out", str(out), "--quiet", "--record", "summary", "--rosbag"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        preexec_fn=limited,
+    )
     assert done.returncode == 1, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "cannot write the ROS 2 bag" in lines[0] and "File too large" in lines[0], lines
@@ -232,19 +251,27 @@ def test_without_the_extra_rosbag_is_one_line_saying_how_to_install_it(tmp_path)
     shadow.mkdir(parents=True)
     (shadow / "__init__.py").write_text("raise ImportError('No module named rosbags (shadowed by the test)')\n")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(shadow.parent), *sys.path])}
-    for command in (["run", "open", "--out", str(tmp_path / "run")],
-                    ["sweep", "open", "--out", str(tmp_path / "sweep")],
-                    ["suite", str(OPEN), "--out", str(tmp_path / "suite")]):  # fmt: skip
+    for command in (
+        ["run", "open", "--out", str(tmp_path / "run")],
+        ["sweep", "open", "--out", str(tmp_path / "sweep")],
+        ["suite", str(OPEN), "--out", str(tmp_path / "suite")],
+    ):
         done = subprocess.run([*DIFFBOT, *command, "--rosbag"], capture_output=True, text=True, timeout=120, env=env)
         assert done.returncode == 2, done.stderr
-        assert done.stderr.strip() == "diffbot: --rosbag needs the optional rosbags extra, not installed here: " \
-                                      "pip install -e '.[rosbag]'"  # fmt: skip
+        assert (
+            done.stderr.strip() == "diffbot: --rosbag needs the optional rosbags extra, not installed here: "
+            "pip install -e '.[rosbag]'"
+        )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["shadow"]
 
 
 def test_a_suite_keeps_each_runs_bag_in_its_out_folder(tmp_path):
-    done = subprocess.run([*DIFFBOT, "suite", str(OPEN), "--out", str(tmp_path / "suite"), "--rosbag"],
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    done = subprocess.run(
+        [*DIFFBOT, "suite", str(OPEN), "--out", str(tmp_path / "suite"), "--rosbag"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
     assert sorted(p.name for p in (tmp_path / "suite" / "open_s0").iterdir()) == ["rosbag", "summary.json"]
     assert len(read_bag(tmp_path / "suite" / "open_s0" / "rosbag")["/clock"]) > 100
@@ -274,25 +301,34 @@ def test_each_packed_message_is_byte_for_byte_what_rosbags_serializes():
     pose, twist = rng.normal(size=7), rng.normal(size=6)
     covariances = rng.normal(size=(2, 36))
     odometry = T["nav_msgs/msg/Odometry"](
-        header=header("odom"), child_frame_id="base_link",
+        header=header("odom"),
+        child_frame_id="base_link",
         pose=T["geometry_msgs/msg/PoseWithCovariance"](
-            pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=pose[0], y=pose[1], z=pose[2]),
-                                             orientation=quaternion(pose[3:])),
-            covariance=covariances[0]),
+            pose=T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=pose[0], y=pose[1], z=pose[2]), orientation=quaternion(pose[3:])
+            ),
+            covariance=covariances[0],
+        ),
         twist=T["geometry_msgs/msg/TwistWithCovariance"](
             twist=T["geometry_msgs/msg/Twist"](linear=vector(twist[:3]), angular=vector(twist[3:])),
-            covariance=covariances[1]),
-    )  # fmt: skip
+            covariance=covariances[1],
+        ),
+    )
     packed = cdr.odometry("odom", "base_link").pack([sec, nanosec, *pose, *covariances[0], *twist, *covariances[1]])
     assert packed == STORE.serialize_cdr(odometry, "nav_msgs/msg/Odometry")
 
     frames = [("base_link", "wheel_left_link"), ("base_link", "wheel_right_link")]
     values = rng.normal(size=(2, 7))
-    message = T["tf2_msgs/msg/TFMessage"](transforms=[
-        T["geometry_msgs/msg/TransformStamped"](header=header(parent), child_frame_id=child,
-            transform=T["geometry_msgs/msg/Transform"](translation=vector(v[:3]), rotation=quaternion(v[3:])))
-        for (parent, child), v in zip(frames, values)
-    ])  # fmt: skip
+    message = T["tf2_msgs/msg/TFMessage"](
+        transforms=[
+            T["geometry_msgs/msg/TransformStamped"](
+                header=header(parent),
+                child_frame_id=child,
+                transform=T["geometry_msgs/msg/Transform"](translation=vector(v[:3]), rotation=quaternion(v[3:])),
+            )
+            for (parent, child), v in zip(frames, values)
+        ]
+    )
     packed = cdr.transforms(frames).pack([x for v in values for x in (sec, nanosec, *v)])
     assert packed == STORE.serialize_cdr(message, "tf2_msgs/msg/TFMessage")
 
@@ -305,8 +341,9 @@ def test_each_packed_message_is_byte_for_byte_what_rosbags_serializes():
     )
 
     joints = rng.normal(size=(3, 2))
-    message = T["sensor_msgs/msg/JointState"](header=header(""), name=["wheel_left", "wheel_right"],
-                                              position=joints[0], velocity=joints[1], effort=joints[2])  # fmt: skip
+    message = T["sensor_msgs/msg/JointState"](
+        header=header(""), name=["wheel_left", "wheel_right"], position=joints[0], velocity=joints[1], effort=joints[2]
+    )
     packed = cdr.joint_state(["wheel_left", "wheel_right"]).pack([sec, nanosec, *joints.ravel()])
     assert packed == STORE.serialize_cdr(message, "sensor_msgs/msg/JointState")
 
@@ -315,8 +352,9 @@ def test_each_packed_message_is_byte_for_byte_what_rosbags_serializes():
     )
 
     pixels = rng.integers(0, 256, size=(3, 5), dtype=np.uint8)
-    message = T["sensor_msgs/msg/Image"](header=header("camera"), height=3, width=5, encoding="mono8", is_bigendian=0,
-                                         step=5, data=pixels.ravel())  # fmt: skip
+    message = T["sensor_msgs/msg/Image"](
+        header=header("camera"), height=3, width=5, encoding="mono8", is_bigendian=0, step=5, data=pixels.ravel()
+    )
     packed = cdr.image_head("camera", 3, 5, "mono8", 1).pack([sec, nanosec]) + pixels.tobytes()
     assert packed == STORE.serialize_cdr(message, "sensor_msgs/msg/Image")
     with pytest.raises(ValueError, match="takes 2 values"):
@@ -357,10 +395,13 @@ def test_a_bag_that_cannot_be_written_is_named_and_nothing_is_left(tmp_path, mon
 def test_a_sweep_or_suite_with_rosbag_refuses_a_fleet_before_any_run(tmp_path):
     """`sweep corridor_swap --rosbag` and `suite` of a fleet with --rosbag: exit 2 at once, one line naming the
     scenario, nothing written."""
-    for command in (["sweep", "corridor_swap", "--rosbag", "--out", str(tmp_path / "sweep")],
-                    ["suite", "models/scenarios/corridor_swap.toml", "--rosbag", "--out", str(tmp_path / "suite")]):  # fmt: skip
-        done = subprocess.run([*DIFFBOT, *command], cwd=Path(__file__).resolve().parent.parent, capture_output=True,
-                              text=True, timeout=60)  # fmt: skip
+    for command in (
+        ["sweep", "corridor_swap", "--rosbag", "--out", str(tmp_path / "sweep")],
+        ["suite", "models/scenarios/corridor_swap.toml", "--rosbag", "--out", str(tmp_path / "suite")],
+    ):
+        done = subprocess.run(
+            [*DIFFBOT, *command], cwd=Path(__file__).resolve().parent.parent, capture_output=True, text=True, timeout=60
+        )
         assert done.returncode == 2 and "Traceback" not in done.stderr
         assert "'corridor_swap' has [[robots]]" in done.stderr.strip().splitlines()[-1]
     assert not (tmp_path / "sweep").exists() and not (tmp_path / "suite").exists()

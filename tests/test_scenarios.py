@@ -112,11 +112,20 @@ def test_random_scenario_reaches_its_goal_pose(index, tmp_path):
 # Issue 12's closed loop with every imperfection at once: the camera chain, a lens calibrated from the board,
 # and encoders that count and believe the wheels wrongly.
 EVERYTHING = {
-    "camera.latency_s": 0.1, "camera.exposure_s": 0.02, "camera.dropout": 0.2, "camera.dropout_burst_frames": 3.0,
-    "camera.distortion": [-0.2, 0.0, 0.0, 0.0, 0.0], "camera.calibration": "board", "camera.defocus_px": 0.8,
-    "camera.vignetting": 0.35, "camera.stream_jpeg_quality": 75, "camera.noise_std": 4.0,
-    "odometry.encoder_cpr": 1920, "odometry.wheel_radius_error": 0.008, "odometry.half_track_error": -0.015,
-}  # fmt: skip
+    "camera.latency_s": 0.1,
+    "camera.exposure_s": 0.02,
+    "camera.dropout": 0.2,
+    "camera.dropout_burst_frames": 3.0,
+    "camera.distortion": [-0.2, 0.0, 0.0, 0.0, 0.0],
+    "camera.calibration": "board",
+    "camera.defocus_px": 0.8,
+    "camera.vignetting": 0.35,
+    "camera.stream_jpeg_quality": 75,
+    "camera.noise_std": 4.0,
+    "odometry.encoder_cpr": 1920,
+    "odometry.wheel_radius_error": 0.008,
+    "odometry.half_track_error": -0.015,
+}
 
 
 # In a world that moves each replan's path starts from the estimate, so the estimate's error under all of it enters

@@ -14,9 +14,23 @@ import pytest
 from test_faults import SHORT_TOML
 
 DIFFBOT = [sys.executable, "-m", "sim.cli"]
-REQUIRED = {"scenario", "seed", "status", "reached_goal", "collision", "final_position_m", "final_heading_deg",
-            "cross_track_rms_m", "fused_position_rms_m", "detected", "frames", "sim_time_s", "wall_time_s",
-            "real_time_factor", "out"}  # fmt: skip
+REQUIRED = {
+    "scenario",
+    "seed",
+    "status",
+    "reached_goal",
+    "collision",
+    "final_position_m",
+    "final_heading_deg",
+    "cross_track_rms_m",
+    "fused_position_rms_m",
+    "detected",
+    "frames",
+    "sim_time_s",
+    "wall_time_s",
+    "real_time_factor",
+    "out",
+}
 TIMINGS = {"wall_time_s", "real_time_factor"}
 
 
@@ -134,9 +148,12 @@ def test_the_same_sweep_on_a_local_ray_cluster_gives_the_same_rows(short, tmp_pa
     command = " ".join([*DIFFBOT, "sweep", *args, "--engine", "ray", "--out", str(tmp_path / "ray")])
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
     on_ray = subprocess.run(
-        ["unshare", "-n", "sh", "-c", f"ip link set lo up && {command}"], capture_output=True, text=True, env=env,
+        ["unshare", "-n", "sh", "-c", f"ip link set lo up && {command}"],
+        capture_output=True,
+        text=True,
+        env=env,
         timeout=600,
-    )  # fmt: skip
+    )
     assert on_ray.returncode == 0, on_ray.stderr[-3000:]
     assert without_timings(rows(tmp_path / "ray")) == without_timings(rows(tmp_path / "local"))
 
@@ -156,8 +173,9 @@ def test_a_run_that_hangs_or_crashes_is_one_error_row_not_the_sweeps_end(tmp_pat
     scenario.write_text(SHORT_TOML)
     out = tmp_path / "sweep"
     values = '"bad:Hang","bad:Crash","bad:Quits"'
-    result = sweep(str(scenario), "--set", f"controller.kind={values}", "--jobs", "2", "--time-limit", "8",
-                   "--out", str(out))  # fmt: skip
+    result = sweep(
+        str(scenario), "--set", f"controller.kind={values}", "--jobs", "2", "--time-limit", "8", "--out", str(out)
+    )
     assert result.returncode == 1, result.stderr
     by_kind = {r["controller.kind"]: r for r in rows(out)}
     assert by_kind["bad:Hang"]["status"] == "error" and "time limit" in by_kind["bad:Hang"]["reason"]
@@ -192,8 +210,14 @@ def test_sweep_inputs_that_every_run_would_refuse_are_refused_up_front(tmp_path)
     with pytest.raises(BadInput, match="camera.fps: the value 30 is given twice"):
         plan_sweep(["open"], [0], [("camera.fps", [30, 60, 30])], tmp_path, "summary", 60.0)
     with pytest.raises(BadInput, match="would make 1000000 runs"):
-        plan_sweep(["open"], [0], [("camera.fps", list(range(1, 1001))), ("camera.noise_std", list(range(1000)))],
-                   tmp_path, "summary", 60.0)  # fmt: skip
+        plan_sweep(
+            ["open"],
+            [0],
+            [("camera.fps", list(range(1, 1001))), ("camera.noise_std", list(range(1000)))],
+            tmp_path,
+            "summary",
+            60.0,
+        )
     with pytest.raises(BadInput, match="--junit /proc/suite.xml: cannot write a file there"):
         check_writable(Path("/proc/suite.xml"))
     assert list(tmp_path.iterdir()) == []
@@ -214,11 +238,15 @@ def test_sweep_option_misuse_is_exit_2(cli, short, tmp_path, args, message):
 
 
 def test_run_takes_one_value_per_set_and_suite_checks_its_junit_path_first(short, tmp_path):
-    run = subprocess.run([*DIFFBOT, "run", str(short), "--set", "camera.fps=30,60", "--out", str(tmp_path / "o")],
-                         capture_output=True, text=True)  # fmt: skip
+    run = subprocess.run(
+        [*DIFFBOT, "run", str(short), "--set", "camera.fps=30,60", "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+    )
     assert run.returncode == 2 and "run takes one value" in run.stderr.strip().splitlines()[-1]
     started = time.monotonic()
-    suite = subprocess.run([*DIFFBOT, "suite", str(short), "--junit", str(tmp_path / "no" / "such.xml")],
-                           capture_output=True, text=True)  # fmt: skip
+    suite = subprocess.run(
+        [*DIFFBOT, "suite", str(short), "--junit", str(tmp_path / "no" / "such.xml")], capture_output=True, text=True
+    )
     assert suite.returncode == 2 and "--junit" in suite.stderr.strip().splitlines()[-1]
     assert time.monotonic() - started < 10  # refused before the run, not after it

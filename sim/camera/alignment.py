@@ -151,8 +151,9 @@ class TagTemplate:
     def _choose_again(self, sigma: float, per_px: float, margin: float, moved: np.ndarray, cell_px: float) -> bool:
         """Whether a decode's pixels are chosen again: the blur fitted asks a wider margin than they were chosen by,
         or the corners moved (by `moved`, cells) further than RESELECT_MOVE_PX from where they were."""
-        return (self.margin(sigma, per_px) > margin + MARGIN_SLACK_CELLS
-                or np.abs(moved).max() * cell_px > RESELECT_MOVE_PX)  # fmt: skip
+        return (
+            self.margin(sigma, per_px) > margin + MARGIN_SLACK_CELLS or np.abs(moved).max() * cell_px > RESELECT_MOVE_PX
+        )
 
     def margin(self, sigma: float, per_px: float) -> float:
         """How far short of the plate's rim (cells) the fit reads, for a blur of sigma (px) at per_px template samples
@@ -160,9 +161,14 @@ class TagTemplate:
         return max(RIM_MARGIN_CELLS, RIM_BLUR_SIGMAS * sigma * per_px / self.samples)
 
     def box(
-        self, gray: np.ndarray, corners: np.ndarray, pinhole: PinholeModel, centre: np.ndarray, cell_px: float,
+        self,
+        gray: np.ndarray,
+        corners: np.ndarray,
+        pinhole: PinholeModel,
+        centre: np.ndarray,
+        cell_px: float,
         binning: int = 1,
-    ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The frame's box round the plate: its pixels' ideal places about the tag's centre in cells, homogeneous
         (3, n) float32, and their grey levels (n,), taken once a fit: a second choice of pixels reads the same box.
         Binned, each pixel of the box is a block of binning x binning, its mean at the block's centre: the model
@@ -187,8 +193,16 @@ class TagTemplate:
         xs, ys = np.arange(nx) * b + (x0 + first), np.arange(ny) * b + (y0 + first)
         return _ideal_box(pinhole, xs, ys, centre, cell_px), values
 
-    def pixels(self, local: np.ndarray, values: np.ndarray, per_px: float, g: np.ndarray, margin: float,
-                sigma: float, binning: int = 1):  # fmt: skip
+    def pixels(
+        self,
+        local: np.ndarray,
+        values: np.ndarray,
+        per_px: float,
+        g: np.ndarray,
+        margin: float,
+        sigma: float,
+        binning: int = 1,
+    ):
         """Of the box's pixels (local (3, n), values (n,) grey levels, each of binning x binning frame pixels),
         those the fit reads: those the homography g starts inside the plate's margin, the flat ones thinned: (local,
         values on 0-1 about their mean, the blurred pattern's samples (4, n) there under g), or None if too few. The
@@ -209,8 +223,11 @@ class TagTemplate:
         chosen = inside.compress(keep)
         pixels = values.take(chosen).astype(np.float32) * (1 / 255.0)
         pixels -= float(pixels.sum()) / len(pixels)  # about their mean: the levels' closed form wants no more
-        return local.take(chosen, axis=1), pixels, (uv.compress(keep, axis=1), w.take(chosen),
-                                                     sampled.compress(keep, axis=1))  # fmt: skip
+        return (
+            local.take(chosen, axis=1),
+            pixels,
+            (uv.compress(keep, axis=1), w.take(chosen), sampled.compress(keep, axis=1)),
+        )
 
     def sampled(self, uv: np.ndarray, sigma: float, per_px: float) -> np.ndarray:
         """The pattern blurred by sigma (px), its gradient and Laplacian, at template samples uv (2, n): (4, n).
@@ -227,8 +244,16 @@ class TagTemplate:
         sampled[0] += (0.5 * (spread * spread - near * near)) * sampled[3]
         return sampled
 
-    def _step(self, local: np.ndarray, values: np.ndarray, g: np.ndarray, sigma: float, per_px: float,
-              work: np.ndarray, sampled=None):  # fmt: skip
+    def _step(
+        self,
+        local: np.ndarray,
+        values: np.ndarray,
+        g: np.ndarray,
+        sigma: float,
+        per_px: float,
+        work: np.ndarray,
+        sampled=None,
+    ):
         """One Gauss-Newton step: (homography step (8,), blur step, the pattern's contrast, RMS residual). The
         Jacobian's rows and the residual are written into `work` (12, n); `sampled`, the
         pixels' (template places, w, the pattern's samples) under g where they are known already."""
@@ -273,16 +298,18 @@ class TagTemplate:
     def _blur(self, sigma: float) -> np.ndarray:
         """The pattern blurred by sigma (template samples), its gradients in x and y and its Laplacian (per sample):
         (h, w, 4)."""
-        blurred = self.pattern if sigma < 0.05 else cv2.GaussianBlur(self.pattern, (0, 0), sigma,
-                                                                     borderType=cv2.BORDER_REPLICATE)  # fmt: skip
+        blurred = (
+            self.pattern
+            if sigma < 0.05
+            else cv2.GaussianBlur(self.pattern, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
+        )
         grad_x = cv2.Sobel(blurred, cv2.CV_32F, 1, 0, ksize=1, scale=0.5)
         grad_y = cv2.Sobel(blurred, cv2.CV_32F, 0, 1, ksize=1, scale=0.5)
         laplacian = cv2.Laplacian(blurred, cv2.CV_32F, ksize=1, borderType=cv2.BORDER_REPLICATE)
         return cv2.merge([blurred, grad_x, grad_y, laplacian])
 
 
-def _ideal_box(pinhole: PinholeModel, xs: np.ndarray, ys: np.ndarray, centre: np.ndarray,
-               cell_px: float) -> np.ndarray:  # fmt: skip
+def _ideal_box(pinhole: PinholeModel, xs: np.ndarray, ys: np.ndarray, centre: np.ndarray, cell_px: float) -> np.ndarray:
     """The ideal pinhole positions of the box's pixel centres (at xs (nx,) by ys (ny,), px), row by row, about
     `centre` in cells of cell_px, homogeneous (3, n) in float32. Through a lens, the exact inverse at a
     LENS_GRID-square grid over the box and a bicubic in the pixel's place through them, not the exact inverse at
@@ -359,8 +386,17 @@ def _mapped_back(g: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Points (4, 2) taken back through the homography g (8,: h with h[2, 2] = 1) to its source, by h's adjugate
     (in floats: a 3 x 3 inverse and four points cost numpy more than the arithmetic)."""
     a, b, c, d, e, f, p, q = g.tolist()
-    inverse = (e - f * q, c * q - b, b * f - c * e, f * p - d, a - c * p, c * d - a * f, d * q - e * p, b * p - a * q,
-               a * e - b * d)  # fmt: skip
+    inverse = (
+        e - f * q,
+        c * q - b,
+        b * f - c * e,
+        f * p - d,
+        a - c * p,
+        c * d - a * f,
+        d * q - e * p,
+        b * p - a * q,
+        a * e - b * d,
+    )
     out = []
     for x, y in points.tolist():
         w = inverse[6] * x + inverse[7] * y + inverse[8]

@@ -108,9 +108,15 @@ def calibrate_camera(
     finally:
         rig.close()
     return CameraCalibration(
-        K=K, distortion=coefficients.ravel()[:5], width=size[0], height=size[1], rotation=rotation,
-        position=position, reprojection_rms_px=float(rms), views=len(object_points),
-    )  # fmt: skip
+        K=K,
+        distortion=coefficients.ravel()[:5],
+        width=size[0],
+        height=size[1],
+        rotation=rotation,
+        position=position,
+        reprojection_rms_px=float(rms),
+        views=len(object_points),
+    )
 
 
 class _BoardRig:
@@ -202,6 +208,9 @@ def _add_board(spec: mujoco.MjSpec, board: Board) -> None:
     body = spec.worldbody.add_body(name=BOARD, mocap=True)
     sx, sy = board.size_m
     body.add_geom(
-        type=mujoco.mjtGeom.mjGEOM_BOX, size=[sx / 2, sy / 2, BOARD_THICKNESS_M / 2], material=BOARD,
-        contype=0, conaffinity=0,
-    )  # fmt: skip
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[sx / 2, sy / 2, BOARD_THICKNESS_M / 2],
+        material=BOARD,
+        contype=0,
+        conaffinity=0,
+    )

@@ -53,9 +53,13 @@ class CameraCalibration:
         if not self.has_pose:
             raise CalibrationError("the calibration has no camera pose over the floor (rotation, camera_position)")
         return PinholeModel(
-            K=self.K, rotation=self.rotation, position=self.position, width=self.width, height=self.height,
+            K=self.K,
+            rotation=self.rotation,
+            position=self.position,
+            width=self.width,
+            height=self.height,
             distortion=self.distortion,
-        )  # fmt: skip
+        )
 
 
 def write_calibration(path: Path, calibration: CameraCalibration) -> None:
@@ -118,8 +122,12 @@ def read_calibration(path: Path) -> CameraCalibration:
         raise CalibrationError(f"{shown}: camera_matrix must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
     # The ranges a real camera's file keeps: a focal length from a fish-eye's to a telescope's, the principal point
     # on the image, the lens within the scenario's own camera.distortion limits.
-    for name, value, hi in (("fx", K[0, 0], FOCAL_MAX_PX), ("fy", K[1, 1], FOCAL_MAX_PX), ("cx", K[0, 2], width),
-                            ("cy", K[1, 2], height)):  # fmt: skip
+    for name, value, hi in (
+        ("fx", K[0, 0], FOCAL_MAX_PX),
+        ("fy", K[1, 1], FOCAL_MAX_PX),
+        ("cx", K[0, 2], width),
+        ("cy", K[1, 2], height),
+    ):
         _ranged(value, FOCAL_MIN_PX if name[0] == "f" else 0.0, hi, f"camera_matrix {name}", shown, "px")
     for i, (value, limit) in enumerate(zip(coefficients, DISTORTION_LIMITS)):
         _ranged(value, -limit, limit, f"distortion_coefficients[{i}]", shown, "as camera.distortion")
@@ -133,9 +141,15 @@ def read_calibration(path: Path) -> CameraCalibration:
         for axis, value in zip("xyz", position):
             _ranged(value, -POSITION_MAX_M, POSITION_MAX_M, f"camera_position {axis}", shown, "m")
     return CameraCalibration(
-        K=K, distortion=coefficients, width=width, height=height, rotation=rotation, position=position,
-        reprojection_rms_px=rms, views=views,
-    )  # fmt: skip
+        K=K,
+        distortion=coefficients,
+        width=width,
+        height=height,
+        rotation=rotation,
+        position=position,
+        reprojection_rms_px=rms,
+        views=views,
+    )
 
 
 def _matrix(storage: cv2.FileStorage, key: str, shown: str, required: bool = False) -> np.ndarray | None:

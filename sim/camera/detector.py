@@ -153,9 +153,13 @@ class TagDetector:
         self._across = np.arange(-config.edge_reach_px, config.edge_reach_px + 1e-9, 0.25)
 
     def detect(
-        self, gray: np.ndarray, predicted: np.ndarray | None, search: bool = True, track: bool = True,
+        self,
+        gray: np.ndarray,
+        predicted: np.ndarray | None,
+        search: bool = True,
+        track: bool = True,
         decode: bool = True,
-    ) -> Detection | None:  # fmt: skip
+    ) -> Detection | None:
         """The tag's pose in this frame, or None. predicted: (x, y) or (x, y, theta) of the robot, if known.
 
         With a full predicted pose and a recent decode, the tag is tracked (its pattern fitted as a pose, or its
@@ -223,8 +227,9 @@ class TagDetector:
         fit is clean and stays within track_max_shift_px of the prediction."""
         expected, expected_ideal = self._expected_both(predicted)
         if self.tracker is not None:
-            fitted = self.tracker.fit(gray, predicted, expected, expected_ideal, self.blur_px, TRACK_ITERATIONS,
-                                      self.track_binning)  # fmt: skip
+            fitted = self.tracker.fit(
+                gray, predicted, expected, expected_ideal, self.blur_px, TRACK_ITERATIONS, self.track_binning
+            )
             if fitted is None or fitted.residual > TRACK_MISFIT_FACTOR * self.decoded_misfit + TRACK_MISFIT_SLACK:
                 return None
             corners = self.pinhole.distorted(fitted.ideal)
@@ -302,8 +307,9 @@ class TagDetector:
             return
         k = self.search_scale
         height, width = gray.shape
-        small = cv2.resize(gray[: height - height % k, : width - width % k], None, fx=1 / k, fy=1 / k,
-                           interpolation=cv2.INTER_AREA)  # fmt: skip
+        small = cv2.resize(
+            gray[: height - height % k, : width - width % k], None, fx=1 / k, fy=1 / k, interpolation=cv2.INTER_AREA
+        )
         found: dict[int, list[tuple[float, tuple[float, float]]]] = {0: [], 1: []}
         measured: list[np.ndarray] = []  # where windows were measured: a blob of both masks is measured once
 
@@ -364,17 +370,29 @@ class TagDetector:
             block = 2 * int(plate_px) + 1
             smooth = cv2.GaussianBlur(gray, (0, 0), 1.0) if full else gray  # a shrunk frame is averaged already
             masks.append(
-                (1, cv2.adaptiveThreshold(
-                    smooth, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, block,
-                    -self.config.plate_contrast * white,
-                ))
-            )  # fmt: skip
+                (
+                    1,
+                    cv2.adaptiveThreshold(
+                        smooth,
+                        255,
+                        cv2.ADAPTIVE_THRESH_MEAN_C,
+                        cv2.THRESH_BINARY,
+                        block,
+                        -self.config.plate_contrast * white,
+                    ),
+                )
+            )
         return masks
 
     def _blobs(
-        self, gray: np.ndarray, white: float, offset: tuple[int, int], plate_px: float, bounds: tuple,
+        self,
+        gray: np.ndarray,
+        white: float,
+        offset: tuple[int, int],
+        plate_px: float,
+        bounds: tuple,
         kinds: tuple[int, ...],
-    ) -> list[tuple[int, np.ndarray, float, float]]:  # fmt: skip
+    ) -> list[tuple[int, np.ndarray, float, float]]:
         """Every blob of the masks of `kinds` about the plate's size (bounds: side and area, in plates), as (kind,
         centre in the frame, area in pixels, side in plates): each kind's largest first."""
         out = []
@@ -535,9 +553,15 @@ CENTROID_REACH_PX = 1.5
 def _second_pass(params: cv2.aruco.DetectorParameters, **changes) -> cv2.aruco.DetectorParameters:
     """The first pass's corner refinement and threshold windows, with `changes` over OpenCV's other defaults."""
     second = cv2.aruco.DetectorParameters()
-    for name in ("cornerRefinementMethod", "cornerRefinementWinSize", "cornerRefinementMaxIterations",
-                 "cornerRefinementMinAccuracy", "adaptiveThreshWinSizeMin", "adaptiveThreshWinSizeMax",
-                 "adaptiveThreshWinSizeStep"):  # fmt: skip
+    for name in (
+        "cornerRefinementMethod",
+        "cornerRefinementWinSize",
+        "cornerRefinementMaxIterations",
+        "cornerRefinementMinAccuracy",
+        "adaptiveThreshWinSizeMin",
+        "adaptiveThreshWinSizeMax",
+        "adaptiveThreshWinSizeStep",
+    ):
         setattr(second, name, getattr(params, name))
     for name, value in changes.items():
         setattr(second, name, value)
@@ -570,8 +594,9 @@ def _levels(patch: np.ndarray) -> tuple[float, float]:
     below = [int(math.floor(rank)) for rank in ranks]
     kth = sorted({k for low in below for k in (low, min(low + 1, n - 1))})
     ordered = np.partition(values, kth)
-    black, white = (_lerp(float(ordered[low]), float(ordered[min(low + 1, n - 1)]), rank - low)
-                    for low, rank in zip(below, ranks))  # fmt: skip
+    black, white = (
+        _lerp(float(ordered[low]), float(ordered[min(low + 1, n - 1)]), rank - low) for low, rank in zip(below, ranks)
+    )
     return black, white
 
 
@@ -581,9 +606,12 @@ def _lerp(a: float, b: float, t: float) -> float:
 
 
 def _half_way(
-    profile: np.ndarray, extremes: tuple[np.ndarray, np.ndarray], offsets: np.ndarray, levels: tuple[float, float],
+    profile: np.ndarray,
+    extremes: tuple[np.ndarray, np.ndarray],
+    offsets: np.ndarray,
+    levels: tuple[float, float],
     strict: bool = False,
-) -> np.ndarray:  # fmt: skip
+) -> np.ndarray:
     """Offset (n,) where each profile (n, m), dark to bright, first crosses half-way between its extremes (their
     (lowest, highest), (n,) each); NaN if none."""
     black, white = levels
@@ -609,9 +637,13 @@ def _half_way(
 
 
 def _gradient_centroid(
-    profile: np.ndarray, extremes: tuple[np.ndarray, np.ndarray], gradient: np.ndarray, offsets: np.ndarray,
-    levels: tuple[float, float], strict: bool = False,
-) -> np.ndarray:  # fmt: skip
+    profile: np.ndarray,
+    extremes: tuple[np.ndarray, np.ndarray],
+    gradient: np.ndarray,
+    offsets: np.ndarray,
+    levels: tuple[float, float],
+    strict: bool = False,
+) -> np.ndarray:
     """Offset (n,) of each edge as the centroid of its rising gradient within CENTROID_REACH_PX of the half-way
     crossing, re-centred twice: the profile's own extremes, which set the half-way level, are pulled by the cells
     and the plate's rim on either side; the gradient's centroid much less."""
@@ -626,9 +658,13 @@ def _gradient_centroid(
 
 
 def _steepest(
-    profile: np.ndarray, extremes: tuple[np.ndarray, np.ndarray], gradient: np.ndarray, offsets: np.ndarray,
-    levels: tuple[float, float], strict: bool = False,
-) -> np.ndarray:  # fmt: skip
+    profile: np.ndarray,
+    extremes: tuple[np.ndarray, np.ndarray],
+    gradient: np.ndarray,
+    offsets: np.ndarray,
+    levels: tuple[float, float],
+    strict: bool = False,
+) -> np.ndarray:
     """Offset (n,) of each profile's steepest rise, to sub-sample by a parabola through the gradient's peak: on a
     defocused edge the neighbouring cells' falling edges overlap its gradient's tails, not its peak."""
     half = _half_way(profile, extremes, offsets, levels, strict)

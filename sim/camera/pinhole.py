@@ -118,6 +118,10 @@ def pinhole_model(model: mujoco.MjModel, data: mujoco.MjData) -> PinholeModel:
     K = np.array([[fx, 0.0, (width - 1) / 2 - px], [0.0, fy, (height - 1) / 2 - py], [0.0, 0.0, 1.0]])
     cam_to_world = data.cam_xmat[camera].reshape(3, 3)
     return PinholeModel(
-        K=K, rotation=MJ_TO_CV @ cam_to_world.T, position=data.cam_xpos[camera].copy(), width=width, height=height,
+        K=K,
+        rotation=MJ_TO_CV @ cam_to_world.T,
+        position=data.cam_xpos[camera].copy(),
+        width=width,
+        height=height,
         distortion=model.cam_user[camera, :5].copy(),
-    )  # fmt: skip
+    )

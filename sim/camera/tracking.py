@@ -87,9 +87,15 @@ class PlaneTracker:
         self._centre_column = self.centre.astype(np.float32)[:, None]  # for the pixels' places, float32 as theirs
 
     def fit(
-        self, gray: np.ndarray, pose: np.ndarray, corners: np.ndarray, ideal: np.ndarray, blur_px: float,
-        iterations: int, binning: int = 1,
-    ) -> PlaneFit | None:  # fmt: skip
+        self,
+        gray: np.ndarray,
+        pose: np.ndarray,
+        corners: np.ndarray,
+        ideal: np.ndarray,
+        blur_px: float,
+        iterations: int,
+        binning: int = 1,
+    ) -> PlaneFit | None:
         """The robot's pose (x, y, theta) fitted from `pose`, whose marker corners are `corners` (4, 2) in the frame
         (`ideal` their ideal pinhole places), at a blur of blur_px; None if the fit runs away. binning: the frame
         read in blocks (TagTemplate.box)."""
@@ -103,8 +109,7 @@ class PlaneTracker:
         per_px = samples_per_px(g, cell_px)  # the same at every step: the pattern only moves and turns
         extra = BLOCK_SPREAD * (binning * binning - 1) / 12  # a block's spread past a pixel's own (px^2)
         sigma = math.sqrt(blur_px * blur_px + extra)
-        chosen = template.pixels(*box, per_px, g, template.margin(sigma, per_px) + TRACK_MARGIN_CELLS, sigma,
-                                  binning)  # fmt: skip
+        chosen = template.pixels(*box, per_px, g, template.margin(sigma, per_px) + TRACK_MARGIN_CELLS, sigma, binning)
         if chosen is None:
             return None
         _, values, (start, _, samples) = chosen

@@ -35,9 +35,11 @@ class Window:
     def holds(self, other: "Window") -> bool:
         """Whether `other` lies wholly inside this window."""
         return (
-            self.x0 <= other.x0 and other.x0 + other.width <= self.x0 + self.width
-            and self.y0 <= other.y0 and other.y0 + other.height <= self.y0 + self.height
-        )  # fmt: skip
+            self.x0 <= other.x0
+            and other.x0 + other.width <= self.x0 + self.width
+            and self.y0 <= other.y0
+            and other.y0 + other.height <= self.y0 + self.height
+        )
 
 
 def window_side(plate_px: float, roi_scale: float, reach_px: float) -> int:
@@ -60,8 +62,9 @@ class WindowCamera:
         width, height = self.camera.config.width, self.camera.config.height
         x0 = ALIGN * round((pixel[0] - self.side / 2) / ALIGN)
         y0 = ALIGN * round((pixel[1] - self.side / 2) / ALIGN)
-        return Window(int(min(max(x0, 0), width - self.side)), int(min(max(y0, 0), height - self.side)),
-                      self.side, self.side)  # fmt: skip
+        return Window(
+            int(min(max(x0, 0), width - self.side)), int(min(max(y0, 0), height - self.side)), self.side, self.side
+        )
 
     def render(self, data: mujoco.MjData, window: Window) -> np.ndarray:
         """The window as the full render would show it."""

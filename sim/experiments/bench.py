@@ -36,9 +36,18 @@ LOOP_RANDOM_EVERY = 3  # every third of the planner's random scenarios runs in t
 
 # The loop's camera, three ways: the default (area-of-interest windows), the full-frame path it replaced, and
 # issue 12's every imperfection at once (with the windows).
-EVERYTHING_CAMERA = {"latency_s": 0.1, "exposure_s": 0.02, "dropout": 0.2, "dropout_burst_frames": 3.0,
-                     "distortion": (-0.2, 0.0, 0.0, 0.0, 0.0), "calibration": "board", "defocus_px": 0.8,
-                     "vignetting": 0.35, "stream_jpeg_quality": 75, "noise_std": 4.0}  # fmt: skip
+EVERYTHING_CAMERA = {
+    "latency_s": 0.1,
+    "exposure_s": 0.02,
+    "dropout": 0.2,
+    "dropout_burst_frames": 3.0,
+    "distortion": (-0.2, 0.0, 0.0, 0.0, 0.0),
+    "calibration": "board",
+    "defocus_px": 0.8,
+    "vignetting": 0.35,
+    "stream_jpeg_quality": 75,
+    "noise_std": 4.0,
+}
 LOOP_PROFILES = (
     ("ideal camera, windows", {}, {}),
     ("ideal camera, full frames", {"aoi": False, "record_fps": 30.0}, {}),
@@ -73,10 +82,26 @@ def bench_loop(quick: bool) -> list[Table]:
                 ratios.append(s["real_time_factor"] / bare)
                 rows.append(_loop_row(label, variant.name, s, bare, at_rest))
             medians.append([label, len(ratios), statistics.median(ratios), min(ratios), max(ratios)])
-    header = ["camera", "scenario", "goal", "sim s", "x real time", "bare physics x real time", "loop / bare",
-              "bare, at rest", "loop / bare at rest",
-              "final mm", "final deg", "cross-track RMS mm", "windows %", "render ms/frame", "detect ms/frame",
-              "physics s", "control s", "log s"]  # fmt: skip
+    header = [
+        "camera",
+        "scenario",
+        "goal",
+        "sim s",
+        "x real time",
+        "bare physics x real time",
+        "loop / bare",
+        "bare, at rest",
+        "loop / bare at rest",
+        "final mm",
+        "final deg",
+        "cross-track RMS mm",
+        "windows %",
+        "render ms/frame",
+        "detect ms/frame",
+        "physics s",
+        "control s",
+        "log s",
+    ]
     title = "Closed loop: shipped and random scenarios, 640 x 480 at 30 Hz in the loop, physics 2 ms, seed 0"
     summary = Table("Loop / bare physics, per camera", ["camera", "runs", "median", "min", "max"], medians)
     return [Table(title, header, rows), summary]
@@ -85,18 +110,33 @@ def bench_loop(quick: bool) -> list[Table]:
 def _loop_row(label: str, name: str, s: dict, bare: float, at_rest: float) -> list:
     t, frames, f = s["timing"], s["pose_estimate"]["frames"], figures(s)
     return [
-        label, name, "yes" if f["reached_goal"] else "NO", f["sim_time_s"], f["real_time_factor"], bare,
-        f["real_time_factor"] / bare, at_rest, f["real_time_factor"] / at_rest, 1e3 * f["final_position_m"], f["final_heading_deg"],
-        1e3 * f["cross_track_rms_m"], 100.0 * s["pose_estimate"]["windows"] / frames,
-        1e3 * t["render_s"] / frames, 1e3 * t["detect_s"] / frames, t["physics_s"], t["control_s"], t["log_s"],
-    ]  # fmt: skip
+        label,
+        name,
+        "yes" if f["reached_goal"] else "NO",
+        f["sim_time_s"],
+        f["real_time_factor"],
+        bare,
+        f["real_time_factor"] / bare,
+        at_rest,
+        f["real_time_factor"] / at_rest,
+        1e3 * f["final_position_m"],
+        f["final_heading_deg"],
+        1e3 * f["cross_track_rms_m"],
+        100.0 * s["pose_estimate"]["windows"] / frames,
+        1e3 * t["render_s"] / frames,
+        1e3 * t["detect_s"] / frames,
+        t["physics_s"],
+        t["control_s"],
+        t["log_s"],
+    ]
 
 
 # Encoders as issue 12 puts them: 1920 counts a turn, a radius believed 0.8 % large, a half-track 1.5 % small.
 IMPERFECT_ODOMETRY = {"encoder_cpr": 1920, "wheel_radius_error": 0.008, "half_track_error": -0.015}
 ESTIMATOR_ROWS = [({"latency_s": latency}, kind) for latency in (0.0, 0.05, 0.1, 0.2) for kind in ("fused", "reset")]
-ESTIMATOR_ROWS += [({"dropout": dropout, "dropout_burst_frames": 3.0}, kind) for dropout in (0.3, 0.6)
-                   for kind in ("fused", "reset")]  # fmt: skip
+ESTIMATOR_ROWS += [
+    ({"dropout": dropout, "dropout_burst_frames": 3.0}, kind) for dropout in (0.3, 0.6) for kind in ("fused", "reset")
+]
 # Someone walks under the camera: every frame lost for 2 s from 4 s in, mid-path on every scenario here.
 ESTIMATOR_ROWS += [({"occlusion_start_s": 4.0, "occlusion_s": 2.0}, kind) for kind in ("fused", "reset")]
 
@@ -128,8 +168,16 @@ def bench_estimators(quick: bool) -> list[Table]:
                 1e3 * statistics.median(s["fused_position_rms_m"] for s in outcomes),
             ]
         )
-    header = ["camera", "estimator", "goal", "final mm (median)", "final mm (worst)", "final deg (worst)",
-              "cross-track RMS mm", "estimate RMS mm"]  # fmt: skip
+    header = [
+        "camera",
+        "estimator",
+        "goal",
+        "final mm (median)",
+        "final mm (worst)",
+        "final deg (worst)",
+        "cross-track RMS mm",
+        "estimate RMS mm",
+    ]
     names = ", ".join(s.name for s in scenarios)
     title = f"Estimators: {names}; encoders of 1920 counts, radius +0.8 %, half-track -1.5 %; seed 0"
     return [Table(title, header, rows)]

@@ -77,10 +77,29 @@ def bench_camera(quick: bool) -> list[Table]:
     finally:
         cv2.setNumThreads(threads)
         _release(theirs)
-    header = ["condition", "poses", "decoded % (predicted)", "decoded % (none)", "tracked %", "decoded % (window)",
-              "RMS mm (predicted)", "RMS mm (none)", "RMS mm (tracked)", "RMS mm (window)", "max mm", "heading RMS deg",
-              "AprilTag 3 decoded %", "AprilTag 3 RMS mm", "AprilTag 3 heading RMS deg", "decode ms", "AprilTag 3 ms",
-              "search ms", "AprilTag 3 ms (1x)", "tracked ms", "tracked ms (edges)"]  # fmt: skip
+    header = [
+        "condition",
+        "poses",
+        "decoded % (predicted)",
+        "decoded % (none)",
+        "tracked %",
+        "decoded % (window)",
+        "RMS mm (predicted)",
+        "RMS mm (none)",
+        "RMS mm (tracked)",
+        "RMS mm (window)",
+        "max mm",
+        "heading RMS deg",
+        "AprilTag 3 decoded %",
+        "AprilTag 3 RMS mm",
+        "AprilTag 3 heading RMS deg",
+        "decode ms",
+        "AprilTag 3 ms",
+        "search ms",
+        "AprilTag 3 ms (1x)",
+        "tracked ms",
+        "tracked ms (edges)",
+    ]
     note = "" if theirs else "(pupil-apriltags not installed: pip install -e '.[bench]' for the AprilTag 3 columns)"
     title = (
         "Camera: random poses over the 4 x 3 m arena, 3 m up; 640 x 480 unless the row says otherwise; each "
@@ -111,8 +130,9 @@ def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
         motion = None
     detector = TagDetector(believed, scenario.robot.tag, params.plate_height, scenario.detector)
     # The tracked path as it was before the pattern fit (detector.pattern_fit = false: the edges), on the same frames.
-    edges = TagDetector(believed, scenario.robot.tag, params.plate_height,
-                        dataclasses.replace(scenario.detector, pattern_fit=False))  # fmt: skip
+    edges = TagDetector(
+        believed, scenario.robot.tag, params.plate_height, dataclasses.replace(scenario.detector, pattern_fit=False)
+    )
     optics = Optics(scenario.camera)
     noise = SensorNoise(
         scenario.camera.noise_std, scenario.camera.height, scenario.camera.width, np.random.default_rng(8)
@@ -124,10 +144,12 @@ def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
     mujoco.mj_forward(model, scratch)
     # The area-of-interest path on the same frames: a window rendered around the prediction, with the same
     # noise draws (a twin generator), decoded without a full-frame search.
-    windows = WindowCamera(camera, window_side(detector.plate_px, scenario.detector.roi_scale,
-                                               scenario.detector.edge_reach_px))  # fmt: skip
-    window_noise = SensorNoise(scenario.camera.noise_std, scenario.camera.height, scenario.camera.width,
-                               np.random.default_rng(8))  # fmt: skip
+    windows = WindowCamera(
+        camera, window_side(detector.plate_px, scenario.detector.roi_scale, scenario.detector.edge_reach_px)
+    )
+    window_noise = SensorNoise(
+        scenario.camera.noise_std, scenario.camera.height, scenario.camera.width, np.random.default_rng(8)
+    )
     window_frame = np.zeros((scenario.camera.height, scenario.camera.width), dtype=np.uint8)
     for _ in range(count):
         start = rng.uniform([0.3, 0.3, -math.pi], [3.7, 2.7, math.pi])
@@ -177,11 +199,20 @@ def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
     theirs_heading = [e[1] for e in found["apriltag3"] if e is not None]
     every = [e for k in ("predicted", "none", "tracked", "window") for e in found[k] if e is not None]
     return [
-        label, count, share["predicted"], share["none"], share["tracked"], share["window"],
-        rms["predicted"], rms["none"], rms["tracked"], rms["window"],
+        label,
+        count,
+        share["predicted"],
+        share["none"],
+        share["tracked"],
+        share["window"],
+        rms["predicted"],
+        rms["none"],
+        rms["tracked"],
+        rms["window"],
         1e3 * max((e[0] for e in every), default=math.nan) if every else "-",
         math.degrees(math.sqrt(np.mean([e[1] ** 2 for e in every]))) if every else "-",
-        share["apriltag3"] if theirs else "-", rms["apriltag3"] if theirs else "-",
+        share["apriltag3"] if theirs else "-",
+        rms["apriltag3"] if theirs else "-",
         math.degrees(math.sqrt(np.mean(np.square(theirs_heading)))) if theirs_heading else "-",
         1e3 * statistics.median(times["ours"]),
         1e3 * statistics.median(times["apriltag3"]) if theirs else "-",
@@ -189,7 +220,7 @@ def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
         1e3 * statistics.median(times["apriltag3 1x"]) if theirs else "-",
         1e3 * statistics.median(times["tracked"]) if times["tracked"] else "-",
         1e3 * statistics.median(times["edges"]) if times["edges"] else "-",
-    ]  # fmt: skip
+    ]
 
 
 def _exposure_poses(start: np.ndarray, exposure: float, motion) -> tuple[np.ndarray, np.ndarray]:

@@ -45,17 +45,36 @@ def bench_dynamic(quick: bool) -> list[Table]:
         once = run(load_scenario(name, {"planner.replan": "never"}), seed=0).summary
         times = [t for s in summaries if s["replan_time_s"] for t in (s["replan_time_s"]["median"],)]
         worst = [s["replan_time_s"]["max"] for s in summaries if s["replan_time_s"]]
-        rows.append([
-            name, len(summaries), sum(s["reached_goal"] for s in summaries), sum(s["collision"] for s in summaries),
-            min(s["min_clearance_m"] for s in summaries) * 1e3,
-            statistics.median(s["replans"] for s in summaries),
-            1e3 * statistics.median(times) if times else None, 1e3 * max(worst) if worst else None,
-            sum(s["safety_stops"] for s in summaries), statistics.median(s["sim_time_s"] for s in summaries),
-            once["status"], once["min_clearance_m"] * 1e3,
-        ])  # fmt: skip
-    header = ["scenario", "runs", "goal", "contact", "min clearance mm (worst)", "replans (median)",
-              "replan ms (median of medians)", "replan ms (max)", "safety stops", "sim s (median)",
-              "replan never: status", "never: min clearance mm"]  # fmt: skip
+        rows.append(
+            [
+                name,
+                len(summaries),
+                sum(s["reached_goal"] for s in summaries),
+                sum(s["collision"] for s in summaries),
+                min(s["min_clearance_m"] for s in summaries) * 1e3,
+                statistics.median(s["replans"] for s in summaries),
+                1e3 * statistics.median(times) if times else None,
+                1e3 * max(worst) if worst else None,
+                sum(s["safety_stops"] for s in summaries),
+                statistics.median(s["sim_time_s"] for s in summaries),
+                once["status"],
+                once["min_clearance_m"] * 1e3,
+            ]
+        )
+    header = [
+        "scenario",
+        "runs",
+        "goal",
+        "contact",
+        "min clearance mm (worst)",
+        "replans (median)",
+        "replan ms (median of medians)",
+        "replan ms (max)",
+        "safety stops",
+        "sim s (median)",
+        "replan never: status",
+        "never: min clearance mm",
+    ]
     worlds = Table(
         f"Worlds that move: each shipped dynamic scenario, seeds {list(seeds)}, replan on_change", header, rows
     )
@@ -89,13 +108,28 @@ def _replan_table(quick: bool) -> Table:
     for label, values in results.items():
         seconds = [s for s, _ in values]
         gaps = [g for _, g in values if g is not None]
-        rows.append([
-            label, len(values), 1e3 * statistics.median(seconds), 1e3 * max(seconds),
-            sum(s > budget for s in seconds), len(gaps), statistics.median(gaps) if gaps else None,
-            max(gaps) if gaps else None,
-        ])  # fmt: skip
-    header = ["planner", "replans", "ms (median)", "ms (max)", "over budget", "paths", "excess over optimum % (median)",
-              "excess % (max)"]  # fmt: skip
+        rows.append(
+            [
+                label,
+                len(values),
+                1e3 * statistics.median(seconds),
+                1e3 * max(seconds),
+                sum(s > budget for s in seconds),
+                len(gaps),
+                statistics.median(gaps) if gaps else None,
+                max(gaps) if gaps else None,
+            ]
+        )
+    header = [
+        "planner",
+        "replans",
+        "ms (median)",
+        "ms (max)",
+        "over budget",
+        "paths",
+        "excess over optimum % (median)",
+        "excess % (max)",
+    ]
     count = len(load_scenario(REPLAN_SCENARIO).obstacles)
     title = (
         f"Replanning at {count} obstacles (`{REPLAN_SCENARIO}`, 3 moving): every replan the loop made, three ways, "
@@ -141,11 +175,32 @@ def _speed_table() -> Table:
             result = run(scenario, seed=0, out=folder)
             s = result.summary
             bare = bare_physics_rtf(scenario, result.outcome.voltages)
-            rows.append([
-                label, "yes" if s["reached_goal"] else "NO", s["sim_time_s"], s["replans"], s["real_time_factor"],
-                bare, s["real_time_factor"] / bare, s["timing"]["control_s"], s["timing"]["physics_s"],
-                s["timing"]["render_s"], s["timing"]["log_s"],
-            ])  # fmt: skip
-    header = ["loop", "goal", "sim s", "replans", "x real time", "bare physics x real time", "loop / bare",
-              "control s (replans in it)", "physics s", "render s", "log s"]  # fmt: skip
+            rows.append(
+                [
+                    label,
+                    "yes" if s["reached_goal"] else "NO",
+                    s["sim_time_s"],
+                    s["replans"],
+                    s["real_time_factor"],
+                    bare,
+                    s["real_time_factor"] / bare,
+                    s["timing"]["control_s"],
+                    s["timing"]["physics_s"],
+                    s["timing"]["render_s"],
+                    s["timing"]["log_s"],
+                ]
+            )
+    header = [
+        "loop",
+        "goal",
+        "sim s",
+        "replans",
+        "x real time",
+        "bare physics x real time",
+        "loop / bare",
+        "control s (replans in it)",
+        "physics s",
+        "render s",
+        "log s",
+    ]
     return Table(f"The loop with three movers (`{REPLAN_SCENARIO}`), seed 0", header, rows)

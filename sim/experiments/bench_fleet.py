@@ -28,17 +28,38 @@ def bench_fleet(quick: bool) -> list[Table]:
         robots = [robot for s in summaries for robot in s["robots"]]
         decoded = min(r["pose_estimate"]["detected"] / r["pose_estimate"]["frames"] for r in robots)
         made = [s["makespan_s"] for s in summaries if s["makespan_s"] is not None]
-        rows.append([
-            name, scenario.fleet.coordination, len(scenario.robots), len(summaries),
-            sum(s["reached_goal"] for s in summaries), sum(s["collision"] for s in summaries),
-            1e3 * min(s["min_separation_m"] for s in summaries), 100 * decoded,
-            1e3 * max(r["final_error"]["position_m"] for r in robots),
-            statistics.median(made) if made else None, statistics.median(sum(r["replans"] for r in s["robots"]) for s in summaries),
-            sum(r["safety_stops"] for r in robots), statistics.median(s["real_time_factor"] for s in summaries),
-        ])  # fmt: skip
-    header = ["scenario", "coordination", "robots", "runs", "all on goal", "contact", "min separation mm (worst)",
-              "decoded % (worst robot)", "final error mm (worst)", "makespan s (median)", "replans (median)",
-              "safety stops", "x real time (median)"]  # fmt: skip
+        rows.append(
+            [
+                name,
+                scenario.fleet.coordination,
+                len(scenario.robots),
+                len(summaries),
+                sum(s["reached_goal"] for s in summaries),
+                sum(s["collision"] for s in summaries),
+                1e3 * min(s["min_separation_m"] for s in summaries),
+                100 * decoded,
+                1e3 * max(r["final_error"]["position_m"] for r in robots),
+                statistics.median(made) if made else None,
+                statistics.median(sum(r["replans"] for r in s["robots"]) for s in summaries),
+                sum(r["safety_stops"] for r in robots),
+                statistics.median(s["real_time_factor"] for s in summaries),
+            ]
+        )
+    header = [
+        "scenario",
+        "coordination",
+        "robots",
+        "runs",
+        "all on goal",
+        "contact",
+        "min separation mm (worst)",
+        "decoded % (worst robot)",
+        "final error mm (worst)",
+        "makespan s (median)",
+        "replans (median)",
+        "safety stops",
+        "x real time (median)",
+    ]
     worlds = Table(f"Fleets: each shipped fleet scenario, seeds {list(seeds)}", header, rows)
     speed = []
     for n in SIZES[:3] if quick else SIZES:
@@ -49,15 +70,41 @@ def bench_fleet(quick: bool) -> list[Table]:
         bare = bare_physics_rtf(scenario, voltages)
         timing = s["timing"]
         wall = s["wall_time_s"]
-        speed.append([
-            n, "yes" if s["reached_goal"] else "NO", s["sim_time_s"], s["real_time_factor"], bare,
-            s["real_time_factor"] / bare, 1e3 * s["min_separation_m"] if s["min_separation_m"] is not None else None,
-            *(100 * timing[key] / wall for key in ("render_s", "detect_s", "physics_s", "control_s", "log_s")),
-        ])  # fmt: skip
-    header = ["robots", "all on goal", "sim s", "x real time", "bare physics x real time", "loop / bare",
-              "min separation mm", "render %", "detect %", "physics %", "control %", "log %"]  # fmt: skip
-    return [worlds, Table("Loop speed with N robots (lanes(N): each crosses the arena, next to one going the other "
-                          "way), seed 0, no recording", header, speed)]  # fmt: skip
+        speed.append(
+            [
+                n,
+                "yes" if s["reached_goal"] else "NO",
+                s["sim_time_s"],
+                s["real_time_factor"],
+                bare,
+                s["real_time_factor"] / bare,
+                1e3 * s["min_separation_m"] if s["min_separation_m"] is not None else None,
+                *(100 * timing[key] / wall for key in ("render_s", "detect_s", "physics_s", "control_s", "log_s")),
+            ]
+        )
+    header = [
+        "robots",
+        "all on goal",
+        "sim s",
+        "x real time",
+        "bare physics x real time",
+        "loop / bare",
+        "min separation mm",
+        "render %",
+        "detect %",
+        "physics %",
+        "control %",
+        "log %",
+    ]
+    return [
+        worlds,
+        Table(
+            "Loop speed with N robots (lanes(N): each crosses the arena, next to one going the other "
+            "way), seed 0, no recording",
+            header,
+            speed,
+        ),
+    ]
 
 
 def lanes(n: int):
@@ -70,8 +117,12 @@ def lanes(n: int):
         east = k % 2 == 0
         start, goal = (0.5, 3.5) if east else (3.5, 0.5)
         heading = 0.0 if east else 180.0
-        robots.append({
-            "name": f"r{k}", "tag_id": k, "start": {"x": start, "y": y, "theta_deg": heading},
-            "goal": {"x": goal, "y": y, "theta_deg": heading},
-        })  # fmt: skip
+        robots.append(
+            {
+                "name": f"r{k}",
+                "tag_id": k,
+                "start": {"x": start, "y": y, "theta_deg": heading},
+                "goal": {"x": goal, "y": y, "theta_deg": heading},
+            }
+        )
     return parse_scenario({"name": f"lanes_{n}", "arena": {"size": [4.0, 3.0]}, "robots": robots}, f"lanes({n})")

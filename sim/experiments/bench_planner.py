@@ -51,8 +51,19 @@ DENSE_ROWS = (
 OMPL_ALGORITHMS = ("RRTstar", "InformedRRTstar", "BITstar", "PRMstar", "RRTConnect")
 QUICK_OMPL = ("BITstar", "RRTConnect")
 OMPL_LONG_BUDGET_S = 1.0
-HEADER = ["planner", "plans", "ratio median", "ratio worst", "no path", "violations", "time median ms", "time max ms",
-          "pso shorter %", "same length %", "other shorter %"]  # fmt: skip
+HEADER = [
+    "planner",
+    "plans",
+    "ratio median",
+    "ratio worst",
+    "no path",
+    "violations",
+    "time median ms",
+    "time max ms",
+    "pso shorter %",
+    "same length %",
+    "other shorter %",
+]
 # Two plans of one problem are the same length within this ratio (both the straight line, or one class's taut path).
 SAME_LENGTH = 1e-6
 

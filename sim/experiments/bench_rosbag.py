@@ -47,12 +47,33 @@ def bench_rosbag(quick: bool) -> list[Table]:
                                 messages.append(reader.message_count)
                 sim_s.append(result.summary["sim_time_s"])
             without, with_bag = statistics.median(plain), statistics.median(bagged)
-            rows.append([
-                name, record, len(seeds), statistics.median(sim_s), statistics.median(shares), max(shares), without,
-                with_bag, 100.0 * (with_bag - without) / without, statistics.median(messages),
-                statistics.median(sizes) / 1e6,
-            ])  # fmt: skip
-    header = ["scenario", "record", "seeds", "sim s", "bag's own time %", "max %", "wall s, no bag",
-              "wall s, with bag", "difference %", "messages", "bag MB"]  # fmt: skip
+            rows.append(
+                [
+                    name,
+                    record,
+                    len(seeds),
+                    statistics.median(sim_s),
+                    statistics.median(shares),
+                    max(shares),
+                    without,
+                    with_bag,
+                    100.0 * (with_bag - without) / without,
+                    statistics.median(messages),
+                    statistics.median(sizes) / 1e6,
+                ]
+            )
+    header = [
+        "scenario",
+        "record",
+        "seeds",
+        "sim s",
+        "bag's own time %",
+        "max %",
+        "wall s, no bag",
+        "wall s, with bag",
+        "difference %",
+        "messages",
+        "bag MB",
+    ]
     title = "Writing the ROS 2 bag (--rosbag): the same runs without and with it, ABBA order, medians"
     return [Table(title, header, rows)]

@@ -63,8 +63,22 @@ def toml_literal(value: Any) -> str:
 
 def command(spec: RunSpec) -> list[str]:
     sets = [f"--set={key}={toml_literal(value)}" for key, value in spec.overrides.items()]
-    return [sys.executable, "-m", "sim.cli", "run", spec.scenario, "--seed", str(spec.seed), "--out", spec.out,
-            "--quiet", "--record", spec.record, *(["--rosbag"] if spec.rosbag else []), *sets]  # fmt: skip
+    return [
+        sys.executable,
+        "-m",
+        "sim.cli",
+        "run",
+        spec.scenario,
+        "--seed",
+        str(spec.seed),
+        "--out",
+        spec.out,
+        "--quiet",
+        "--record",
+        spec.record,
+        *(["--rosbag"] if spec.rosbag else []),
+        *sets,
+    ]
 
 
 class Interrupted(Exception):
@@ -85,8 +99,13 @@ def run_one(spec: RunSpec, children: "Children | None" = None) -> RunRecord:
     except subprocess.TimeoutExpired:
         process.kill()
         process.communicate()
-        return RunRecord(spec=spec, status="error", summary=None, reason=f"time limit {spec.time_limit_s:g} s",
-                         wall_s=time.perf_counter() - started)  # fmt: skip
+        return RunRecord(
+            spec=spec,
+            status="error",
+            summary=None,
+            reason=f"time limit {spec.time_limit_s:g} s",
+            wall_s=time.perf_counter() - started,
+        )
     finally:
         if children is not None:
             children.discard(process)

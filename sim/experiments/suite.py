@@ -84,9 +84,14 @@ def _weight(scenario: Scenario) -> float:
 
 
 def run_suite(
-    paths: list[str], seeds: list[int], jobs: int, junit: str | None, time_limit_s: float = 600.0,
-    out: str | None = None, rosbag: bool = False,
-) -> int:  # fmt: skip
+    paths: list[str],
+    seeds: list[int],
+    jobs: int,
+    junit: str | None,
+    time_limit_s: float = 600.0,
+    out: str | None = None,
+    rosbag: bool = False,
+) -> int:
     """Run and judge every scenario x seed; print the table; write JUnit XML if asked; the exit code. out: each
     run's folder is kept there as <scenario>_s<seed>/ (else in a temporary folder, removed); rosbag: with its bag."""
     if junit:
@@ -114,7 +119,7 @@ def run_suite(
                     time_limit_s=time_limit_s,
                     rosbag=rosbag,
                 ),
-            )  # fmt: skip
+            )
             for i, (path, scenario) in enumerate(zip(files, scenarios))
             for seed in seeds
         ]

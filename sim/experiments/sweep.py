@@ -35,8 +35,19 @@ RESULTS, AGGREGATE, PLOT = "results.csv", "aggregate.csv", "aggregate.png"
 SWEEP_LOCK = ".diffbot-sweep.lock"
 # A sweep of more runs than this is a mistake of its --set lists (each combination is checked before any runs).
 MAX_RUNS = 20_000
-FIGURES = ("reached_goal", "collision", "final_position_m", "final_heading_deg", "cross_track_rms_m",
-           "fused_position_rms_m", "detected", "frames", "sim_time_s", "wall_time_s", "real_time_factor")  # fmt: skip
+FIGURES = (
+    "reached_goal",
+    "collision",
+    "final_position_m",
+    "final_heading_deg",
+    "cross_track_rms_m",
+    "fused_position_rms_m",
+    "detected",
+    "frames",
+    "sim_time_s",
+    "wall_time_s",
+    "real_time_factor",
+)
 AGGREGATED = ("final_position_m", "cross_track_rms_m", "real_time_factor")
 
 
@@ -82,8 +93,18 @@ def plan_sweep(
         for seed, combo in itertools.product(seeds, combos):
             overrides = dict(zip(keys, combo))
             run_id = run_name(names[path], seed, overrides)
-            specs.append(RunSpec(id=run_id, scenario=path, seed=seed, overrides=overrides,
-                                 out=str(out / "runs" / run_id), record=record, time_limit_s=limit, rosbag=rosbag))  # fmt: skip
+            specs.append(
+                RunSpec(
+                    id=run_id,
+                    scenario=path,
+                    seed=seed,
+                    overrides=overrides,
+                    out=str(out / "runs" / run_id),
+                    record=record,
+                    time_limit_s=limit,
+                    rosbag=rosbag,
+                )
+            )
     ids = [spec.id for spec in specs]
     if len(set(ids)) != len(ids):
         raise ScenarioError("two scenarios of the sweep share a name: their runs could not be told apart (rename one)")
@@ -94,9 +115,12 @@ def row(record: RunRecord, sweep: Sweep) -> dict[str, Any]:
     """The results.csv row of a finished run."""
     spec, summary = record.spec, record.summary
     values = {
-        "id": spec.id, "scenario": sweep.scenario_names[spec.scenario], "seed": spec.seed, "status": record.status,
+        "id": spec.id,
+        "scenario": sweep.scenario_names[spec.scenario],
+        "seed": spec.seed,
+        "status": record.status,
         **{key: spec.overrides[key] for key in sweep.keys},
-    }  # fmt: skip
+    }
     measured = figures(summary) if summary else {}
     return {
         **values,
@@ -152,8 +176,11 @@ def execute(sweep: Sweep, out: Path, jobs: int, engine: str, address: str | None
     print(aggregate(rows, sweep.keys, out))
     errors = [r for r in rows if r["status"] == "error"]
     if errors:
-        print(f"diffbot: {len(errors)} of {len(rows)} runs could not run; the first, {errors[0]['id']}: "
-              f"{errors[0]['reason']}", file=sys.stderr)  # fmt: skip
+        print(
+            f"diffbot: {len(errors)} of {len(rows)} runs could not run; the first, {errors[0]['id']}: "
+            f"{errors[0]['reason']}",
+            file=sys.stderr,
+        )
         return 1
     return 0
 
@@ -202,8 +229,13 @@ def connect_ray(address: str | None) -> None:
         raise BadInput("--engine ray needs Ray, an optional extra: pip install 'diffbot[ray]'") from None
     _probe(address)
     try:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
-                 runtime_env={"env_vars": run_env()})  # fmt: skip
+        ray.init(
+            address=address,
+            include_dashboard=False,
+            log_to_driver=False,
+            logging_level="ERROR",
+            runtime_env={"env_vars": run_env()},
+        )
     except Exception as error:  # Ray raises several types for an unreachable cluster
         raise BadInput(
             f"--address {address}: cannot connect to a Ray cluster ({type(error).__name__}: {error})"

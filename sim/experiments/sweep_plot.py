@@ -23,14 +23,24 @@ def plot_aggregate(key: str, table: list[list], path: Path) -> None:
         cv2.putText(image, f"{title} (max {top:.3g})", (left, MARGIN - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1)
         span = max(x[-1] - x[0], 1e-12)
         for s, colour in zip(series, ((200, 80, 20), (40, 40, 220))):
-            pts = [(int(left + (xi - x[0]) / span * PANEL_W), int(MARGIN + PANEL_H * (1 - v / top)))
-                   for xi, v in zip(x, s) if np.isfinite(v)]  # fmt: skip
+            pts = [
+                (int(left + (xi - x[0]) / span * PANEL_W), int(MARGIN + PANEL_H * (1 - v / top)))
+                for xi, v in zip(x, s)
+                if np.isfinite(v)
+            ]
             for a, b in zip(pts[:-1], pts[1:]):
                 cv2.line(image, a, b, colour, 2, cv2.LINE_AA)
             for p in pts:
                 cv2.circle(image, p, 4, colour, -1, cv2.LINE_AA)
-        cv2.putText(image, f"{key}: {x[0]:g} .. {x[-1]:g}", (left, MARGIN + PANEL_H + 25), cv2.FONT_HERSHEY_SIMPLEX,
-                    0.5, (0, 0, 0), 1)  # fmt: skip
+        cv2.putText(
+            image,
+            f"{key}: {x[0]:g} .. {x[-1]:g}",
+            (left, MARGIN + PANEL_H + 25),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.5,
+            (0, 0, 0),
+            1,
+        )
     cv2.putText(
         image, "blue: median, red: p95", (MARGIN, image.shape[0] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1
     )

@@ -157,18 +157,32 @@ class TuioStream:
             rotation_speed = float(wrap_angle(angle - previous.angle)) / (2 * math.pi) / dt
             speed, last_speed = float(np.linalg.norm(velocity)), float(np.linalg.norm(previous.velocity))
             session = _Session(
-                previous.session_id, time, position, angle, velocity, rotation_speed,
-                (speed - last_speed) / dt, (rotation_speed - previous.rotation_speed) / dt,
-            )  # fmt: skip
+                previous.session_id,
+                time,
+                position,
+                angle,
+                velocity,
+                rotation_speed,
+                (speed - last_speed) / dt,
+                (rotation_speed - previous.rotation_speed) / dt,
+            )
         self.sessions[tag_id] = session
         return session
 
     def _set(self, tag_id: int, s: _Session):
         return _message(
-            "set", s.session_id, tag_id, float(s.position[0]), float(s.position[1]), float(s.angle),
-            float(s.velocity[0]), float(s.velocity[1]), float(s.rotation_speed), float(s.motion_accel),
+            "set",
+            s.session_id,
+            tag_id,
+            float(s.position[0]),
+            float(s.position[1]),
+            float(s.angle),
+            float(s.velocity[0]),
+            float(s.velocity[1]),
+            float(s.rotation_speed),
+            float(s.motion_accel),
             float(s.rotation_accel),
-        )  # fmt: skip
+        )
 
 
 def _message(kind: str, *args):

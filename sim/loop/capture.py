@@ -78,9 +78,13 @@ class Capture:
     """One camera chain on a model and state of its own: renderers, optics, read noise and the tag decoder."""
 
     def __init__(
-        self, model: mujoco.MjModel, chain: CameraChain, robot: RobotParams, qpos_root: int,
+        self,
+        model: mujoco.MjModel,
+        chain: CameraChain,
+        robot: RobotParams,
+        qpos_root: int,
         camera: OverheadCamera | None = None,
-    ) -> None:  # fmt: skip
+    ) -> None:
         """camera: the renderer to use, shared with other captures of the same model (a fleet's lanes: one GL
         context for all, since making another current costs 0.2-0.5 ms a render under llvmpipe); None: its own."""
         self.model = model

@@ -102,14 +102,18 @@ def run(
     simulation = None
     try:
         if scenario.is_fleet:
-            simulation = Fleet(scenario, logs=log.logs if log is not None else None, frame_sinks=links.sinks,
-                               realtime=realtime)  # fmt: skip
+            simulation = Fleet(
+                scenario, logs=log.logs if log is not None else None, frame_sinks=links.sinks, realtime=realtime
+            )
         else:
             simulation = Simulation(
-                scenario, planner=planner, controller=links.controller or controller,
+                scenario,
+                planner=planner,
+                controller=links.controller or controller,
                 log=TeeLog(log, bag) if log is not None and bag is not None else log or bag,
-                frame_sinks=links.sinks, realtime=realtime,
-            )  # fmt: skip
+                frame_sinks=links.sinks,
+                realtime=realtime,
+            )
         if out is None:
             plan = simulation.reset(seed)
             outcome = _drive(simulation, progress)
@@ -220,10 +224,12 @@ def _run_log(rec, scenario: Scenario) -> "RunLog | _FleetLog":
     c = scenario.camera
     if not scenario.is_fleet:
         return RunLog(rec, jpeg_quality=c.jpeg_quality, raw_images=c.raw_images, tag_id=scenario.robot.tag.id)
-    return _FleetLog([
-        RunLog(rec, jpeg_quality=c.jpeg_quality, raw_images=c.raw_images, tag_id=r.tag_id, robot=r.name)
-        for r in scenario.robots
-    ])  # fmt: skip
+    return _FleetLog(
+        [
+            RunLog(rec, jpeg_quality=c.jpeg_quality, raw_images=c.raw_images, tag_id=r.tag_id, robot=r.name)
+            for r in scenario.robots
+        ]
+    )
 
 
 @dataclass
@@ -365,11 +371,18 @@ def bag_world(scenario: Scenario, simulation: Simulation) -> BagWorld:
     rows = np.flatnonzero([not o.dynamic for o in scenario.obstacles])
     fixed = np.array([[o.x, o.y, o.radius] for o in scenario.obstacles if not o.dynamic]).reshape(-1, 3)
     return BagWorld(
-        K=camera.K, distortion=camera.distortion, width=camera.width, height=camera.height,
-        rotation=camera.rotation, position=camera.position, wheel_radius=robot.wheel_radius,
-        half_track=robot.half_track, obstacles=fixed, obstacle_rows=rows,
+        K=camera.K,
+        distortion=camera.distortion,
+        width=camera.width,
+        height=camera.height,
+        rotation=camera.rotation,
+        position=camera.position,
+        wheel_radius=robot.wheel_radius,
+        half_track=robot.half_track,
+        obstacles=fixed,
+        obstacle_rows=rows,
         obstacle_height=scenario.sim.obstacle_height,
-    )  # fmt: skip
+    )
 
 
 def _log_static(rec, scenario: Scenario, simulation, plan) -> None:
@@ -377,13 +390,21 @@ def _log_static(rec, scenario: Scenario, simulation, plan) -> None:
     each robot's plan, history and shapes under its own entities."""
     obstacles = np.array([[o.x, o.y, o.radius] for o in scenario.obstacles if not o.dynamic]).reshape(-1, 3)
     log_world(rec, scenario.arena_size, obstacles, scenario.sim.obstacle_height)
-    robots = [(None, scenario.start, scenario.goal, plan)] if not scenario.is_fleet else [
-        (r.name, r.start, r.goal, plan[r.name]) for r in scenario.robots
-    ]  # fmt: skip
+    robots = (
+        [(None, scenario.start, scenario.goal, plan)]
+        if not scenario.is_fleet
+        else [(r.name, r.start, r.goal, plan[r.name]) for r in scenario.robots]
+    )
     for name, start, goal, robot_plan in robots:
         paths = EntityPaths.of(name)
-        log_plan(rec, robot_plan.path, np.array([start.x, start.y]), np.array([goal.x, goal.y]),
-                 static=not scenario.dynamic and name is None, entity=paths.plan)  # fmt: skip
+        log_plan(
+            rec,
+            robot_plan.path,
+            np.array([start.x, start.y]),
+            np.array([goal.x, goal.y]),
+            static=not scenario.dynamic and name is None,
+            entity=paths.plan,
+        )
         if robot_plan.swarm is not None and len(robot_plan.cost_history):
             log_pso(
                 rec,

@@ -113,16 +113,23 @@ class Fleet:
         try:
             for i, r in enumerate(scenario.robots):
                 lane = Lane(
-                    model=self.model, data=self.data, robot=self.robot, index=i, prefix=robot_prefix(i, r.name),
-                    others=partial(self._others, i), records_frames=i == 0,
+                    model=self.model,
+                    data=self.data,
+                    robot=self.robot,
+                    index=i,
+                    prefix=robot_prefix(i, r.name),
+                    others=partial(self._others, i),
+                    records_frames=i == 0,
                     others_prefixes=tuple(robot_prefix(j, o.name) for j, o in enumerate(scenario.robots) if j != i),
                     renderer=self.renderer,
-                )  # fmt: skip
+                )
                 try:
                     simulation = Simulation(
-                        scenario.lane(i), log=logs[i] if logs else None,
-                        frame_sinks=(self.gather.sink(),) if frame_sinks else (), lane=lane,
-                    )  # fmt: skip
+                        scenario.lane(i),
+                        log=logs[i] if logs else None,
+                        frame_sinks=(self.gather.sink(),) if frame_sinks else (),
+                        lane=lane,
+                    )
                 except PluginError as error:  # whose planner or controller names nothing usable
                     raise PluginError(f"robots[{i}] ({r.name!r}): {error}") from None
                 self.lanes.append(simulation)

@@ -53,7 +53,9 @@ class Outcome:
     replans: int = 0  # plans made after the first (a world that moves), those that found no path included
     replan_times: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (replans,) wall seconds each took
     safety_stops: int = 0  # times the robot was held: a predicted obstacle, or no path
-    min_clearance: float = math.inf  # smallest true gap (m) between footprint and obstacle, in the plane; < 0 on contact
+    min_clearance: float = (
+        math.inf
+    )  # smallest true gap (m) between footprint and obstacle, in the plane; < 0 on contact
     max_tilt_deg: float = 0.0  # the body's largest tilt from upright (deg) over every physics step: pitch and roll
     control: dict | None = None  # an external controller's link: what it carried (sim/external.py)
 

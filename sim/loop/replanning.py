@@ -98,17 +98,27 @@ class MovingWorld:
             centres, velocities, present = self.movers.at(max(t - self.latency, 0.0))
             n = len(present)
             known = Known(
-                centres=centres, velocities=velocities, radii=self.movers.radii, present=present,
-                guarded=self.movers.dynamic, tracks=(None,) * n, robots=0, obstacles=n,
-            )  # fmt: skip
+                centres=centres,
+                velocities=velocities,
+                radii=self.movers.radii,
+                present=present,
+                guarded=self.movers.dynamic,
+                tracks=(None,) * n,
+                robots=0,
+                obstacles=n,
+            )
             if self.others is not None:
                 o = self.others(t)
                 known = Known(
-                    centres=np.vstack([centres, o.centres]), velocities=np.vstack([velocities, o.velocities]),
-                    radii=np.concatenate([self.movers.radii, o.radii]), present=np.concatenate([present, o.planned]),
-                    guarded=np.concatenate([self.movers.dynamic, o.guarded]), tracks=(None,) * n + o.tracks,
-                    robots=len(o.radii), obstacles=n,
-                )  # fmt: skip
+                    centres=np.vstack([centres, o.centres]),
+                    velocities=np.vstack([velocities, o.velocities]),
+                    radii=np.concatenate([self.movers.radii, o.radii]),
+                    present=np.concatenate([present, o.planned]),
+                    guarded=np.concatenate([self.movers.dynamic, o.guarded]),
+                    tracks=(None,) * n + o.tracks,
+                    robots=len(o.radii),
+                    obstacles=n,
+                )
             self._known = t, known
         return self._known[1]
 
@@ -168,9 +178,13 @@ class MovingWorld:
         start[:2] = np.clip(start[:2], margin, [size_x - margin, size_y - margin])
         goal = self.scenario.goal
         return make_problem(
-            start, (goal.x, goal.y, goal.theta), self.circles(self.known(t), start[:2]), (size_x, size_y),
-            self.inflation, margin,
-        )  # fmt: skip
+            start,
+            (goal.x, goal.y, goal.theta),
+            self.circles(self.known(t), start[:2]),
+            (size_x, size_y),
+            self.inflation,
+            margin,
+        )
 
     def path_blocked(self, t: float, position: np.ndarray, path: np.ndarray, hint: int) -> bool:
         """Whether the path in force (n, 2), from the point `hint` near the robot at `position` (2,) and for

@@ -207,9 +207,12 @@ class Simulation:
         try:
             self.decoder_camera = decoder_camera(scenario.world, self.pinhole)
             chain = CameraChain(
-                camera=scenario.camera, tag=scenario.robot.tag, detector=scenario.detector, decoder=self.decoder_camera,
+                camera=scenario.camera,
+                tag=scenario.robot.tag,
+                detector=scenario.detector,
+                decoder=self.decoder_camera,
                 others=() if lane is None else lane.others_prefixes,
-            )  # fmt: skip
+            )
             if lane is None:
                 self.capture.setup(self.model, scenario.world, chain, self.robot, self.ids.qpos_root)
             else:  # a fleet's lanes capture inline, all through one renderer
@@ -274,9 +277,12 @@ class Simulation:
             problem = self.moving.problem(0.0, problem.start)
         try:
             self.plan = make_plan(
-                self.planner, problem, np.random.default_rng([seed, *key] if key else seed), s.planner.spacing_m,
+                self.planner,
+                problem,
+                np.random.default_rng([seed, *key] if key else seed),
+                s.planner.spacing_m,
                 self.planner_name,
-            )  # fmt: skip
+            )
         except NoPathError:
             # In a world that moves, no path now is no path yet: the robot holds on its start and plans again, as it
             # does for a replan that finds none (a door shut for the run's first seconds).
@@ -550,8 +556,15 @@ class Simulation:
         if record and self.moving is not None and self.moving.movers.any and self.recording:
             where = self.data.mocap_pos
             there = mocap_there(where[:, 2])
-            self.log.movers(st.step, now, self.mover_rows, there, where[:, :2], self.obstacle_radii[self.mover_rows],
-                            self.scenario.sim.obstacle_height)  # fmt: skip
+            self.log.movers(
+                st.step,
+                now,
+                self.mover_rows,
+                there,
+                where[:, :2],
+                self.obstacle_radii[self.mover_rows],
+                self.scenario.sim.obstacle_height,
+            )
         predicted = self.estimator.pose
         at_exposure = self._true_poses_at(np.array([exposed]))[0] if exposure > 0 else None
         job = FrameJob(
@@ -566,9 +579,15 @@ class Simulation:
         )
         now_pose = true_pose(d, self.ids)
         frame = _Frame(
-            self.capture.submit(job), st.step, now, exposed, now_pose if at_exposure is None else at_exposure,
-            true_velocity(d, self.ids), now_pose, record,
-        )  # fmt: skip
+            self.capture.submit(job),
+            st.step,
+            now,
+            exposed,
+            now_pose if at_exposure is None else at_exposure,
+            true_velocity(d, self.ids),
+            now_pose,
+            record,
+        )
         self.frames.append(frame)
         if not lost:
             self.in_flight.append([now + c.latency_s, frame, None])
@@ -819,9 +838,12 @@ class Simulation:
         return self._slewed(setpoints, (0.0, 0.0), SAFETY_DECELERATION, self.scenario.controller.turn_acceleration)
 
     def _slewed(
-        self, previous: tuple[float, float], wanted: tuple[float, float], acceleration: float | None = None,
+        self,
+        previous: tuple[float, float],
+        wanted: tuple[float, float],
+        acceleration: float | None = None,
         turn_acceleration: float | None = None,
-    ) -> tuple[float, float]:  # fmt: skip
+    ) -> tuple[float, float]:
         """The wheel setpoints `wanted`, their speed and turn changed from `previous` by at most `acceleration`
         (m/s^2) and `turn_acceleration` (rad/s^2) a control period; by default SLEW_FACTOR times the controller's (a
         command that binds them is one that jumps: after a hold, or a replan)."""

@@ -183,14 +183,27 @@ def camera_settings(scenario: Scenario) -> dict:
     """The overhead camera the run used, its realism settings included, and the odometry's."""
     c, o = scenario.camera, scenario.odometry
     return {
-        "width": c.width, "height": c.height, "fps": c.fps, "noise_std": c.noise_std, "latency_s": c.latency_s,
-        "dropout": c.dropout, "dropout_burst_frames": c.dropout_burst_frames, "occlusion_start_s": c.occlusion_start_s,
-        "occlusion_s": c.occlusion_s, "exposure_s": c.exposure_s,
-        "defocus_px": c.defocus_px, "vignetting": c.vignetting, "stream_jpeg_quality": c.stream_jpeg_quality,
-        "distortion": list(c.distortion), "calibration": c.calibration,
-        "odometry": {"encoder_cpr": o.encoder_cpr, "wheel_radius_error": o.wheel_radius_error,
-                     "half_track_error": o.half_track_error},
-    }  # fmt: skip
+        "width": c.width,
+        "height": c.height,
+        "fps": c.fps,
+        "noise_std": c.noise_std,
+        "latency_s": c.latency_s,
+        "dropout": c.dropout,
+        "dropout_burst_frames": c.dropout_burst_frames,
+        "occlusion_start_s": c.occlusion_start_s,
+        "occlusion_s": c.occlusion_s,
+        "exposure_s": c.exposure_s,
+        "defocus_px": c.defocus_px,
+        "vignetting": c.vignetting,
+        "stream_jpeg_quality": c.stream_jpeg_quality,
+        "distortion": list(c.distortion),
+        "calibration": c.calibration,
+        "odometry": {
+            "encoder_cpr": o.encoder_cpr,
+            "wheel_radius_error": o.wheel_radius_error,
+            "half_track_error": o.half_track_error,
+        },
+    }
 
 
 def fused_errors(outcome: Outcome) -> np.ndarray:
@@ -227,8 +240,9 @@ def failure_line(summary: dict) -> str:
     if "robots" in summary:
         return "; ".join(
             f"robots[{i}] ({robot['name']!r}): {failure_line({**robot, 'scenario': summary['scenario']})}"
-            for i, robot in enumerate(summary["robots"]) if not robot["reached_goal"]
-        )  # fmt: skip
+            for i, robot in enumerate(summary["robots"])
+            if not robot["reached_goal"]
+        )
     final, status = summary["final_error"], summary["status"]
     where = f"{1e3 * final['position_m']:.1f} mm and {final['heading_deg']:.2f} deg from the goal"
     if status == "collision":

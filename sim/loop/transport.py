@@ -55,9 +55,14 @@ class InlineCapture:
         self.capture: Capture | None = None
 
     def setup(
-        self, model: mujoco.MjModel, world: World, chain: CameraChain, robot: RobotParams, qpos_root: int,
+        self,
+        model: mujoco.MjModel,
+        world: World,
+        chain: CameraChain,
+        robot: RobotParams,
+        qpos_root: int,
         camera: OverheadCamera | None = None,
-    ) -> None:  # fmt: skip
+    ) -> None:
         """camera: a renderer shared with other inline captures of `model` (a fleet's); None: its own."""
         self.capture = Capture(model, chain, robot, qpos_root, camera)
 
@@ -83,9 +88,11 @@ class ProcessCapture:
         # sys.path is set to this one's, in this one's order, once the interpreter is up (PYTHONPATH would put it
         # all ahead of the standard library).
         self.process = subprocess.Popen(
-            [sys.executable, "-c", SERVE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+            [sys.executable, "-c", SERVE],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
             env=child_env(**{PATH_ENV: os.pathsep.join(sys.path)}),
-        )  # fmt: skip
+        )
         self.results: queue.SimpleQueue = queue.SimpleQueue()
         self.reader = threading.Thread(
             target=_read_results, args=(self.process.stdout, self.results), name="capture-results", daemon=True

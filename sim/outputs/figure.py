@@ -64,8 +64,16 @@ def _draw(frame_rgb: np.ndarray, pinhole: PinholeModel, rows: list[tuple], scale
         cv2.drawMarker(image, tuple(int(v) for v in s), START_BGR, cv2.MARKER_TILTED_CROSS, 14 * scale, 2 * scale)
         cv2.drawMarker(image, tuple(int(v) for v in g), GOAL_BGR, cv2.MARKER_DIAMOND, 14 * scale, 2 * scale)
         if name is not None:
-            cv2.putText(image, name, (int(s[0]) + 8 * scale, int(s[1]) - 8 * scale), cv2.FONT_HERSHEY_SIMPLEX,
-                        0.5 * scale, START_BGR, scale, cv2.LINE_AA)  # fmt: skip
+            cv2.putText(
+                image,
+                name,
+                (int(s[0]) + 8 * scale, int(s[1]) - 8 * scale),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.5 * scale,
+                START_BGR,
+                scale,
+                cv2.LINE_AA,
+            )
     return image
 
 

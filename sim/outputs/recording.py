@@ -119,9 +119,13 @@ def plan_strip(path: np.ndarray) -> rr.LineStrips3D:
 
 
 def log_plan(
-    rec: rr.RecordingStream, path: np.ndarray, start: np.ndarray, goal: np.ndarray, static: bool = True,
+    rec: rr.RecordingStream,
+    path: np.ndarray,
+    start: np.ndarray,
+    goal: np.ndarray,
+    static: bool = True,
     entity: str = "/world/plan",
-) -> None:  # fmt: skip
+) -> None:
     """The planned path as a line a centimetre over the floor, with start and goal, static; in a world that moves
     (static False) the first of the plan's versions, at t = 0, each replan's following at its own time. (entity: a
     fleet's robot's own, EntityPaths.plan.)"""
@@ -233,15 +237,29 @@ class EntityPaths:
     def of(cls, name: str | None) -> "EntityPaths":
         if name is None:
             return cls(
-                robot="/world/robot", trail="/world/trail", plan="/world/plan", motors="/motors", errors="/errors",
-                estimate="/estimate", camera="/camera", window="/world/camera/window", tag="/world/camera/image/tag",
+                robot="/world/robot",
+                trail="/world/trail",
+                plan="/world/plan",
+                motors="/motors",
+                errors="/errors",
+                estimate="/estimate",
+                camera="/camera",
+                window="/world/camera/window",
+                tag="/world/camera/image/tag",
                 events="/events",
-            )  # fmt: skip
+            )
         return cls(
-            robot=f"/world/robots/{name}", trail=f"/world/robots/{name}/trail", plan=f"/world/robots/{name}/plan",
-            motors=f"/motors/{name}", errors=f"/errors/{name}", estimate=f"/estimate/{name}", camera=f"/camera/{name}",
-            window=f"/world/camera/windows/{name}", tag=f"/world/camera/image/tags/{name}", events=f"/events/{name}",
-        )  # fmt: skip
+            robot=f"/world/robots/{name}",
+            trail=f"/world/robots/{name}/trail",
+            plan=f"/world/robots/{name}/plan",
+            motors=f"/motors/{name}",
+            errors=f"/errors/{name}",
+            estimate=f"/estimate/{name}",
+            camera=f"/camera/{name}",
+            window=f"/world/camera/windows/{name}",
+            tag=f"/world/camera/image/tags/{name}",
+            events=f"/events/{name}",
+        )
 
     def event(self, entity: str) -> str:
         """An /events/... entity as this robot logs it."""
@@ -263,9 +281,13 @@ class RunLog:
     control_logged = False  # the control step's truth, command and wheels are the bag's (below)
 
     def __init__(
-        self, rec: rr.RecordingStream, jpeg_quality: int = 90, raw_images: bool = False, tag_id: int = 0,
+        self,
+        rec: rr.RecordingStream,
+        jpeg_quality: int = 90,
+        raw_images: bool = False,
+        tag_id: int = 0,
         robot: str | None = None,
-    ) -> None:  # fmt: skip
+    ) -> None:
         """robot: a fleet's robot by name, whose entities are its own (EntityPaths); None: the robot alone."""
         self.rec = rec
         self.paths = EntityPaths.of(robot)
@@ -407,8 +429,16 @@ class RunLog:
             self.paths.event(entity), rr.TextLog(text, level=rr.TextLogLevel.WARN if warn else rr.TextLogLevel.INFO)
         )
 
-    def movers(self, step: int, time: float, rows: np.ndarray, present: np.ndarray, centres: np.ndarray,
-               radii: np.ndarray, height: float) -> None:  # fmt: skip
+    def movers(
+        self,
+        step: int,
+        time: float,
+        rows: np.ndarray,
+        present: np.ndarray,
+        centres: np.ndarray,
+        radii: np.ndarray,
+        height: float,
+    ) -> None:
         """Where the obstacles that move or appear are at a recorded frame: their scenario rows (k,), whether each is
         there yet (k,), centres (k, 2), radii (k,); those there are drawn."""
         centres, radii = centres[present], radii[present]
@@ -416,11 +446,12 @@ class RunLog:
         self.rec.log(
             "/world/obstacles/moving",
             rr.Cylinders3D(
-                lengths=np.full(len(radii), height), radii=radii,
+                lengths=np.full(len(radii), height),
+                radii=radii,
                 centers=np.column_stack([centres, np.full(len(radii), height / 2)]).reshape(-1, 3),
                 colors=[OBSTACLE_COLOUR],
             ),
-        )  # fmt: skip
+        )
 
     def errors_tracking(self, step: int, time: float, cross_track: float, heading_deg: float) -> None:
         """The true pose against the plan: cross-track (m, left positive) and heading error (deg)."""
@@ -454,9 +485,11 @@ class RunLog:
         steps, times, pinholes = self.window_pinholes
         if steps:
             columns = rr.Pinhole.columns(
-                image_from_camera=[K for K, _ in pinholes], resolution=[size for _, size in pinholes],
-                camera_xyz=[rr.ViewCoordinates.RDF] * len(steps), image_plane_distance=[0.3] * len(steps),
-            )  # fmt: skip
+                image_from_camera=[K for K, _ in pinholes],
+                resolution=[size for _, size in pinholes],
+                camera_xyz=[rr.ViewCoordinates.RDF] * len(steps),
+                image_plane_distance=[0.3] * len(steps),
+            )
             self._columns(self.paths.window, steps, times, columns)
             self.window_pinholes = ([], [], [])
         steps, times, strips = self.tags

@@ -115,8 +115,17 @@ class BagLog(NullLog):
         self.store = _typestore()
         self.types = self.store.types
         forever = QosTime(2147483647, 4294967295)
-        self.latched = Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL,
-                           forever, forever, QosLiveliness.AUTOMATIC, forever, avoid_ros_namespace_conventions=False)  # fmt: skip
+        self.latched = Qos(
+            QosHistory.KEEP_LAST,
+            1,
+            QosReliability.RELIABLE,
+            QosDurability.TRANSIENT_LOCAL,
+            forever,
+            forever,
+            QosLiveliness.AUTOMATIC,
+            forever,
+            avoid_ros_namespace_conventions=False,
+        )
         self.writer = None
         self.path: Path | None = None
         self.world: BagWorld | None = None
@@ -219,8 +228,25 @@ class BagLog(NullLog):
         c, s = math.cos(theta), math.sin(theta)
         _, _, qz, qw = _yaw(theta)
         # The twist in base_link's axes, as Odometry's is.
-        values = [sec, nanosec, x, y, 0.0, 0.0, 0.0, qz, qw, *ZEROS_36, c * xdot + s * ydot, -s * xdot + c * ydot, 0.0,
-                  0.0, 0.0, yaw_rate, *ZEROS_36]  # fmt: skip
+        values = [
+            sec,
+            nanosec,
+            x,
+            y,
+            0.0,
+            0.0,
+            0.0,
+            qz,
+            qw,
+            *ZEROS_36,
+            c * xdot + s * ydot,
+            -s * xdot + c * ydot,
+            0.0,
+            0.0,
+            0.0,
+            yaw_rate,
+            *ZEROS_36,
+        ]
         self._raw("/ground_truth/odom", time, self.packers["/ground_truth/odom"].pack(values))
 
     def command(self, step: int, time: float, v: float, omega: float) -> None:
@@ -261,8 +287,16 @@ class BagLog(NullLog):
         self.plan(time, path)
 
     @_timed
-    def movers(self, step: int, time: float, rows: np.ndarray, present: np.ndarray, centres: np.ndarray,
-               radii: np.ndarray, height: float) -> None:  # fmt: skip
+    def movers(
+        self,
+        step: int,
+        time: float,
+        rows: np.ndarray,
+        present: np.ndarray,
+        centres: np.ndarray,
+        radii: np.ndarray,
+        height: float,
+    ) -> None:
         """The moving obstacles at a recorded frame: scenario rows (k,), whether each is there, centres (k, 2), radii."""
         rows, present = np.asarray(rows, dtype=int), np.asarray(present, dtype=bool)
         obstacles = np.column_stack([np.asarray(centres, dtype=float).reshape(-1, 2), np.asarray(radii, dtype=float)])
@@ -376,7 +410,7 @@ class BagLog(NullLog):
                 mesh_resource="",
                 mesh_file=T["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, np.uint8)),
                 mesh_use_embedded_materials=False,
-            )  # fmt: skip
+            )
             for row, (x, y, r) in zip(rows.tolist(), obstacles.tolist())
         ]
         return T["visualization_msgs/msg/MarkerArray"](markers=markers)
@@ -388,10 +422,18 @@ class BagLog(NullLog):
         projection = np.column_stack([K, np.zeros(3)])
         roi = T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
         return T["sensor_msgs/msg/CameraInfo"](
-            header=self._header(0.0, FRAMES["camera"]), height=world.height, width=world.width,
-            distortion_model="plumb_bob" if len(distortion) == 5 else "rational_polynomial", d=distortion,
-            k=K.reshape(-1), r=np.eye(3).reshape(-1), p=projection.reshape(-1), binning_x=0, binning_y=0, roi=roi,
-        )  # fmt: skip
+            header=self._header(0.0, FRAMES["camera"]),
+            height=world.height,
+            width=world.width,
+            distortion_model="plumb_bob" if len(distortion) == 5 else "rational_polynomial",
+            d=distortion,
+            k=K.reshape(-1),
+            r=np.eye(3).reshape(-1),
+            p=projection.reshape(-1),
+            binning_x=0,
+            binning_y=0,
+            roi=roi,
+        )
 
 
 class BagUnavailable(BadInput):
@@ -422,8 +464,44 @@ def _pose_covariance(covariance: np.ndarray | None) -> list[float]:
         return ZEROS_36
     (xx, xy, xt), (yx, yy, yt), (tx, ty, tt) = covariance.tolist()
     p, z = PLANAR_VARIANCE, 0.0
-    return [xx, xy, z, z, z, xt, yx, yy, z, z, z, yt, z, z, p, z, z, z,
-            z, z, z, p, z, z, z, z, z, z, p, z, tx, ty, z, z, z, tt]  # fmt: skip
+    return [
+        xx,
+        xy,
+        z,
+        z,
+        z,
+        xt,
+        yx,
+        yy,
+        z,
+        z,
+        z,
+        yt,
+        z,
+        z,
+        p,
+        z,
+        z,
+        z,
+        z,
+        z,
+        z,
+        p,
+        z,
+        z,
+        z,
+        z,
+        z,
+        z,
+        p,
+        z,
+        tx,
+        ty,
+        z,
+        z,
+        z,
+        tt,
+    ]
 
 
 def _yaw(theta: float) -> tuple[float, float, float, float]:

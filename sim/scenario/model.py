@@ -125,15 +125,20 @@ class Scenario:
     def world(self) -> World:
         """The part of the scenario the MjSpec build reads."""
         return World(
-            arena_size=self.arena_size, obstacles=self.obstacles, start=self.start,
-            motors=self.motors, sim=self.sim, camera=self.camera,
+            arena_size=self.arena_size,
+            obstacles=self.obstacles,
+            start=self.start,
+            motors=self.motors,
+            sim=self.sim,
+            camera=self.camera,
             # The first robot is the scene's own: it wears its table's tag (a scenario made in code may not say so).
             robot=self.robot if not self.robots else dataclasses.replace(self.robot, tag_id=self.robots[0].tag_id),
             others=tuple(
                 Placement(prefix=robot_prefix(i, r.name), start=r.start, tag_id=r.tag_id)
-                for i, r in enumerate(self.robots) if i > 0
+                for i, r in enumerate(self.robots)
+                if i > 0
             ),
-        )  # fmt: skip
+        )
 
     @property
     def is_fleet(self) -> bool:
@@ -145,13 +150,18 @@ class Scenario:
         scenario's place (the others are added by the fleet's loop as it runs)."""
         r = self.robots[index]
         return dataclasses.replace(
-            self, start=r.start, goal=r.goal, goal_tolerance_m=r.goal_tolerance_m,
-            goal_tolerance_deg=r.goal_tolerance_deg, robot=dataclasses.replace(self.robot, tag_id=r.tag_id),
+            self,
+            start=r.start,
+            goal=r.goal,
+            goal_tolerance_m=r.goal_tolerance_m,
+            goal_tolerance_deg=r.goal_tolerance_deg,
+            robot=dataclasses.replace(self.robot, tag_id=r.tag_id),
             planner=self.planner if r.planner_kind is None else dataclasses.replace(self.planner, kind=r.planner_kind),
-            controller=self.controller if r.controller_kind is None
+            controller=self.controller
+            if r.controller_kind is None
             else dataclasses.replace(self.controller, kind=r.controller_kind),
             robots=(),
-        )  # fmt: skip
+        )
 
     @property
     def dynamic(self) -> bool:

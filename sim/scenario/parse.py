@@ -293,11 +293,16 @@ def _robots(value: Any, fail) -> tuple[FleetRobot, ...]:
         goal, tolerance_m, tolerance_deg = _goal(_table(item, "goal", _prefixed(fail, where)), f"{where}.goal", fail)
         robots.append(
             FleetRobot(
-                name=name, tag_id=tag_id, start=_pose(_table(item, "start", _prefixed(fail, where)), f"{where}.start", fail),
-                goal=goal, goal_tolerance_m=tolerance_m, goal_tolerance_deg=tolerance_deg,
-                planner_kind=kinds.get("planner"), controller_kind=kinds.get("controller"),
+                name=name,
+                tag_id=tag_id,
+                start=_pose(_table(item, "start", _prefixed(fail, where)), f"{where}.start", fail),
+                goal=goal,
+                goal_tolerance_m=tolerance_m,
+                goal_tolerance_deg=tolerance_deg,
+                planner_kind=kinds.get("planner"),
+                controller_kind=kinds.get("controller"),
             )
-        )  # fmt: skip
+        )
     for key in ("name", "tag_id"):
         seen: dict[Any, int] = {}
         for i, r in enumerate(robots):

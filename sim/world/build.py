@@ -74,8 +74,13 @@ def build_spec(world: World) -> mujoco.MjSpec:
                 _touch_sensor(spec, f"{prefix}{TOUCH_SENSOR}_{i}", f"{MOVER_PREFIX}{i}", prefix)
     for i, first in enumerate(prefixes):
         for j in range(i + 1, len(prefixes)):  # robot against robot: the other's whole subtree
-            _touch_sensor(spec, f"{ROBOTS_TOUCH_SENSOR}_{i}_{j}", f"{prefixes[j]}{names.CHASSIS}", first,
-                          mujoco.mjtObj.mjOBJ_XBODY)  # fmt: skip
+            _touch_sensor(
+                spec,
+                f"{ROBOTS_TOUCH_SENSOR}_{i}_{j}",
+                f"{prefixes[j]}{names.CHASSIS}",
+                first,
+                mujoco.mjtObj.mjOBJ_XBODY,
+            )
     return spec
 
 
@@ -115,9 +120,14 @@ def _touch_sensor(
     """A contact sensor counting the robot's (`prefix`'s) touches of `body`'s geoms (kind mjOBJ_XBODY: of its whole
     subtree): data "found", bit 0; no reduction; one slot."""
     spec.add_sensor(
-        name=name, type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=mujoco.mjtObj.mjOBJ_XBODY,
-        objname=f"{prefix}{names.CHASSIS}", reftype=kind, refname=body, intprm=[CONTACT_FOUND, 0, 1],
-    )  # fmt: skip
+        name=name,
+        type=mujoco.mjtSensor.mjSENS_CONTACT,
+        objtype=mujoco.mjtObj.mjOBJ_XBODY,
+        objname=f"{prefix}{names.CHASSIS}",
+        reftype=kind,
+        refname=body,
+        intprm=[CONTACT_FOUND, 0, 1],
+    )
 
 
 def _add_movers(spec: mujoco.MjSpec, world: World, height: float) -> None:
@@ -131,22 +141,32 @@ def _add_movers(spec: mujoco.MjSpec, world: World, height: float) -> None:
         body = spec.worldbody.add_body(name=f"{MOVER_PREFIX}{i}", mocap=True, pos=[x, y, z])
         size = [obstacle.radius, height / 2, 0.0]
         body.add_geom(
-            name=f"{OBSTACLE_PREFIX}{i}", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=size, pos=[0, 0, height / 2],
+            name=f"{OBSTACLE_PREFIX}{i}",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=size,
+            pos=[0, 0, height / 2],
             group=HIDDEN_GROUP,
-        )  # fmt: skip
+        )
         body.add_geom(
-            name=f"{OBSTACLE_PREFIX}{i}_visual", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=size,
-            pos=[0, 0, height / 2], material="obstacle", contype=0, conaffinity=0, group=1,
-        )  # fmt: skip
+            name=f"{OBSTACLE_PREFIX}{i}_visual",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=size,
+            pos=[0, 0, height / 2],
+            material="obstacle",
+            contype=0,
+            conaffinity=0,
+            group=1,
+        )
 
 
 def touch_sensors(model: mujoco.MjModel, prefix: str = "") -> list[int]:
     """Addresses in sensordata of every obstacle contact sensor of the robot (`prefix`'s): the fixed obstacles' one
     and each mover's."""
     return [
-        int(model.sensor_adr[s]) for s in range(model.nsensor)
+        int(model.sensor_adr[s])
+        for s in range(model.nsensor)
         if (model.sensor(s).name or "").startswith(f"{prefix}{TOUCH_SENSOR}")
-    ]  # fmt: skip
+    ]
 
 
 def robots_touch_sensors(model: mujoco.MjModel) -> dict[tuple[int, int], int]:
@@ -248,7 +268,8 @@ def _set_motors(spec: mujoco.MjSpec, motors: MotorConfig, prefix: str) -> None:
 def obstacle_geoms(model: mujoco.MjModel) -> np.ndarray:
     """Geom ids of the world's obstacles, in its order."""
     ids = [
-        g for g in range(model.ngeom)
+        g
+        for g in range(model.ngeom)
         if (model.geom(g).name or "").startswith(OBSTACLE_PREFIX) and not model.geom(g).name.endswith("_visual")
-    ]  # fmt: skip
+    ]
     return np.array(sorted(ids, key=lambda g: int(model.geom(g).name[len(OBSTACLE_PREFIX) :])), dtype=int)
