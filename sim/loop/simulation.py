@@ -807,8 +807,9 @@ class Simulation:
         cruise, latency = self.scenario.controller.cruise_speed, self.scenario.camera.latency_s
         if st.hold == "safety":
             # Only a replan hands the robot back: its new path, driven at cruise, must keep clear of every mover, or
-            # at least be clearer than staying where it is (an obstacle coming at the robot at rest).
-            if st.replanned_since_stop:
+            # at least be clearer than staying where it is (an obstacle coming at the robot at rest). A robot alone
+            # is handed back once it has braked to rest: the controller would take it on at the hold's speed.
+            if st.replanned_since_stop and (self.lane is not None or speed <= STOPPED_SPEED):
                 look = look_s(cruise, period, latency)
                 go = w.danger(t, self.scoring_path, 0.0, cruise, period)
                 stay = w.danger(t, self.scoring_path, 0.0, 0.0, period, look)
@@ -834,8 +835,13 @@ class Simulation:
         """A held robot's wheel setpoints one control period nearer rest: its speed down by SAFETY_DECELERATION's
         share (what the safety layer counts on), its turn by the controller's turn acceleration's. A stop at once
         from cruise pitches the robot 27 degrees onto its nose, the caster lifting and the deck striking the floor,
-        and the tag's plate, tilted, reads 4 cm off: the filter then rejects the camera for seconds."""
-        return self._slewed(setpoints, (0.0, 0.0), SAFETY_DECELERATION, self.scenario.controller.turn_acceleration)
+        and the tag's plate, tilted, reads 4 cm off: the filter then rejects the camera for seconds. A robot alone
+        brakes at BRAKE_FACTOR times the controller's acceleration instead (1.2 m/s^2 by default, pitch under 1 deg):
+        at the safety layer's 0.6 it went twice as far toward what it stopped for, and `patrol` under every
+        imperfection ran into a mover it had stopped for in time."""
+        c = self.scenario.controller
+        braking = SAFETY_DECELERATION if self.lane is not None else BRAKE_FACTOR * c.acceleration
+        return self._slewed(setpoints, (0.0, 0.0), braking, c.turn_acceleration)
 
     def _slewed(
         self,
@@ -937,10 +943,7 @@ class Simulation:
         return replan(self.planner, problem, self.replan_rng, p.replan_budget_s, p.spacing_m, self.planner_name)
 
     def _braking(self) -> float:
-        """The deceleration (m/s^2) the robot stops at before a turn: the controller's (BRAKE_FACTOR times its
-        acceleration), or SAFETY_DECELERATION held."""
-        if self.state.hold is not None:
-            return SAFETY_DECELERATION
+        """The deceleration (m/s^2) the robot stops at before a turn: BRAKE_FACTOR times the controller's."""
         return BRAKE_FACTOR * self.scenario.controller.acceleration
 
     def _braking_rest(self, estimate: np.ndarray, path: np.ndarray) -> np.ndarray | None:
