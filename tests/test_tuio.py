@@ -5,6 +5,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -76,6 +77,11 @@ def streamed(tmp_path_factory):
     result = _run_with_sink(
         parse_scenario(scenario_dict(**SHORT, tuio={"address": f"127.0.0.1:{port}"}), "s.toml"), decoded
     )
+    # The run has sent every bundle; the client's thread may not have read the last ones yet (it lost one to an early
+    # shutdown on a busy machine): wait until it has one fseq per frame sent, for at most 30 s.
+    deadline = time.monotonic() + 30.0
+    while len(fseq) < len(decoded.frames) and time.monotonic() < deadline:
+        time.sleep(0.01)
     client.shutdown()
     client.server_close()
     calibration = calibrate_camera(board_scene(scenario.world), scenario.camera)
