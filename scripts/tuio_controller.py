@@ -4,7 +4,7 @@ It knows only what a lab's client knows: the TUIO 1.1 stream of the tag (`diffbo
 (`diffbot plan` JSON: the path, start and goal), the camera's calibration (`diffbot calibrate` YAML) and
 the robot's datasheet (wheel radius, half-track, plate height). It turns each TUIO position into a floor
 point with the calibration (undistort, then the ray meets the plate's plane), follows the path by pure
-pursuit, turns to the goal's heading, and sends wheel speeds to `diffbot run --control` (sim/external.py
+pursuit, turns to the goal's heading, and sends wheel speeds to `diffbot run --control` (sim/links/external.py
 documents the messages). With --drop it loses that share of its commands on purpose, as a lossy link would.
 
     python scripts/tuio_controller.py --plan plan.json --calibration camera.yaml --tuio-port 3333 \\

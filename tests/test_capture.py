@@ -1,4 +1,4 @@
-"""The camera's capture in a process of its own beside the physics (sim/capture.py): the same numbers as inline,
+"""The camera's capture in a process of its own beside the physics (sim/loop/transport.py): the same numbers as inline,
 and a process that never outlives its run, whatever ends it."""
 
 import os

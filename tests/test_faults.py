@@ -94,7 +94,7 @@ def test_a_signal_mid_run_closes_the_recording_and_claims_nothing(slow, tmp_path
 
 @pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_a_signal_mid_run_stops_the_cameras_process_too(tmp_path, sig, code):
-    """With latency the camera is captured in a process of its own (sim/capture.py): the run still ends in one
+    """With latency the camera is captured in a process of its own (sim/loop/transport.py): the run still ends in one
     line with its recording closed, and that process does not outlive it."""
     from test_capture import capture_processes
 

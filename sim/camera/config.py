@@ -48,7 +48,7 @@ class CameraConfig:
     # search), and full frames reach the recording at record_fps.
     aoi: bool = True
     record_fps: float = bounded(2.0, 0.1, 240.0, "full frames per second in the recording (at most fps)")
-    # OpenCV's model [k1, k2, p1, p2, k3]; the render is warped by it (sim/lens.py).
+    # OpenCV's model [k1, k2, p1, p2, k3]; the render is warped by it (sim/camera/lens.py).
     distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
     # What the decoder believes of the camera: "truth" (MuJoCo's own camera), "board" (diffbot calibrate's
     # method, run on this camera), or an OpenCV YAML file, which then is the camera's model for the render too.

@@ -4,7 +4,7 @@
 - vignetting: the natural cos^4 fall-off of a wide lens, scaled so the image corners are `vignetting` darker;
 - the stream: frames that reach the decoder JPEG-compressed at `stream_jpeg_quality` (1-100; 0: raw),
   as a USB webcam's MJPEG stream delivers them.
-Motion blur is not here: it integrates renders over the exposure (sim/loop.py). Read noise is sim/camera.py's.
+Motion blur is not here: it integrates renders over the exposure (sim/camera/render.py). Read noise is sim/camera/noise.py's.
 """
 
 import math

@@ -6,7 +6,7 @@ lateral acceleration on curves, the distance left) and differ in how they steer 
   error e_y (left positive) and heading error e_theta against the path's tangent and curvature kappa,
       omega = v kappa - k_y v e_y - k_theta v sin(e_theta),
   which makes e_y obey e_y'' + k_theta e_y' + k_y e_y = 0 per metre travelled;
-- `pure_pursuit` (sim/pure_pursuit.py): the arc through the path point `lookahead_m` ahead.
+- `pure_pursuit` (sim/control/pure_pursuit.py): the arc through the path point `lookahead_m` ahead.
 Each is a controller as the contract's protocol has it: `reset(path, goal)`, `step(estimate, t) -> (v, omega)`, `done`.
 """
 

@@ -230,7 +230,7 @@ class Capture:
 
     def _still(self, job: FrameJob, window: Window | None, piece: np.ndarray | None) -> np.ndarray:
         """One full frame with the robot at mid-exposure, for the recording: the static scene with the robot's window
-        rendered over it (sim/aoi.py's Backdrop). With no exposure, the decoder's window `piece` (its RGB render)
+        rendered over it (sim/camera/windows.py's Backdrop). With no exposure, the decoder's window `piece` (its RGB render)
         shows the same instant: when it holds the robot's window, it is pasted instead, and nothing is rendered."""
         if job.mocap is not None or not self.chain.alone:  # things move that the backdrop drawn once does not hold
             self.data.qpos[:] = job.qpos

@@ -57,7 +57,7 @@ class Outcome:
         math.inf
     )  # smallest true gap (m) between footprint and obstacle, in the plane; < 0 on contact
     max_tilt_deg: float = 0.0  # the body's largest tilt from upright (deg) over every physics step: pitch and roll
-    control: dict | None = None  # an external controller's link: what it carried (sim/external.py)
+    control: dict | None = None  # an external controller's link: what it carried (sim/links/external.py)
 
     @property
     def driven(self) -> np.ndarray:
