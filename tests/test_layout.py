@@ -133,3 +133,35 @@ def test_the_layout_check_can_fail():
     """The checks above read real imports: the CLI's own function-level ones are found."""
     assert "sim.loop.experiment.run" not in imports(SIM / "cli.py", nested=False)
     assert any(name.startswith("sim.") for name in imports(SIM / "cli.py", nested=True))
+
+
+def entity_literals(path: Path) -> list[str]:
+    """The string constants in a module that read as a recording's entity path ("/events/..."), docstrings aside."""
+    tree = ast.parse(path.read_text())
+    docstrings = {
+        id(node.body[0].value)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef)
+        and node.body
+        and isinstance(node.body[0], ast.Expr)
+        and isinstance(node.body[0].value, ast.Constant)
+    }
+    return [
+        node.value
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Constant)
+        and isinstance(node.value, str)
+        and id(node) not in docstrings
+        and len(node.value) > 1
+        and node.value[0] == "/"
+        and node.value[1].isalpha()
+        and " " not in node.value
+    ]
+
+
+def test_the_loop_hands_quantities_to_its_log_and_names_no_entity():
+    """Entity paths live with the recording (sim/outputs): the loop calls the Log interface (sim/outputs/log.py) and
+    writes none itself; the check finds the one the recording writes."""
+    found = {path.name: entity_literals(path) for path in sorted((SIM / "loop").glob("*.py"))}
+    assert not {name: paths for name, paths in found.items() if paths}
+    assert "/fleet/separation" in entity_literals(SIM / "outputs" / "recording.py")

@@ -24,10 +24,10 @@ from sim.loop.simulation import Simulation
 from sim.loop.summary import summarise, summarise_fleet
 from sim.outputs.figure import Route, draw_routes
 from sim.outputs.folder import FIGURE, INTERRUPTED_ROSBAG, RECORDING, ROSBAG, SUMMARY, OutputDir
+from sim.outputs.log import TeeLog
 from sim.outputs.recording import (
     EntityPaths,
     RunLog,
-    TeeLog,
     close_recording,
     log_camera,
     log_plan,
@@ -410,7 +410,7 @@ def _log_static(rec, scenario: Scenario, simulation, plan) -> None:
                 rec,
                 robot_plan.cost_history,
                 robot_plan.swarm,
-                "/planner/pso" if name is None else f"/planner/{name}/pso",
+                paths.pso,
             )
         log_robot_shapes(rec, scenario.robot.tag.plate_side_m, paths.robot)
     p = simulation.pinhole

@@ -307,7 +307,7 @@ class Fleet:
         if log and self.log is not None:
             _, i, j = closest
             gap = footprint_gap(self.robot.footprint, poses[i], poses[j])
-            self.log.scalar("/fleet/separation", self.lanes[0].state.step, float(self.data.time), gap)
+            self.log.separation(self.lanes[0].state.step, float(self.data.time), gap)
         return smallest
 
     def _others(self, i: int, t: float) -> Others:

@@ -59,7 +59,7 @@ from sim.loop.replanning import (
     look_s,
 )
 from sim.loop.transport import InlineCapture, Ticket, open_capture
-from sim.outputs.recording import NullLog, RunLog
+from sim.outputs.log import Event, Log, NullLog
 from sim.scenario.model import Scenario, ScenarioError
 from sim.scenario.validate import check_world
 from sim.world.build import TOUCH_SENSOR, build_model, touch_sensors
@@ -147,7 +147,7 @@ class Simulation:
         *,
         planner: Planner | None = None,
         controller: Controller | None = None,
-        log: RunLog | None = None,
+        log: Log | None = None,
         frame_sinks: Sequence[FrameSink] = (),
         realtime: bool = False,
         inline_capture: bool = False,
@@ -874,7 +874,7 @@ class Simulation:
         if st.hold is None:
             st.safety_stops += 1
             st.held_since = t
-            self.log.event("/events/safety", st.step, t, text, warn=True)
+            self.log.event(Event.SAFETY, st.step, t, text, warn=True)
         st.hold = why
         st.replanned_since_stop = False
         st.next_replan = min(st.next_replan, t)  # and plan round it at once (when the mode replans at all)
@@ -882,7 +882,7 @@ class Simulation:
     def _release(self, t: float, why: str) -> None:
         st = self.state
         st.hold = None
-        self.log.event("/events/safety", st.step, t, f"moving again: {why}")
+        self.log.event(Event.SAFETY, st.step, t, f"moving again: {why}")
 
     def _replan(self, estimate: np.ndarray, t: float) -> None:
         """Plan again from the estimate, in the world as known now; hand the new path to the controller. No path now
@@ -905,7 +905,7 @@ class Simulation:
             if st.hold != "safety":  # a safety stop stays one: only a clear path ends it
                 self._stop(t, "no path", "no path now: holding, planning again")
             st.next_replan = t + MIN_REPLAN_INTERVAL_S
-            self.log.event("/events/replans", st.step, t, "replan: no path now", warn=True)
+            self.log.event(Event.REPLAN, st.step, t, "replan: no path now", warn=True)
             return
         except (InvalidPathError, PluginFailed) as error:
             st.status, st.failure = "planner failed", str(error)
@@ -933,9 +933,7 @@ class Simulation:
             st.next_replan = t + MIN_REPLAN_INTERVAL_S  # held, it looks for a way out at the fastest rate
         st.replanned_since_stop = True
         self.log.plan_version(st.step, t, plan.path)
-        self.log.event(
-            "/events/replans", st.step, t, f"replan {st.replans}: {1e3 * elapsed:.1f} ms, {plan.length:.3f} m"
-        )
+        self.log.event(Event.REPLAN, st.step, t, f"replan {st.replans}: {1e3 * elapsed:.1f} ms, {plan.length:.3f} m")
 
     def _plan_from(self, problem) -> Plan:
         """A replan of this problem, at the scenario's budget and spacing."""

@@ -16,7 +16,11 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from sim.outputs.log import Event
+
 APPLICATION = "diffbot"
+# A fleet's own series: the gap between its two closest robots (m).
+SEPARATION = "/fleet/separation"
 # Buffered series are sent every 30 s of sim time at 2 ms (each send costs the loop its columns' conversion: few,
 # large chunks), the trails as they stand every 3 s, encoded frames in batches of 5 s at 30 Hz.
 SCALAR_FLUSH_STEPS = 15000
@@ -247,6 +251,7 @@ class EntityPaths:
                 window="/world/camera/window",
                 tag="/world/camera/image/tag",
                 events="/events",
+                pso="/planner/pso",
             )
         return cls(
             robot=f"/world/robots/{name}",
@@ -259,11 +264,14 @@ class EntityPaths:
             window=f"/world/camera/windows/{name}",
             tag=f"/world/camera/image/tags/{name}",
             events=f"/events/{name}",
+            pso=f"/planner/{name}/pso",
         )
 
-    def event(self, entity: str) -> str:
-        """An /events/... entity as this robot logs it."""
-        return self.events + entity[len("/events") :] if entity.startswith("/events") else entity
+    pso: str  # the planner's swarm and cost history
+
+    def event(self, kind: Event) -> str:
+        """The entity of one kind of event (a replan, a safety stop) as this robot logs it."""
+        return f"{self.events}/{kind.value}"
 
 
 class RunLog:
@@ -422,12 +430,16 @@ class RunLog:
         self._at(step, time)
         self.rec.log(self.paths.plan, plan_strip(path))
 
-    def event(self, entity: str, step: int, time: float, text: str, warn: bool = False) -> None:
+    def event(self, kind: Event, step: int, time: float, text: str, warn: bool = False) -> None:
         """A line of the run's story: a replan, a safety stop, the robot moving again."""
         self._at(step, time)
         self.rec.log(
-            self.paths.event(entity), rr.TextLog(text, level=rr.TextLogLevel.WARN if warn else rr.TextLogLevel.INFO)
+            self.paths.event(kind), rr.TextLog(text, level=rr.TextLogLevel.WARN if warn else rr.TextLogLevel.INFO)
         )
+
+    def separation(self, step: int, time: float, gap: float) -> None:
+        """A fleet's smallest true gap between two robots' footprints (m), on its first robot's recording."""
+        self.scalar(SEPARATION, step, time, gap)
 
     def movers(
         self,
@@ -546,83 +558,3 @@ class RunLog:
         if self.encoder is not None:
             self.encoder.shutdown(wait=True)
             self.encoder = None
-
-
-class NullLog:
-    """The RunLog of a run that records nothing (sim.run with out=None): every call is accepted and dropped."""
-
-    motors_logged = False
-    control_logged = False
-
-    def motors(self, *args) -> None:
-        pass
-
-    def truth(self, *args) -> None:
-        pass
-
-    def decoded(self, *args) -> None:
-        pass
-
-    def frame(self, *args) -> None:
-        pass
-
-    def window(self, *args) -> None:
-        pass
-
-    def errors_estimate(self, *args) -> None:
-        pass
-
-    def velocity(self, *args) -> None:
-        pass
-
-    def fused(self, *args) -> None:
-        pass
-
-    def arrival(self, *args) -> None:
-        pass
-
-    def errors_tracking(self, *args) -> None:
-        pass
-
-    def plan_version(self, *args) -> None:
-        pass
-
-    def event(self, *args, **kwargs) -> None:
-        pass
-
-    def movers(self, *args) -> None:
-        pass
-
-    def ground_truth(self, *args) -> None:
-        pass
-
-    def command(self, *args) -> None:
-        pass
-
-    def wheels(self, *args) -> None:
-        pass
-
-    def send(self) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-class TeeLog:
-    """Several run logs as one (the recording and the ROS 2 bag): each call is made on every one, in order."""
-
-    def __init__(self, *logs) -> None:
-        self.logs = logs
-        self.motors_logged = any(getattr(log, "motors_logged", True) for log in logs)
-        self.control_logged = any(getattr(log, "control_logged", True) for log in logs)
-
-    def __getattr__(self, name: str):
-        calls = [getattr(log, name) for log in self.logs]
-
-        def every(*args, **kwargs) -> None:
-            for call in calls:
-                call(*args, **kwargs)
-
-        setattr(self, name, every)  # looked up once, then found on the instance
-        return every

@@ -31,7 +31,7 @@ import numpy as np
 from sim.errors import BadInput
 from sim.outputs import cdr
 from sim.outputs.folder import OutputError
-from sim.outputs.recording import NullLog
+from sim.outputs.log import NullLog
 
 INSTALL = "pip install -e '.[rosbag]'"
 FRAMES = {"map": "map", "odom": "odom", "base": "base_link", "camera": "camera"}
