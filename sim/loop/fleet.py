@@ -36,7 +36,7 @@ from planner.pso_planner import Plan
 from sim.camera.render import OverheadCamera
 from sim.control.path import path_errors
 from sim.control.plugins import FrameSink, PluginError, PluginFailed
-from sim.loop.outcome import Outcome, Timing
+from sim.loop.outcome import Outcome, Status, Timing
 from sim.loop.planning import InvalidPathError, inflation
 from sim.loop.replanning import PREDICTION_HORIZON_S, Others
 from sim.loop.simulation import Lane, Simulation
@@ -51,8 +51,6 @@ from sim.world.state import true_pose
 STATIONARY_SPEED = 0.02
 # Points along a robot's track (where its path takes it over the prediction horizon) that the others plan round.
 TRACK_POINTS = 8
-# What a robot's run is marked when another's collision ends the fleet's first.
-HALTED = "halted"
 
 
 @dataclass
@@ -60,7 +58,7 @@ class FleetOutcome:
     """What a fleet's run measured: each robot's Outcome (by name, in the fleet's order), and the fleet's own."""
 
     robots: dict[str, Outcome]
-    status: str  # "goal reached" (every robot), "collision" (any contact), or the first robot's status otherwise
+    status: Status  # GOAL_REACHED (every robot), COLLISION (any contact), or the first robot's status otherwise
     min_separation: float  # smallest true gap (m) between two robots' footprints; negative on contact
     makespan_s: float | None  # sim time when the last robot was done on its goal; None unless every one reached it
     sim_time_s: float
@@ -216,11 +214,11 @@ class Fleet:
                 lane._deliver()
         self.gather.send()
         if st.status is None and all(t is not None for t in st.finished):
-            reached = all(lane.state.status == "goal reached" for lane in lanes)
+            reached = all(lane.state.status is Status.GOAL_REACHED for lane in lanes)
             st.status = (
-                "goal reached"
+                Status.GOAL_REACHED
                 if reached
-                else next(lane.state.status for lane in lanes if lane.state.status != "goal reached")
+                else next(lane.state.status for lane in lanes if lane.state.status is not Status.GOAL_REACHED)
             )
         if self.realtime:
             ahead = d.time - (st.wall_s + time.perf_counter() - started)
@@ -283,11 +281,11 @@ class Fleet:
             if i in robots:
                 lane._collided()
             elif lane.state.status is None:
-                lane.state.status = HALTED
+                lane.state.status = Status.HALTED
                 lane.state.failure = f"the run ended on {', '.join(self.names[j] for j in robots)}'s collision"
             if st.finished[i] is None:
                 st.finished[i] = float(self.data.time)
-        st.status = "collision"
+        st.status = Status.COLLISION
         st.min_separation = min(self._separation(st.min_separation), 0.0) if len(self.lanes) > 1 else st.min_separation
 
     def _separation(self, smallest: float, log: bool = False) -> float:

@@ -2,6 +2,7 @@
 
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
@@ -18,16 +19,35 @@ class Timing:
     rosbag_s: float = 0.0  # writing the ROS 2 bag (--rosbag), on the loop's thread; 0 without one
 
 
+class Status(StrEnum):
+    """How a run ended (summary.json's `status`: these strings). A fleet's is its first robot's that did not reach its
+    goal, or GOAL_REACHED."""
+
+    GOAL_REACHED = "goal reached"
+    COLLISION = "collision"  # the robot touched an obstacle (or, in a fleet, another robot)
+    TIMEOUT = "timeout"  # the run's time ran out: the controller never finished, or the loop held the robot
+    OFF_GOAL = "off goal"  # the controller finished outside the goal's tolerance
+    NEVER_DECODED = "never decoded"  # the tag was never seen, so nothing moved
+    CONTROLLER_FAILED = "controller failed"  # it raised, fell silent, or commanded what no wheel can do
+    PLANNER_FAILED = "planner failed"  # a replan's planner raised or answered a path that must not be tracked
+    HALTED = "halted"  # a fleet's robot whose run another's collision ended
+
+
+class Hold(StrEnum):
+    """Why the loop holds a robot at rest."""
+
+    SAFETY = "safety"  # the safety layer: an obstacle predicted within reach before the robot could brake
+    NO_PATH = "no path"  # the planner found none in the world as known
+
+
 @dataclass
 class Outcome:
     """What a closed-loop run measured, against MuJoCo's ground truth.
 
-    status: "goal reached", "collision", "timeout" (the controller never finished in time), "off goal"
-    (it finished outside the goal's tolerance), "never decoded" (the tag was never seen, so nothing moved) or
-    "controller failed" (it raised, fell silent, or commanded what no wheel can do: `failure` says which).
+    status: how it ended (Status); `failure` says why where a controller or a planner failed, or a hold timed out.
     """
 
-    status: str
+    status: Status
     failure: str | None  # what ended it: a controller that failed ("controller failed"), or a hold ("timeout")
     planner: str  # its `kind`, or the class of the object passed in
     controller: str

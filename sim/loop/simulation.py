@@ -45,7 +45,7 @@ from sim.control.wheel_pi import WheelSpeedPI
 from sim.links.external import ControllerSilent, ExternalController
 from sim.loop.capture import CameraChain, FrameJob, FrameResult
 from sim.loop.decoder import decoder_camera
-from sim.loop.outcome import Outcome, Timing
+from sim.loop.outcome import Hold, Outcome, Status, Timing
 from sim.loop.planning import InvalidPathError, inflation, make_plan, problem_for, replan
 from sim.loop.replanning import (
     CHECK_PERIOD_S,
@@ -86,8 +86,8 @@ BLUR_STEP_PX, MAX_EXPOSURE_RENDERS = 0.5, 8
 SLEW_FACTOR = 2.0
 # Why the loop holds a robot, as a run that ends held says it.
 HOLD_REASONS = {
-    "safety": "the safety layer stopped it for an obstacle predicted in its way, and no replan found a way round",
-    "no path": "no path to the goal in the world as known (planning again every replan period)",
+    Hold.SAFETY: "the safety layer stopped it for an obstacle predicted in its way, and no replan found a way round",
+    Hold.NO_PATH: "no path to the goal in the world as known (planning again every replan period)",
 }
 # A robot braking to a stop before it turns onto its new path is not replanned until it should have stopped and this
 # much more (s): the controller's stop on the path in force and the plan from its end belong together.
@@ -316,7 +316,7 @@ class Simulation:
             self.state.planned_with = self.moving.planned_velocities(0.0)
             self.state.next_replan = s.planner.replan_period_s
             if len(self.plan.path) == 1 and not np.allclose(problem.start_xy, problem.goal_xy):
-                self._stop(0.0, "no path", "no path at the start: holding, planning again")
+                self._stop(0.0, Hold.NO_PATH, "no path at the start: holding, planning again")
         return self.plan
 
     @property
@@ -362,7 +362,7 @@ class Simulation:
             try:
                 self._control()
             except (PluginFailed, ControllerSilent) as error:  # the run ends, and says so in its summary
-                st.status, st.failure = "controller failed", str(error)
+                st.status, st.failure = Status.CONTROLLER_FAILED, str(error)
                 return False
             if st.status is not None:  # a replan that failed
                 return False
@@ -376,7 +376,7 @@ class Simulation:
     def _collided(self) -> None:
         """The run ends on a touch: the smallest gap is at most zero."""
         st = self.state
-        st.status = "collision"
+        st.status = Status.COLLISION
         self._clearance(true_pose(self.data, self.ids))
         st.min_clearance = min(st.min_clearance, 0.0)
 
@@ -386,7 +386,7 @@ class Simulation:
         self._deliver()
         if st.status is None and self.data.time > self.timeout:
             self._settle_all()
-            st.status = "timeout" if st.detected else "never decoded"
+            st.status = Status.TIMEOUT if st.detected else Status.NEVER_DECODED
             if st.hold is not None:  # not the controller's doing: the loop held the robot, and says why
                 st.failure = f"held since {st.held_since:.2f} s sim: {HOLD_REASONS[st.hold]}"
 
@@ -412,12 +412,12 @@ class Simulation:
             self._deliver()
         return self.estimator.odometry(self.data.time, self._encoders())
 
-    def conclude(self) -> str | None:
+    def conclude(self) -> Status | None:
         """The testbed's verdict now for a run whose controller never says it is done (a learning agent's): "goal
         reached" once the robot has stopped within the goal's tolerance; the run's status, None while it runs."""
         st = self.state
-        if st is not None and st.status is None and self._stopped() and self._judge() == "goal reached":
-            st.status = "goal reached"
+        if st is not None and st.status is None and self._stopped() and self._judge() is Status.GOAL_REACHED:
+            st.status = Status.GOAL_REACHED
         return None if st is None else st.status
 
     def result(self) -> Outcome:
@@ -437,8 +437,8 @@ class Simulation:
             failure=st.failure,
             planner=self.planner_name,
             controller=self.controller_name,
-            reached_goal=st.status == "goal reached",
-            collision=st.status == "collision",
+            reached_goal=st.status is Status.GOAL_REACHED,
+            collision=st.status is Status.COLLISION,
             sim_time_s=float(self.data.time),
             wall_time_s=st.wall_s,
             steps=st.step,
@@ -504,12 +504,16 @@ class Simulation:
             left, right = left / scale, right / scale
         return left, right
 
-    def _judge(self) -> str:
+    def _judge(self) -> Status:
         """The testbed's verdict on a controller that says it is done: stopped within the goal's tolerance?"""
         s, final = self.scenario, true_pose(self.data, self.ids)
         position = math.hypot(final[0] - s.goal.x, final[1] - s.goal.y)
         heading = abs(math.degrees(wrap_angle(final[2] - s.goal.theta)))
-        return "goal reached" if position <= s.goal_tolerance_m and heading <= s.goal_tolerance_deg else "off goal"
+        return (
+            Status.GOAL_REACHED
+            if position <= s.goal_tolerance_m and heading <= s.goal_tolerance_deg
+            else Status.OFF_GOAL
+        )
 
     def _encoders(self) -> tuple[float, float]:
         """(left, right) wheel angles (rad) as the encoders count them."""
@@ -827,7 +831,9 @@ class Simulation:
                 stay = w.danger(t, self.scoring_path, s_now, 0.0, period, look_s(speed, period, latency))
                 gap, obstacle = go
                 if stay is None or stay[0] > gap:
-                    self._stop(t, "safety", f"safety stop: obstacles[{obstacle}] predicted {gap:.3f} m from the robot")
+                    self._stop(
+                        t, Hold.SAFETY, f"safety stop: obstacles[{obstacle}] predicted {gap:.3f} m from the robot"
+                    )
                 else:
                     st.replan_now = True
 
@@ -869,7 +875,7 @@ class Simulation:
         left, right = self.state.setpoints
         return 0.5 * self.robot.wheel_radius * (left + right)
 
-    def _stop(self, t: float, why: str, text: str) -> None:
+    def _stop(self, t: float, why: Hold, text: str) -> None:
         st = self.state
         if st.hold is None:
             st.safety_stops += 1
@@ -903,12 +909,12 @@ class Simulation:
             st.replans += 1
             st.replan_times.append(time.perf_counter() - started)
             if st.hold != "safety":  # a safety stop stays one: only a clear path ends it
-                self._stop(t, "no path", "no path now: holding, planning again")
+                self._stop(t, Hold.NO_PATH, "no path now: holding, planning again")
             st.next_replan = t + MIN_REPLAN_INTERVAL_S
             self.log.event(Event.REPLAN, st.step, t, "replan: no path now", warn=True)
             return
         except (InvalidPathError, PluginFailed) as error:
-            st.status, st.failure = "planner failed", str(error)
+            st.status, st.failure = Status.PLANNER_FAILED, str(error)
             return
         elapsed = time.perf_counter() - started
         st.replans += 1
@@ -1050,7 +1056,7 @@ class _RunState:
     mover_end: tuple[float, np.ndarray] | None = None  # (sim time, mocap positions) at the end of the period
     next_look: float = 0.0  # when the safety layer looks next
     replan_now: bool = False  # the safety layer asks for a way out
-    hold: str | None = None  # "safety" or "no path" (HOLD_REASONS): the robot is held at rest
+    hold: Hold | None = None  # why the robot is held at rest (HOLD_REASONS)
     held_since: float = 0.0  # when the hold in force began (s sim)
     replanned_since_stop: bool = False  # a safety stop ends only with a replan whose path is clear
     replans: int = 0
