@@ -1,6 +1,6 @@
 """diffbot/FollowPath-v0: one run of a scenario as a Gymnasium episode, the agent in the controller's seat.
 
-reset(seed) plans the scenario's path from that seed (as `sim.run(scenario, seed)` does) and puts the robot on its
+reset(seed) plans the scenario's path from that seed (as `sim.run(scenario, seed=seed)` does) and puts the robot on its
 start; each step is one control period (`controller.rate_hz`): the action (v, omega) becomes the wheels'
 setpoints as any controller's command does, and physics, the camera, the decoder and the estimator run to the
 next period. Actions are in [-1, 1] (as Gymnasium asks of a Box): fractions of the robot's limits, v_max the

@@ -66,6 +66,7 @@ class RunResult:
 
 def run(
     scenario: Scenario,
+    *,
     seed: int = 0,
     out: str | Path | None = None,
     planner: Planner | None = None,
@@ -76,8 +77,8 @@ def run(
     control: str | None = None,
     control_timeout_s: float = 5.0,
     rosbag: bool = False,
-) -> RunResult:
-    """Plan and run the closed loop. out=None writes and prints nothing; else out/run.rrd, summary.json, plan.png,
+) -> "RunResult | FleetResult":
+    """Plan and run the closed loop (a FleetResult for a scenario with [[robots]]); every option by keyword. out=None writes and prints nothing; else out/run.rrd, summary.json, plan.png,
     or summary.json alone with record="summary" (sweeps of hundreds of runs).
 
     Raises ScenarioError or AddressError (bad input) before anything is built or written, NoPathError or
