@@ -28,9 +28,8 @@ from gymnasium import spaces
 
 from planner.geometry import wrap_angle
 from sim.control.path import path_errors, path_geometry
-from sim.loop.simulation import Simulation
+from sim.loop.simulation import Progress, Simulation
 from sim.scenario.parse import load_scenario
-from sim.world.state import true_pose
 
 ENV_ID = "diffbot/FollowPath-v0"
 # The path ahead in the observation: this many points, this far apart along it (m).
@@ -113,7 +112,8 @@ class FollowPathEnv(gymnasium.Env):
         self.sim.step()
         status = self.sim.conclude()
         observation = self._observation()
-        truth = true_pose(self.sim.data, self.sim.ids)
+        progress = self.sim.progress()
+        truth = progress.true_pose
         self._truth_hint, s, e_y, _, _ = path_errors(self._plan, truth, self._truth_hint)
         reward = s - self._progress
         self._progress = s
@@ -125,7 +125,7 @@ class FollowPathEnv(gymnasium.Env):
         elif status == "collision":
             reward -= CONTACT_PENALTY
         truncated = status is not None and not terminated
-        return observation, float(reward), terminated, truncated, self._info()
+        return observation, float(reward), terminated, truncated, self._info(progress)
 
     def command(self, action) -> tuple[float, float]:
         """(v m/s, omega rad/s) of an action: each in [-1, 1], a fraction of the robot's limit (clipped there)."""
@@ -183,16 +183,15 @@ class FollowPathEnv(gymnasium.Env):
             self._in_force, self._estimate_hint = (self.sim.path, path_geometry(self.sim.path)), 0
         return self._in_force[1]
 
-    def _info(self) -> dict[str, Any]:
-        st = self.sim.state
-        cross = np.abs(np.array(st.cross_track)) if st.cross_track else np.zeros(0)
+    def _info(self, p: Progress | None = None) -> dict[str, Any]:
+        p = self.sim.progress() if p is None else p
         return {
-            "true_pose": true_pose(self.sim.data, self.sim.ids),
-            "t": float(self.sim.data.time),
-            "status": st.status,
-            "plan_length_m": float(self.sim.plan.length),
-            "frames": st.frames,
-            "detected": st.detected,
-            "cross_track_rms_m": float(np.sqrt(np.mean(cross**2))) if len(cross) else None,
-            "min_clearance_m": None if math.isinf(st.min_clearance) else float(st.min_clearance),
+            "true_pose": p.true_pose,
+            "t": p.t,
+            "status": p.status,
+            "plan_length_m": p.plan_length_m,
+            "frames": p.frames,
+            "detected": p.detected,
+            "cross_track_rms_m": p.cross_track_rms_m,
+            "min_clearance_m": p.min_clearance_m,
         }

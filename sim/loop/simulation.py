@@ -412,6 +412,24 @@ class Simulation:
             self._deliver()
         return self.estimator.odometry(self.data.time, self._encoders())
 
+    def progress(self) -> "Progress":
+        """Where the run stands now, as a caller outside the loop may read it (the Gym env's info)."""
+        st = self.state
+        if st is None:
+            raise RuntimeError("Simulation.progress() before reset(seed): there is no run")
+        cross = np.abs(np.array(st.cross_track)) if st.cross_track else np.zeros(0)
+        return Progress(
+            t=float(self.data.time),
+            true_pose=true_pose(self.data, self.ids),
+            status=st.status,
+            path=self.path,
+            plan_length_m=float(self.plan.length),
+            frames=st.frames,
+            detected=st.detected,
+            cross_track_rms_m=float(np.sqrt(np.mean(cross**2))) if len(cross) else None,
+            min_clearance_m=None if math.isinf(st.min_clearance) else float(st.min_clearance),
+        )
+
     def conclude(self) -> Status | None:
         """The testbed's verdict now for a run whose controller never says it is done (a learning agent's): "goal
         reached" once the robot has stopped within the goal's tolerance; the run's status, None while it runs."""
@@ -1022,6 +1040,23 @@ class _Frame:
     true_pose: np.ndarray  # MuJoCo's pose at the frame
     record: bool
     result: FrameResult | None = None
+
+
+@dataclass(frozen=True)
+class Progress:
+    """A run's state now: sim time (s), MuJoCo's pose (x, y, theta), its status (None while it runs), the path in
+    force (n, 2) and the first plan's length (m), frames taken and decoded, the true cross-track RMS (m) and the
+    smallest clearance (m) so far (None before there is one)."""
+
+    t: float
+    true_pose: np.ndarray
+    status: Status | None
+    path: np.ndarray
+    plan_length_m: float
+    frames: int
+    detected: int
+    cross_track_rms_m: float | None
+    min_clearance_m: float | None
 
 
 @dataclass
