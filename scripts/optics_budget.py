@@ -6,26 +6,20 @@ poses on `open` the decoder finds without a prediction (what the budget's consta
 """
 
 import argparse
-import dataclasses
 import math
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import cv2  # noqa: E402
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from sim.camera.config import CameraConfig  # noqa: E402
 from sim.camera.detector import TagDetector  # noqa: E402
 from sim.camera.noise import SensorNoise  # noqa: E402
 from sim.camera.optics import Optics  # noqa: E402
-from sim.camera.render import OverheadCamera  # noqa: E402
-from sim.loop.decoder import decoder_camera  # noqa: E402
-from sim.scenario.parse import load_scenario  # noqa: E402
+from sim.experiments.bench_camera import bench_camera_on  # noqa: E402
 from sim.scenario.validate import cell_contrast, needed_contrast  # noqa: E402
-from sim.world.build import build_model  # noqa: E402
-from sim.world.robot import resolve_ids, robot_params  # noqa: E402
 
 CELL_PX = 2.7  # the tag's cells at 640 x 480 over the 4 x 3 m arena
 ROWS = [
@@ -40,15 +34,9 @@ ROWS = [
 
 def decoded_share(settings: dict, poses: int) -> float:
     """The share of `poses` random poses on `open` under this [camera] decoded by a full-frame search."""
-    scenario = load_scenario("open")
-    scenario = dataclasses.replace(scenario, camera=CameraConfig(**settings))
-    model = build_model(scenario.world)
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    ids, params = resolve_ids(model), robot_params(model)
-    camera = OverheadCamera(model, data, scenario.camera)
-    believed = decoder_camera(scenario.world, camera.truth).model
-    detector = TagDetector(believed, scenario.robot.tag, params.plate_height, scenario.detector)
+    bench = bench_camera_on(settings)
+    scenario, data, ids, camera = bench.scenario, bench.data, bench.ids, bench.camera
+    detector = TagDetector(bench.believed, scenario.robot.tag, bench.params.plate_height, scenario.detector)
     optics = Optics(scenario.camera)
     c = scenario.camera
     noise = SensorNoise(c.noise_std, c.height, c.width, np.random.default_rng(8))

@@ -116,15 +116,41 @@ def _apriltag3():
     return pupil_apriltags.Detector(families="tag36h11", nthreads=1, quad_decimate=1.0, refine_edges=True)
 
 
-def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
-    scenario = load_scenario("open")
-    scenario = dataclasses.replace(scenario, camera=CameraConfig(**settings))
+@dataclasses.dataclass(frozen=True)
+class BenchCamera:
+    """The `open` arena under a [camera] setting, as the bench reads it: the scenario, its model and a state of it,
+    the robot's ids and parameters, the overhead camera (close it) and the camera model its decoder believes."""
+
+    scenario: object
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    ids: object
+    params: object
+    camera: OverheadCamera
+    believed: object
+
+
+def bench_camera_on(settings: dict) -> BenchCamera:
+    """The bench's camera over `open` with these [camera] settings (CameraConfig's keys)."""
+    scenario = dataclasses.replace(load_scenario("open"), camera=CameraConfig(**settings))
     model = build_model(scenario.world)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    ids, params = resolve_ids(model), robot_params(model)
     camera = OverheadCamera(model, data, scenario.camera)
     believed = decoder_camera(scenario.world, camera.truth).model
+    return BenchCamera(scenario, model, data, resolve_ids(model), robot_params(model), camera, believed)
+
+
+def _condition(label: str, settings: dict, motion, count: int, theirs) -> list:
+    bench = bench_camera_on(settings)
+    scenario, model, ids, params, camera, believed = (
+        bench.scenario,
+        bench.model,
+        bench.ids,
+        bench.params,
+        bench.camera,
+        bench.believed,
+    )
     if motion == "untold":
         believed = dataclasses.replace(believed, distortion=np.zeros(5))
         motion = None
