@@ -67,18 +67,22 @@ def test_a_lost_tag_falls_back_to_a_full_frame_and_is_reacquired():
     simulation.reset(0)
     for _ in range(20):
         simulation.step()
-    windows_before = simulation.state.windows
-    assert windows_before > 0.8 * simulation.state.frames
+    windows_before = simulation.lane.frames.windows
+    assert windows_before > 0.8 * simulation.lane.frames.frames
     root = simulation.ids.qpos_root
     simulation.data.qpos[root + 1] += 0.4
     simulation.data.qvel[:] = 0.0
     mujoco.mj_forward(simulation.model, simulation.data)
-    frames, detected, windows = simulation.state.frames, simulation.state.detected, simulation.state.windows
-    simulation.state.next_frame = simulation.data.time  # a frame at the next physics step
+    frames, detected, windows = (
+        simulation.lane.frames.frames,
+        simulation.lane.frames.detected,
+        simulation.lane.frames.windows,
+    )
+    simulation.lane.frames.next_frame = simulation.data.time  # a frame at the next physics step
     simulation.step()
-    assert simulation.state.frames == frames + 1 and simulation.state.detected == detected + 1
-    assert simulation.state.windows == windows  # read whole, not as a window
-    position_error, _ = simulation.state.estimate_errors[-1]
+    assert simulation.lane.frames.frames == frames + 1 and simulation.lane.frames.detected == detected + 1
+    assert simulation.lane.frames.windows == windows  # read whole, not as a window
+    position_error, _ = simulation.lane.frames.estimate_errors[-1]
     assert position_error < 0.5e-3
     simulation.close()
 

@@ -181,7 +181,7 @@ def test_robots_after_the_first_yield_to_those_before_it_and_plan_round_their_pa
         scenario = parse_scenario({**three, "fleet": {"coordination": coordination}}, "three.toml")
         with Fleet(scenario) as fleet:
             fleet.reset(0)
-            first, last = fleet._others(0, 0.0), fleet._others(2, 0.0)
+            first, last = fleet.coordination.others(0, 0.0), fleet.coordination.others(2, 0.0)
         # At the start every robot stands still: planned round and stopped for, by all.
         assert last.planned.all() and last.guarded.all() and first.guarded.all()
         if coordination == "prioritized":  # c plans round where a's and b's paths take them

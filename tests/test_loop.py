@@ -145,7 +145,7 @@ def test_eq12_current_is_the_current_mujocos_dcmotor_draws(make_scenario):
         for wheel, actuator in enumerate(simulation.ids.motors):
             speed = float(probe.sensordata[simulation.ids.wheel_speeds[wheel]])
             applied = probe.actuator_force[actuator] / simulation.motors[wheel].motor_constant
-            compared.append((simulation._current(wheel, speed), applied))
+            compared.append((simulation.lane.current(wheel, speed), applied))
     simulation.close()
     ours, mujocos = np.array(compared).T
     assert np.abs(mujocos).max() > 0.1  # the motors worked

@@ -30,9 +30,9 @@ def blur_width_px(exposure: float, speed: float) -> float:
     now, pose = simulation.data.time, true_pose(simulation.data, simulation.ids)
     # A straight-line history: the robot was `speed * dt` behind its pose dt seconds ago.
     for dt in np.linspace(0.2, 0.0, 21)[:-1]:
-        simulation.state.times.append(now - dt)
-        simulation.state.true_poses.append(pose - np.array([speed * dt, 0.0, 0.0]))
-    poses = simulation._exposure_poses(exposure) if exposure > 0 else np.zeros((0, 3))
+        simulation.lane.state.times.append(now - dt)
+        simulation.lane.state.true_poses.append(pose - np.array([speed * dt, 0.0, 0.0]))
+    poses = simulation.lane.frames.exposure_poses(exposure) if exposure > 0 else np.zeros((0, 3))
     job = FrameJob(
         qpos=simulation.data.qpos.copy(),
         exposure_poses=poses,

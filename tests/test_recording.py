@@ -10,7 +10,7 @@ import pytest
 import rrd
 from conftest import short_scenario
 
-import sim.loop.simulation
+import sim.loop.lane
 from sim.loop.experiment import run
 from sim.loop.planning import plan_scenario
 
@@ -107,15 +107,15 @@ def test_rrd_verify_passes(short_run):
 def test_interrupted_run_leaves_a_complete_recording_and_no_summary(tmp_path, monkeypatch):
     """Ctrl-C in the middle of the loop: the stream is closed, the file verifies, no summary claims success."""
     calls = {"n": 0}
-    real = sim.loop.simulation.is_touching
+    real = sim.loop.lane.Lane.after_step
 
-    def interrupt_later(*args):
+    def interrupt_later(lane):
         calls["n"] += 1
         if calls["n"] == 600:
             raise KeyboardInterrupt
-        return real(*args)
+        return real(lane)
 
-    monkeypatch.setattr(sim.loop.simulation, "is_touching", interrupt_later)
+    monkeypatch.setattr(sim.loop.lane.Lane, "after_step", interrupt_later)
     scenario = short_scenario()
     with pytest.raises(KeyboardInterrupt):
         run(scenario, seed=1, out=tmp_path)

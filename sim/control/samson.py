@@ -58,7 +58,7 @@ class ControllerConfig:
 # speed once the robot has braked, along the path it was on, to where the new one starts.
 FOLLOW_TURN_DEG = 45.0
 # That stop brakes at this many times the controller's acceleration: at 2 (1.2 m/s^2 by default) the robot pitches
-# under 1 deg (a fleet's measured limit, sim/loop/simulation.py's SLEW_FACTOR), and it comes to rest in a quarter of a
+# under 1 deg (a fleet's measured limit, sim/loop/guard.py's SLEW_FACTOR), and it comes to rest in a quarter of a
 # second from cruise, which a mover coming at it leaves it little more than.
 BRAKE_FACTOR = 2.0
 

@@ -38,6 +38,7 @@ class Hold(StrEnum):
 
     SAFETY = "safety"  # the safety layer: an obstacle predicted within reach before the robot could brake
     NO_PATH = "no path"  # the planner found none in the world as known
+    DONE = "done"  # a fleet's robot whose run has ended, at rest while the others go on
 
 
 @dataclass

@@ -189,7 +189,7 @@ class BagLog(NullLog):
         ]
         self._write("/plan", time, T["nav_msgs/msg/Path"](header=header, poses=poses))
 
-    # The loop's log calls (sim/loop/simulation.py), by the RunLog's names.
+    # The loop's log calls (sim/loop/lane.py and frames.py), by the RunLog's names.
 
     @_timed
     def fused(self, step: int, time: float, pose, covariance, twist) -> None:
