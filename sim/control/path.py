@@ -1,6 +1,7 @@
 """The path as the controllers and the scoring see it: dense points with arc length, heading and curvature, and
 the pose's errors against it (paper-notes: the path-following frame)."""
 
+import bisect
 import math
 from dataclasses import dataclass
 from functools import cached_property
@@ -30,6 +31,11 @@ class PathGeometry:
         start, step = self.points[:-1], np.diff(self.points, axis=0)
         inverse = 1.0 / np.einsum("ij,ij->i", step, step)
         return start[:, 0].copy(), start[:, 1].copy(), step[:, 0].copy(), step[:, 1].copy(), inverse
+
+    @cached_property
+    def arc(self) -> list[float]:
+        """The arc lengths as Python floats: the window of the nearest-point search is bisected in them."""
+        return self.s.tolist()
 
 
 def path_geometry(points: np.ndarray) -> PathGeometry:
@@ -70,9 +76,10 @@ def path_errors(path: PathGeometry, pose: np.ndarray, hint: int) -> tuple[int, f
     if len(path.points) == 1:  # start on the goal: the point itself, in the frame of its heading (0)
         rx, ry, heading = float(pose[0] - path.points[0, 0]), float(pose[1] - path.points[0, 1]), float(path.heading[0])
         return 0, 0.0, -math.sin(heading) * rx + math.cos(heading) * ry, wrap_angle(pose[2] - heading), 0.0
-    here = path.s[hint]
-    lo = max(int(np.searchsorted(path.s, here - SEARCH_BEHIND_M)) - 1, 0)
-    hi = min(max(int(np.searchsorted(path.s, here + SEARCH_AHEAD_M, side="right")), lo + 1), len(path.points) - 1)
+    arc = path.arc
+    here = arc[hint]
+    lo = max(bisect.bisect_left(arc, here - SEARCH_BEHIND_M) - 1, 0)
+    hi = min(max(bisect.bisect_right(arc, here + SEARCH_AHEAD_M), lo + 1), len(arc) - 1)
     x, y = float(pose[0]), float(pose[1])
     x0, y0, dx, dy, inverse = (column[lo:hi] for column in path.segments)
     ex, ey = x - x0, y - y0
@@ -83,6 +90,6 @@ def path_errors(path: PathGeometry, pose: np.ndarray, hint: int) -> tuple[int, f
     i, tk = lo + k, float(t[k])
     heading = float(path.heading[i])
     e_y = -math.sin(heading) * float(rx[k]) + math.cos(heading) * float(ry[k])
-    s = path.s[i] + tk * (path.s[i + 1] - path.s[i])
+    s = arc[i] + tk * (arc[i + 1] - arc[i])
     curvature = path.curvature[i] + tk * (path.curvature[i + 1] - path.curvature[i])
-    return i, float(s), e_y, wrap_angle(pose[2] - heading), float(curvature)
+    return i, s, e_y, wrap_angle(pose[2] - heading), float(curvature)

@@ -61,6 +61,9 @@ from sim.world.state import true_pose, true_velocity
 TRACKING_SPEED = 0.005
 # Wheel-speed setpoints keep this margin below the no-load speed at the supply voltage.
 WHEEL_SPEED_MARGIN = 0.8
+# The motors go to the log in blocks of at least this many physics steps (one second at the default 2 ms): one
+# call a step cost the loop a third of what the physics did.
+MOTOR_BLOCK_STEPS = 500
 # However slow the controller is set to cruise, the run allows this many times the path's length at that speed.
 CRUISE_TIME_FACTOR = 2.0
 
@@ -106,9 +109,13 @@ class LaneState:
     cross_track: list = field(default_factory=list)
     voltages: list = field(default_factory=list)
     timing: Timing = field(default_factory=Timing)
-    # The wheels as the last physics step was driven: (sim time, left and right speed, left and right voltage).
-    wheels_at: tuple = (0.0, 0.0, 0.0, 0.0, 0.0)
+    # The motors since the last block logged, as each physics step was driven, for the log: (sim time, left and right
+    # speed, left and right setpoint) rows, and the armature currents after each step where MuJoCo has them.
+    wheels: list = field(default_factory=list)
+    currents: list = field(default_factory=list)
     min_clearance: float = math.inf
+    # Where the last look at the fixed obstacles' circle bounds was, and by how much they all exceeded the gap then.
+    clearance_from: tuple = ((0.0, 0.0), -math.inf)
     least_upright: float = 1.0  # the smallest cosine of the body's tilt yet (its z axis against the world's)
 
 
@@ -176,6 +183,8 @@ class Lane:
             raise
         self.optics_ideal = Optics(scenario.camera).ideal and scenario.camera.noise_std == 0
         self.motors = [motor_params(self.model, a) for a in self.ids.motors]
+        acts = self.ids.motor_act
+        self.motor_acts = None if None in acts else acts  # the motors' current states, where they have them
         self.max_wheel_speed = WHEEL_SPEED_MARGIN * min(m.no_load_speed(m.supply_voltage) for m in self.motors)
         fixed = any(not o.dynamic for o in scenario.obstacles)
         self.touch_sensor = int(self.model.sensor(seat.prefix + TOUCH_SENSOR).adr[0]) if fixed else None
@@ -284,45 +293,67 @@ class Lane:
 
     def drive_wheels(self) -> None:
         """Before a physics step: the wheel PIs from the wheels' speeds to the motors' voltages."""
+        t0 = time.perf_counter()
         st = self.state
         (motor_left, motor_right), (speed_left, speed_right) = self.ids.motors, self.ids.wheel_speeds
-        sensors, ctrl = self._sensors, self._ctrl
-        t0 = time.perf_counter()
+        sensors, dt, (pi_left, pi_right), (set_left, set_right) = (
+            self._sensors,
+            self.timestep,
+            self.wheel_loops,
+            st.setpoints,
+        )
         left, right = sensors.item(speed_left), sensors.item(speed_right)
-        volts_left = self.wheel_loops[0].step(st.setpoints[0], left, self.timestep)
-        volts_right = self.wheel_loops[1].step(st.setpoints[1], right, self.timestep)
+        volts_left, volts_right = pi_left.step(set_left, left, dt), pi_right.step(set_right, right, dt)
+        ctrl = self._ctrl
         ctrl[motor_left], ctrl[motor_right] = volts_left, volts_right
         st.voltages.append((volts_left, volts_right))
-        st.wheels_at = self.data.time, left, right, volts_left, volts_right
+        if self.log_motors:
+            st.wheels.append((self.data.time, left, right, *st.setpoints))
         st.timing.control_s += time.perf_counter() - t0
 
     def after_step(self) -> bool:
         """After a physics step: the motors logged (as they were driven into it); whether a robot geom touched an
         obstacle."""
         st, sensors = self.state, self._sensors
-        t0 = time.perf_counter()
         st.least_upright = min(st.least_upright, self.data.xmat.item(self.ids.chassis, 8))  # the body's z, up's share
         if self.moving is None:
             touching = self.touch_sensor is not None and sensors.item(self.touch_sensor) > 0
         else:  # the fixed obstacles' sensor and each mover's
             touching = any(sensors.item(address) > 0 for address in self.touch_sensors)
-        if self.log_motors:
-            now, left, right, volts_left, volts_right = st.wheels_at
-            currents = (self.current(0, left), self.current(1, right))
-            self.log.motors(st.step, now, (volts_left, volts_right), currents, (left, right), st.setpoints)
+        if self.log_motors and self.motor_acts is not None:  # the currents as the step left them, for the log
+            act = self.data.act
+            st.currents.append((act.item(self.motor_acts[0]), act.item(self.motor_acts[1])))
         st.step += 1
-        st.timing.log_s += time.perf_counter() - t0
         return touching
 
     def end_period(self) -> None:
         """A control period's end: the poses due delivered; the run timed out if it has gone on too long."""
         st = self.state
         self.frames.deliver()
+        if len(st.wheels) >= MOTOR_BLOCK_STEPS:
+            self.log_motors_block()
         if st.status is None and self.data.time > self.timeout:
             self.frames.settle_all()
             st.status = Status.TIMEOUT if self.frames.detected else Status.NEVER_DECODED
             if self.guard.hold is not None:  # not the controller's doing: the loop held the robot, and says why
                 st.failure = f"held since {self.guard.state.held_since:.2f} s sim: {HOLD_REASONS[self.guard.hold]}"
+
+    def log_motors_block(self) -> None:
+        """The motors at each physics step since the last block to the log, at once: their voltages, currents
+        (MuJoCo's state with inductance, eq. 11, else eq. 12's (V - K_t phi_dot) / R_a), speeds and setpoints."""
+        st = self.state
+        t0 = time.perf_counter()
+        rows = np.array(st.wheels)
+        n = len(rows)
+        volts, speeds = np.array(st.voltages[-n:]), rows[:, 1:3]
+        if self.motor_acts is not None:
+            currents = np.array(st.currents)
+        else:
+            constants = np.array([[m.torque_constant for m in self.motors]])
+            currents = (volts - constants * speeds) / np.array([[m.resistance for m in self.motors]])
+        self.log.motors(np.arange(st.step - n, st.step), rows[:, 0], volts, currents, speeds, rows[:, 3:5])
+        st.wheels, st.currents = [], []
+        st.timing.log_s += time.perf_counter() - t0
 
     def collided(self) -> None:
         """The run ends on a touch: the smallest gap is at most zero."""
@@ -374,6 +405,7 @@ class Lane:
         st, d = self.state, self.data
         t0 = time.perf_counter()
         estimate = self.estimator.odometry(d.time, self.encoder_angles())
+        logged = bagged = 0.0
         if estimate is not None:
             if self.moving is not None:
                 self.guard.look(estimate, d.time)
@@ -387,7 +419,9 @@ class Lane:
                 st.setpoints = self.command(estimate, d.time)
             else:
                 st.setpoints = self.guard.slewed(st.setpoints, self.command(estimate, d.time))
+            t1 = time.perf_counter()
             self.log.fused(st.step, d.time, estimate, self.estimator.covariance, self.estimator.twist)
+            logged = time.perf_counter() - t1
         truth = true_pose(d, self.ids)
         self.clearance(truth)
         st.times.append(d.time)
@@ -397,12 +431,17 @@ class Lane:
         if self.log_control:
             t1 = time.perf_counter()
             self.log_state(truth, velocity)
-            st.timing.rosbag_s += time.perf_counter() - t1
+            bagged = time.perf_counter() - t1
+            st.timing.rosbag_s += bagged
         if math.hypot(velocity[0], velocity[1]) > TRACKING_SPEED and self.scoring_path.length > 0:
             st.path_hint, _, e_y, e_theta, _ = path_errors(self.scoring_path, truth, st.path_hint)
             st.cross_track.append(e_y)
+            t1 = time.perf_counter()
             self.log.errors_tracking(st.step, d.time, e_y, math.degrees(e_theta))
-        st.timing.control_s += time.perf_counter() - t0
+            logged += time.perf_counter() - t1
+        # What went to the logs is logging's time (log_s); the bag's is its own (rosbag_s).
+        st.timing.log_s += logged
+        st.timing.control_s += time.perf_counter() - t0 - logged - bagged
 
     def log_state(self, truth: np.ndarray, velocity: np.ndarray) -> None:
         """What a control step hands the logs beside the estimate: the true pose and velocity, the wheels' command
@@ -450,7 +489,13 @@ class Lane:
         centres, radii = self.obstacle_centres, self.obstacle_radii
         if not len(radii):
             return
-        if self.moving is not None:
+        if self.moving is None:
+            # Fixed obstacles: each one's circle bound falls by at most what the robot moves, so none can come under
+            # the smallest gap yet before the robot has moved the slack the last look left.
+            (x, y), slack = st.clearance_from
+            if math.hypot(truth[0] - x, truth[1] - y) < slack - 1e-9:
+                return
+        else:
             centres = centres.copy()
             where = self.data.mocap_pos
             centres[self.mover_rows] = where[:, :2]
@@ -462,6 +507,8 @@ class Lane:
         if near.any():
             gap = footprint_clearance(self.robot.footprint, truth, centres[near], radii[near])
             st.min_clearance = min(st.min_clearance, gap)
+        elif self.moving is None:
+            st.clearance_from = (truth[0], truth[1]), float(bound.min()) - st.min_clearance
 
     # Reading the robot.
 
@@ -512,6 +559,8 @@ class Lane:
         the log still buffers."""
         st, frames, guard = self.state, self.frames, self.guard.state
         if not st.closed:
+            if st.wheels:
+                self.log_motors_block()
             t0 = time.perf_counter()
             frames.settle_all()  # frames still on their way are counted and recorded, as they were decoded
             self.log.send()  # the frames still encoding, and the last buffered seconds

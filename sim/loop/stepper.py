@@ -36,6 +36,7 @@ class Stepper:
     def start_stepper(self, rate_hz: float) -> None:
         """Once the world and the lanes are built: the period's physics steps, and nothing stepped yet."""
         self.control_every = control_steps(rate_hz, self.model.opt.timestep)
+        self.paired = len(self.lanes) > 1  # whether contacts() has robots to find touching
         self.timestep = self.model.opt.timestep
         self.stepped = False
         self.timing = Timing()  # the stepper's own: physics_s
@@ -76,7 +77,7 @@ class Stepper:
                 running = lane.running
                 if not lane.before_step(k) and running:
                     self.lane_ended(i)
-            if not any(lane.running for lane in lanes):
+            if k == 0 and not any(lane.running for lane in lanes):  # a run ends at a control step, or on a contact
                 break
             if movers is not None:
                 d.mocap_pos[:] = movers[k]
@@ -85,7 +86,9 @@ class Stepper:
             t0 = time.perf_counter()
             mujoco.mj_step(self.model, d)
             self.timing.physics_s += time.perf_counter() - t0
-            touched = [i for i, lane in enumerate(lanes) if lane.after_step()] + self.contacts()
+            touched = [i for i, lane in enumerate(lanes) if lane.after_step()]
+            if self.paired:
+                touched += self.contacts()
             if touched:
                 self.collision(sorted(set(touched)))
                 break

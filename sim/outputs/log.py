@@ -16,11 +16,12 @@ class Event(Enum):
 class Log(Protocol):
     """Everything a run logs, call by call: `step` is the physics step, `time` the sim time (s)."""
 
-    motors_logged: bool  # whether motors() is wanted each physics step (a cost the loop skips otherwise)
+    motors_logged: bool  # whether motors() is wanted for every physics step (a cost the loop skips otherwise)
     control_logged: bool  # whether ground_truth(), command() and wheels() are wanted each control step
 
-    def motors(self, step: int, time: float, volts: tuple, currents: tuple, speeds: tuple, setpoints: tuple) -> None:
-        """Both motors at one physics step: (left, right) voltage (V), current (A), speed and setpoint (rad/s)."""
+    def motors(self, steps, times, volts, currents, speeds, setpoints) -> None:
+        """Both motors at each physics step of a control period: steps (n,), sim times (n,), and (n, 2) arrays of
+        (left, right) voltage (V), current (A), speed and setpoint (rad/s)."""
 
     def truth(self, step: int, time: float, pose, velocity) -> None:
         """MuJoCo's pose (x, y, theta) and body velocity (v, omega)."""

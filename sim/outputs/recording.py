@@ -25,6 +25,8 @@ SEPARATION = "/fleet/separation"
 # large chunks), the trails as they stand every 3 s, encoded frames in batches of 5 s at 30 Hz.
 SCALAR_FLUSH_STEPS = 15000
 TRAIL_STEPS = 1500
+# The trails are drawn this high over the floor (m).
+TRAIL_HEIGHT = 0.005
 IMAGE_BATCH = 150
 THREAD_ENCODE_PIXELS = 100_000  # frames of at least this many pixels are encoded on a thread of their own
 
@@ -305,11 +307,13 @@ class RunLog:
         self.scalars: dict[str, tuple[list[int], list[float], list[float]]] = defaultdict(lambda: ([], [], []))
         self.poses: dict[str, tuple[list[int], list[float], list[np.ndarray]]] = defaultdict(lambda: ([], [], []))
         self.tags: tuple[list[int], list[float], list[np.ndarray]] = ([], [], [])
-        self.trails: dict[str, list[tuple]] = defaultdict(list)
+        self.trails: dict[str, tuple[list[float], list[float]]] = defaultdict(lambda: ([], []))  # x and y (m)
         # The trails are stamped at the newest true pose; they are logged again only once it has moved on.
         self.trail_stamp: tuple[int, float] | None = None
         self.trails_at: tuple[int, float] | None = None
-        self.motor_rows: list[tuple] = []  # (step, time, 8 values) per wheel-control step
+        # Blocks of (step, time, 8 values) rows, one per wheel-control step, and the rows since the trails were logged.
+        self.motor_rows: list[np.ndarray] = []
+        self.motor_count = self.trail_count = 0
         self.encoded: list[tuple[str, int, float, bytes | Future]] = []  # (entity, step, time, JPEG) not yet sent
         self.encoder: ThreadPoolExecutor | None = None  # for full frames, made when the first comes
         self.window_at: tuple | None = None
@@ -321,12 +325,16 @@ class RunLog:
         times.append(time)
         values.append(value)
 
-    def motors(self, step: int, time: float, volts: tuple, currents: tuple, speeds: tuple, setpoints: tuple) -> None:
-        """One wheel-control step of both motors: (left, right) voltage (V), current (A), speed and setpoint (rad/s)."""
-        self.motor_rows.append((step, time, *volts, *currents, *speeds, *setpoints))
-        if len(self.motor_rows) >= SCALAR_FLUSH_STEPS:
+    def motors(self, steps, times, volts, currents, speeds, setpoints) -> None:
+        """Both motors at each wheel-control step of a control period: steps (n,), times (n,), and (n, 2) arrays of
+        (left, right) voltage (V), current (A), speed and setpoint (rad/s)."""
+        self.motor_rows.append(np.column_stack([steps, times, volts, currents, speeds, setpoints]))
+        self.motor_count += len(steps)
+        self.trail_count += len(steps)
+        if self.motor_count >= SCALAR_FLUSH_STEPS:
             self.flush()
-        elif len(self.motor_rows) % TRAIL_STEPS == 0:
+        elif self.trail_count >= TRAIL_STEPS:
+            self.trail_count = 0
             self._log_trails()
 
     def truth(self, step: int, time: float, pose: np.ndarray) -> None:
@@ -344,7 +352,9 @@ class RunLog:
         steps.append(step)
         times.append(time)
         values.append(np.array(pose, dtype=float))
-        self.trails[name].append((pose[0], pose[1], 0.005))
+        xs, ys = self.trails[name]
+        xs.append(float(pose[0]))
+        ys.append(float(pose[1]))
 
     def frame(self, step: int, time: float, image: np.ndarray | None, corners: np.ndarray | None, decoded=None) -> None:
         """One camera frame: the full image (RGB, or grey as the decoder saw it) under the pinhole when one is
@@ -473,7 +483,7 @@ class RunLog:
     def flush(self) -> None:
         """Send every buffered series as columns, and the trails as they stand."""
         if self.motor_rows:
-            rows = np.array(self.motor_rows)
+            rows = np.concatenate(self.motor_rows)
             steps, times = rows[:, 0].astype(np.int64), rows[:, 1]
             for k, quantity in enumerate(("voltage", "current", "speed", "speed_setpoint")):
                 for side_index, side in enumerate(("left", "right")):
@@ -481,7 +491,7 @@ class RunLog:
                     self._columns(
                         f"{self.paths.motors}/{side}/{quantity}", steps, times, rr.Scalars.columns(scalars=values)
                     )
-            self.motor_rows = []
+            self.motor_rows, self.motor_count = [], 0
         for entity, (steps, times, values) in self.scalars.items():
             if steps:
                 self._columns(entity, steps, times, rr.Scalars.columns(scalars=values))
@@ -524,8 +534,9 @@ class RunLog:
             return
         self.trails_at = self.trail_stamp
         self._at(*self.trail_stamp)
-        for name, points in self.trails.items():
-            strip = rr.LineStrips3D([np.array(points)], colors=[ROBOT_COLOURS[name]], radii=[0.003])
+        for name, (xs, ys) in self.trails.items():
+            points = np.column_stack([xs, ys, np.full(len(xs), TRAIL_HEIGHT)])
+            strip = rr.LineStrips3D([points], colors=[ROBOT_COLOURS[name]], radii=[0.003])
             self.rec.log(f"{self.paths.trail}/{name}", strip)
 
     def _columns(self, entity: str, steps, times, columns) -> None:
