@@ -9,8 +9,9 @@ import pytest
 from conftest import scenario_dict
 
 from sim.camera.config import CameraConfig
-from sim.camera.detector import DetectorConfig, TagDetector, _components, tag_layout
+from sim.camera.detector import DetectorConfig, TagDetector, tag_layout
 from sim.camera.optics import Optics
+from sim.camera.plate_search import _components
 from sim.camera.render import OverheadCamera
 from sim.control.estimator import EstimatorConfig
 from sim.control.frame_velocity import PoseTracker

@@ -11,7 +11,6 @@ tag's corner layout to those points gives (x, y, theta) of the axle centre.
 
 import dataclasses
 import math
-from collections.abc import Iterator
 from dataclasses import dataclass
 
 import cv2
@@ -19,7 +18,9 @@ import numpy as np
 
 from planner.bounds import bounded, check_bounds
 from sim.camera.alignment import TagTemplate
+from sim.camera.edge_fit import EDGE_CROP_PX, EdgeFit
 from sim.camera.pinhole import PinholeModel
+from sim.camera.plate_search import PlateSearch
 from sim.camera.tag import TagConfig, dictionary
 from sim.camera.tracking import PlaneTracker, PlateView
 
@@ -139,18 +140,14 @@ class TagDetector:
         self.plate_px = pinhole.pixels_per_m(plate_height) * tag.plate_side_m
         # A tracked frame's pattern fit reads blocks of this many pixels a side (TRACK_BINNED_CELL_PX).
         self.track_binning = max(1, int(self.plate_px / tag.plate_cells / TRACK_BINNED_CELL_PX))
-        # The frame's white is the level its brightest pixels reach: a tenth of the plate's white area.
-        self.white_pixels = max(4, int(0.1 * self.plate_px**2 * (1 - (tag.size_m / tag.plate_side_m) ** 2)))
-        # The factor the full-frame search shrinks the frame by to find the plate's blobs (1: it does not).
-        self.search_scale = max(1, int(self.plate_px // SEARCH_PLATE_PX))
+        # The full-frame search for the plate's blobs (sim/camera/plate_search.py).
+        self.search = PlateSearch(config, tag, self.plate_px)
+        self.search_scale = self.search.scale  # the factor it shrinks the frame by (1: it does not)
         self.decoded_residual_m = 0.0  # the layout's misfit at the last decode
         self.since_decode = 0  # frames since the marker was last decoded; 0 when it was lost
         # (predicted pose, (its corners, their ideal places)), the last asked for
         self._expected: tuple[tuple, tuple[np.ndarray, np.ndarray]] | None = None
-        # The edge fit's sampling, fixed by the config: along each side but its last SIDE_MARGIN at either end,
-        # where the corners round the edge off, and across it in quarter pixels.
-        self._along = np.linspace(SIDE_MARGIN, 1 - SIDE_MARGIN, config.edge_samples)
-        self._across = np.arange(-config.edge_reach_px, config.edge_reach_px + 1e-9, 0.25)
+        self.edges = EdgeFit(pinhole, config.edge_samples, config.edge_reach_px)
 
     def detect(
         self,
@@ -188,7 +185,7 @@ class TagDetector:
                 return self.fit(found, full_frame=False)
         if not search:
             return None
-        for centre in self._plate_candidates(gray):
+        for centre in self.search.candidates(gray):
             found = self._decode_around(gray, centre)
             if found is not None:
                 return self.fit(found, full_frame=True)
@@ -286,213 +283,10 @@ class TagDetector:
         self.blur_px, self.decoded_misfit = aligned.blur_px, aligned.residual
         return aligned.corners
 
-    def _plate_candidates(self, gray: np.ndarray) -> Iterator[np.ndarray]:
-        """Centres of bright blobs about the plate's size: those over plate_level of the frame's white first (an
-        evenly lit white plate), then those brighter than their surroundings (a dim, vignetted or blurred one);
-        largest first. Lazily: the second kind's mask (an adaptive threshold, the search's dearest filter) is made
-        only if no blob of the first kind decodes.
-
-        Where the plate spans more than 2 * SEARCH_PLATE_PX, the blobs are looked for in the frame shrunk by a whole
-        factor (a plate still SEARCH_PLATE_PX across, or more), and each is then measured at full resolution in a
-        window of its own, as the whole frame would have found it: the same centres at a quarter of the cost or
-        less (connectedComponentsWithStats and the adaptive threshold were three quarters of a search). The first
-        kind's blobs are measured first in the windows of the shrunk frame's first kind, then (if none decodes) in
-        those of its second too (shrinking dims a plate's thin ring of white below plate_level), and last round the
-        shrunk frame's specks of the first kind."""
-        white = _frame_white(gray, self.white_pixels)
-        if self.search_scale == 1:
-            for kind in (0, 1):
-                blobs = self._blobs(gray, white, (0, 0), self.plate_px, PLATE_BOUNDS, (kind,))
-                yield from (centre for _, centre, _, _ in blobs)
-            return
-        k = self.search_scale
-        height, width = gray.shape
-        small = cv2.resize(
-            gray[: height - height % k, : width - width % k], None, fx=1 / k, fy=1 / k, interpolation=cv2.INTER_AREA
-        )
-        found: dict[int, list[tuple[float, tuple[float, float]]]] = {0: [], 1: []}
-        measured: list[np.ndarray] = []  # where windows were measured: a blob of both masks is measured once
-
-        def measure(near: np.ndarray, kinds: tuple[int, ...]) -> None:
-            for kind, area, centre in self._blobs_near(gray, white, near, kinds):
-                if all(np.abs(np.subtract(centre, other)).max() > 0.5 for _, other in found[kind]):
-                    found[kind].append((area, centre))
-
-        def rough(blobs: list, bounds: tuple) -> Iterator[np.ndarray]:
-            (side_lo, side_hi), (area_lo, area_hi) = bounds
-            for _, centre, area, side in blobs:
-                if not (side_lo <= side <= side_hi and area_lo <= area / (self.plate_px / k) ** 2 <= area_hi):
-                    continue
-                near = centre * k + (k - 1) / 2
-                if all(np.abs(near - other).max() > k for other in measured):
-                    measured.append(near)
-                    yield near
-
-        # The shrunk frame's first kind down to its specks (the search's last try), its rough blobs first.
-        specks = self._blobs(small, white, (0, 0), self.plate_px / k, SPECK_BOUNDS, (0,))
-        for near in list(rough(specks, ROUGH_BOUNDS)):
-            measure(near, (0,))
-        given = len(found[0])  # found[0] keeps the order the blobs were found in
-        yield from (np.array(centre) for _, centre in sorted(found[0], key=lambda c: -c[0]))
-        for near in list(measured):
-            measure(near, (1,))
-        brighter = self._blobs(small, white, (0, 0), self.plate_px / k, ROUGH_BOUNDS, (1,))
-        for near in list(rough(brighter, ROUGH_BOUNDS)):
-            measure(near, (0, 1))
-        yield from (np.array(centre) for _, centre in sorted(found[0][given:], key=lambda c: -c[0]))
-        yield from (np.array(centre) for _, centre in sorted(found[1], key=lambda c: -c[0]))
-        # Last, round the shrunk frame's specks of the first kind: shrunk, a plate's thin ring can break into pieces
-        # smaller than a rough blob, and its second kind run into the dark past a lens's corner (the paper's chain
-        # at 1280 x 960 lost a frame of 150 so, its plate vignetted and foreshortened at the image's edge).
-        # Only a blob with the marker's black inside it is worth a decode here (the floor's noise under a dim
-        # frame's white makes blobs of this kind too).
-        tried = len(found[0]), len(found[1])
-        for near in list(rough(specks, SPECK_BOUNDS)):
-            if self._dark_inside(gray, near, white, self.plate_px):  # a speck lies within a plate of the marker
-                measure(near, (0, 1))
-        for kind in (0, 1):
-            for _, centre in sorted(found[kind][tried[kind] :], key=lambda c: -c[0]):
-                if self._dark_inside(gray, centre, white, self.plate_px / 3):
-                    yield np.array(centre)
-
-    def _masks(
-        self, gray: np.ndarray, white: float, plate_px: float, kinds: tuple[int, ...]
-    ) -> list[tuple[int, np.ndarray]]:
-        """The two ways a plate stands out, as (kind, mask), those of `kinds`: 0, over plate_level of the frame's
-        white (closed up: a blurred ring of white breaks into pieces at this level); 1, over its surroundings' mean
-        by plate_contrast of the white, smoothed first so that read noise does not break the plate into specks."""
-        masks = []
-        full = plate_px == self.plate_px
-        if 0 in kinds and self.config.plate_level:
-            bright = cv2.threshold(gray, self.config.plate_level * white, 255, cv2.THRESH_BINARY)[1]
-            masks.append((0, cv2.dilate(bright, np.ones((3, 3), np.uint8), iterations=2 if full else 1)))
-        if 1 in kinds:
-            block = 2 * int(plate_px) + 1
-            smooth = cv2.GaussianBlur(gray, (0, 0), 1.0) if full else gray  # a shrunk frame is averaged already
-            masks.append(
-                (
-                    1,
-                    cv2.adaptiveThreshold(
-                        smooth,
-                        255,
-                        cv2.ADAPTIVE_THRESH_MEAN_C,
-                        cv2.THRESH_BINARY,
-                        block,
-                        -self.config.plate_contrast * white,
-                    ),
-                )
-            )
-        return masks
-
-    def _blobs(
-        self,
-        gray: np.ndarray,
-        white: float,
-        offset: tuple[int, int],
-        plate_px: float,
-        bounds: tuple,
-        kinds: tuple[int, ...],
-    ) -> list[tuple[int, np.ndarray, float, float]]:
-        """Every blob of the masks of `kinds` about the plate's size (bounds: side and area, in plates), as (kind,
-        centre in the frame, area in pixels, side in plates): each kind's largest first."""
-        out = []
-        (side_lo, side_hi), (area_lo, area_hi) = bounds
-        for kind, mask in self._masks(gray, white, plate_px, kinds):
-            count, stats, centroids = _components(mask)
-            # The plate's white is a ring round the marker: judged by its extent, which a lens's corner shrinks.
-            side = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]) / plate_px
-            area = stats[:, cv2.CC_STAT_AREA] / plate_px**2
-            keep = [i for i in range(1, count) if side_lo <= side[i] <= side_hi and area_lo <= area[i] <= area_hi]
-            keep.sort(key=lambda i: -stats[i, cv2.CC_STAT_AREA])
-            out += [(kind, centroids[i] + offset, float(stats[i, cv2.CC_STAT_AREA]), float(side[i])) for i in keep]
-        return out
-
-    def _blobs_near(
-        self, gray: np.ndarray, white: float, near: np.ndarray, kinds: tuple[int, ...]
-    ) -> list[tuple[int, float, tuple]]:
-        """The blobs of the masks of `kinds` of the plate's size round `near` (px) as the whole frame's masks have
-        them, each (kind, area, centre), measured in a window round it: a blob of the shrunk frame may be two of the
-        full one, or one of the other mask (shrinking dims a plate's thin ring of white below plate_level). The
-        window leaves BLOB_MARGIN_PX past the largest plate blob and the adaptive threshold's block on every side,
-        so that inside it each filter sees what it sees in the whole frame; a blob nearer an edge of the window
-        than that (one that is not the frame's edge) is not taken."""
-        height, width = gray.shape
-        margin = int(self.plate_px) + BLOB_MARGIN_PX
-        half = int(math.ceil(0.9 * self.plate_px)) + margin + 2 * self.search_scale
-        x0, y0 = max(int(near[0]) - half, 0), max(int(near[1]) - half, 0)
-        x1, y1 = min(int(near[0]) + half + 1, width), min(int(near[1]) + half + 1, height)
-        (side_lo, side_hi), (area_lo, area_hi) = PLATE_BOUNDS
-        found = []
-        for kind, mask in self._masks(np.ascontiguousarray(gray[y0:y1, x0:x1]), white, self.plate_px, kinds):
-            count, stats, centroids = _components(mask)
-            for i in range(1, count):
-                x, y, w, h, area = (int(v) for v in stats[i])
-                side, share = max(w, h) / self.plate_px, area / self.plate_px**2
-                if not (side_lo <= side <= side_hi and area_lo <= share <= area_hi):
-                    continue
-                if (x0 > 0 and x < margin) or (y0 > 0 and y < margin):
-                    continue
-                if (x1 < width and x + w > x1 - x0 - margin) or (y1 < height and y + h > y1 - y0 - margin):
-                    continue
-                found.append((kind, float(area), (float(centroids[i][0]) + x0, float(centroids[i][1]) + y0)))
-        return found
-
-    def _dark_inside(self, gray: np.ndarray, centre, white: float, reach_px: float) -> bool:
-        """Whether the frame within reach_px of `centre` (px) holds a pixel under SPECK_DARK of the frame's white, as
-        round a marker's black cells, and not on a patch of floor."""
-        reach = int(reach_px)
-        x, y = int(round(centre[0])), int(round(centre[1]))
-        window = gray[max(y - reach, 0) : y + reach + 1, max(x - reach, 0) : x + reach + 1]
-        return window.size > 0 and int(window.min()) < SPECK_DARK * white
-
     def refine_edges(self, gray: np.ndarray, corners: np.ndarray, strict: bool = False) -> np.ndarray | None:
-        """Corners re-estimated as intersections of lines fitted to each side's sub-pixel edge (4, 2).
-
-        Along each side of the marker's black square, the grey profile across the edge (black inside,
-        white quiet zone outside) is sampled bilinearly; its edge point is the centroid of its gradient, or,
-        once the blur is wide enough for the neighbouring cells to lean on it, its steepest point. A line
-        through each side's points, in the ideal pinhole image, intersected with its neighbours, gives the
-        corners. strict (tracking without a decode): every profile must run from the marker's black to the
-        quiet zone's white (relative to the tag's own levels), on 3/4 of each side's samples, or None.
-        """
-        # The four corners' geometry in floats (numpy's per-call cost outweighs the arithmetic of four points).
-        xs, ys = corners.T.tolist()
-        cx, cy = sum(xs) / len(xs), sum(ys) / len(ys)
-        # Work on a float crop just around the tag: remap needs float input for sub-grey-level profiles.
-        reach = self.config.edge_reach_px + EDGE_CROP_PX
-        left, top, right, bottom = min(xs) - reach, min(ys) - reach, max(xs) + reach, max(ys) + reach
-        x0, y0 = max(math.floor(left), 0), max(math.floor(top), 0)
-        patch = gray[y0 : math.ceil(bottom) + 1, x0 : math.ceil(right) + 1].astype(np.float32)
-        t, offsets = self._along, self._across
-        sides, normals = [], []
-        for i, j in enumerate(NEXT_CORNER):
-            sx, sy = xs[j] - xs[i], ys[j] - ys[i]
-            length = math.sqrt(sx * sx + sy * sy)
-            nx, ny = sy / length, -(sx / length)  # the side's unit direction turned a quarter clockwise
-            if nx * (xs[i] + 0.5 * sx - cx) + ny * (ys[i] + 0.5 * sy - cy) < 0:  # outward, away from the centre
-                nx, ny = -nx, -ny
-            sides.append((sx, sy))
-            normals.append((nx, ny))
-        side, normal = np.array(sides), np.array(normals)
-        base = corners[:, None, :] + t[None, :, None] * side[:, None, :]  # (4, samples, 2)
-        # Sample points across each edge, split in x and y for remap: (4 samples, offsets) each.
-        n = base.shape[0] * base.shape[1]
-        map_x = (base[:, :, 0, None] - x0 + offsets * normal[:, 0, None, None]).reshape(n, -1).astype(np.float32)
-        map_y = (base[:, :, 1, None] - y0 + offsets * normal[:, 1, None, None]).reshape(n, -1).astype(np.float32)
-        profile = cv2.remap(patch, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        levels = _levels(patch)
-        gradient = profile[:, 1:] - profile[:, :-1]
-        extremes = profile.min(axis=1), profile.max(axis=1)  # each profile's (lowest, highest)
-        blurred = _blur_sigma_px(extremes, gradient, offsets) > BLURRED_SIGMA_PX
-        locate = _steepest if blurred else _gradient_centroid
-        crossing = locate(profile, extremes, gradient, offsets, levels, strict).reshape(4, -1)
-        found = np.isfinite(crossing)
-        if strict and (found.sum(axis=1) < 0.75 * len(t)).any():
-            return None
-        # The sides are straight in the ideal pinhole image: lines are fitted there, the corners put back.
-        edges = base + crossing[..., None] * normal[:, None, :]
-        edges = self.pinhole.ideal(edges.reshape(-1, 2)).reshape(edges.shape)
-        return self.pinhole.distorted(_corners_of_lines(*_fit_lines(edges, found)))
+        """Corners re-estimated from the marker's four sub-pixel edges (sim/camera/edge_fit.py); None where strict
+        and the edges do not run from the marker's black to the quiet zone's white."""
+        return self.edges.refine(gray, corners, strict)
 
     def fit(self, corners: np.ndarray, full_frame: bool = True) -> Detection:
         """The robot's pose from the marker's four corners (4, 2), pixels in the marker's own order."""
@@ -501,34 +295,10 @@ class TagDetector:
         return Detection(corners=corners, pose=pose, residual_m=residual, full_frame=full_frame)
 
 
-# The edge fit's crop reaches this far (px) past its profiles, for their bilinear samples.
-EDGE_CROP_PX = 2
-# Each corner's successor and predecessor round the marker.
-NEXT_CORNER, PREVIOUS_CORNER = [1, 2, 3, 0], [3, 0, 1, 2]
-# The share of each side left out at either end of the edge fit (measured best of 0.03 / 0.06 / 0.12 on
-# the camera bench: 0.12 costs read noise 8 %, 0.03 lets the corners in).
-SIDE_MARGIN = 0.06
 # A tracked fit may miss the layout by this many times the last decode's misfit (or track_max_residual_m).
 TRACK_RESIDUAL_FACTOR = 3.0
-# What an edge's profile must show, as shares of the tag's own contrast (from the crop's darkest and brightest
-# few per cent: the marker's black and the plate's white), so a dim, vignetted or under-exposed frame reads as
-# a bright one: a profile spans MIN_CONTRAST of it; a strict one (tracking) starts below DARK, ends above BRIGHT.
-MIN_CONTRAST, DARK, BRIGHT = 0.16, 0.35, 0.67
 # The adaptive threshold's constants of the decoder's second passes (OpenCV's first is 7).
 FALLBACK_THRESHOLD_CONSTANTS = (10.0, 4.0)
-# A plate is a blob of the frame whose side is within these plate widths and its area within these plates'; a
-# shrunk frame's blobs are taken more loosely, each then measured at full resolution (PLATE_BOUNDS).
-PLATE_BOUNDS = ((0.5, 1.8), (0.08, 3.0))
-ROUGH_BOUNDS = ((0.35, 2.2), (0.04, 3.6))
-# The search's last try measures the shrunk frame's specks this size (plates) at full resolution: the pieces of a
-# plate's ring (0.22 and 0.30 plates across in the frame that prompted it).
-SPECK_BOUNDS = ((0.15, 2.2), (0.02, 3.6))
-# and decodes only those with a pixel under this share of the frame's white round their centre (the marker's black).
-SPECK_DARK = 0.5
-# The full-frame search looks for plate blobs in the frame shrunk until a plate spans no fewer than this (px), and
-# measures each again at full resolution with this much room (px) past the filters' own reach round it.
-SEARCH_PLATE_PX = 12.0
-BLOB_MARGIN_PX = 6
 # The pattern fit's first guess at the point-spread's sigma (px): a defocus of about a pixel converges in 3-5 steps.
 INITIAL_BLUR_PX = 0.8
 # The most Gauss-Newton steps of a tracked frame's pattern fit, from the predicted pose at the last decode's blur
@@ -544,10 +314,6 @@ TRACK_BINNED_CELL_PX = 2.5
 # A tracked frame's pattern fit is kept if its misfit is within this many times the last decode's, plus this share
 # of the contrast (the paper's chain: decodes 0.029, tracked frames 0.022 at the median, 0.032 at most).
 TRACK_MISFIT_FACTOR, TRACK_MISFIT_SLACK = 2.0, 0.02
-# Edges blurred past this sigma (px) are found at their steepest point (below it, by their gradient's centroid).
-BLURRED_SIGMA_PX = 0.75
-# The gradient's centroid is taken within this distance (px) of the half-way crossing.
-CENTROID_REACH_PX = 1.5
 
 
 def _second_pass(params: cv2.aruco.DetectorParameters, **changes) -> cv2.aruco.DetectorParameters:
@@ -566,155 +332,3 @@ def _second_pass(params: cv2.aruco.DetectorParameters, **changes) -> cv2.aruco.D
     for name, value in changes.items():
         setattr(second, name, value)
     return second
-
-
-def _components(mask: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
-    """connectedComponentsWithStats' count, stats and centroids: labelled in 16 bits (2.5x faster on these masks),
-    in 32 where a mask of specks has more than 16 bits of components."""
-    try:
-        count, _, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(mask, 8, cv2.CV_16U, cv2.CCL_DEFAULT)
-    except cv2.error:
-        count, _, stats, centroids = cv2.connectedComponentsWithStats(mask)
-    return count, stats, centroids
-
-
-def _frame_white(gray: np.ndarray, pixels: int) -> float:
-    """The frame's white: the grey level that its brightest `pixels` pixels reach."""
-    histogram = cv2.calcHist([gray], [0], None, [256], [0, 256]).ravel()  # the counts np.bincount gives, faster
-    above = np.cumsum(histogram[::-1])
-    return float(255 - np.argmax(above >= pixels))
-
-
-def _levels(patch: np.ndarray) -> tuple[float, float]:
-    """(black, white) of the tag's crop: its 5th and 95th percentiles (np.percentile's linear interpolation,
-    from a partial sort)."""
-    values = patch.ravel()
-    n = values.size
-    ranks = [0.05 * (n - 1), 0.95 * (n - 1)]
-    below = [int(math.floor(rank)) for rank in ranks]
-    kth = sorted({k for low in below for k in (low, min(low + 1, n - 1))})
-    ordered = np.partition(values, kth)
-    black, white = (
-        _lerp(float(ordered[low]), float(ordered[min(low + 1, n - 1)]), rank - low) for low, rank in zip(below, ranks)
-    )
-    return black, white
-
-
-def _lerp(a: float, b: float, t: float) -> float:
-    """a + (b - a) t as numpy's percentile computes it (from the nearer end, so t = 1 gives b exactly)."""
-    return b - (b - a) * (1 - t) if t >= 0.5 else a + (b - a) * t
-
-
-def _half_way(
-    profile: np.ndarray,
-    extremes: tuple[np.ndarray, np.ndarray],
-    offsets: np.ndarray,
-    levels: tuple[float, float],
-    strict: bool = False,
-) -> np.ndarray:
-    """Offset (n,) where each profile (n, m), dark to bright, first crosses half-way between its extremes (their
-    (lowest, highest), (n,) each); NaN if none."""
-    black, white = levels
-    contrast = max(white - black, 1e-6)
-    lo, hi = extremes[0][:, None], extremes[1][:, None]
-    level = 0.5 * (lo + hi)
-    above = profile >= level
-    k = np.argmax(above, axis=1)
-    valid = (k > 0) & ((hi - lo)[:, 0] > MIN_CONTRAST * contrast)
-    if strict:
-        valid &= (
-            (lo[:, 0] < black + DARK * contrast)
-            & (hi[:, 0] > black + BRIGHT * contrast)
-            & (profile[:, 0] < level[:, 0])
-            & (profile[:, -1] > level[:, 0])
-        )
-    k = np.maximum(k, 1)  # argmax is never past the last column
-    rows = np.arange(len(profile))
-    p0, p1 = profile[rows, k - 1], profile[rows, k]
-    frac = (level[:, 0] - p0) / np.where(p1 != p0, p1 - p0, 1.0)
-    crossing = offsets[k - 1] + frac * (offsets[1] - offsets[0])
-    return np.where(valid, crossing, np.nan)
-
-
-def _gradient_centroid(
-    profile: np.ndarray,
-    extremes: tuple[np.ndarray, np.ndarray],
-    gradient: np.ndarray,
-    offsets: np.ndarray,
-    levels: tuple[float, float],
-    strict: bool = False,
-) -> np.ndarray:
-    """Offset (n,) of each edge as the centroid of its rising gradient within CENTROID_REACH_PX of the half-way
-    crossing, re-centred twice: the profile's own extremes, which set the half-way level, are pulled by the cells
-    and the plate's rim on either side; the gradient's centroid much less."""
-    centre = _half_way(profile, extremes, offsets, levels, strict)
-    gradient = np.maximum(gradient, 0.0)
-    middles = 0.5 * (offsets[1:] + offsets[:-1])
-    for _ in range(3):
-        weight = np.where(np.abs(middles - centre[:, None]) <= CENTROID_REACH_PX, gradient, 0.0)
-        total = weight.sum(axis=1)
-        centre = (weight @ middles) / np.where(total > 0, total, np.nan)  # NaN where nothing rises
-    return centre
-
-
-def _steepest(
-    profile: np.ndarray,
-    extremes: tuple[np.ndarray, np.ndarray],
-    gradient: np.ndarray,
-    offsets: np.ndarray,
-    levels: tuple[float, float],
-    strict: bool = False,
-) -> np.ndarray:
-    """Offset (n,) of each profile's steepest rise, to sub-sample by a parabola through the gradient's peak: on a
-    defocused edge the neighbouring cells' falling edges overlap its gradient's tails, not its peak."""
-    half = _half_way(profile, extremes, offsets, levels, strict)
-    k = np.minimum(np.maximum(np.argmax(gradient, axis=1), 1), gradient.shape[1] - 2)
-    rows = np.arange(len(profile))
-    g0, g1, g2 = gradient[rows, k - 1], gradient[rows, k], gradient[rows, k + 1]
-    denominator = g0 - 2 * g1 + g2
-    shift = np.where(denominator < 0, 0.5 * (g0 - g2) / np.where(denominator < 0, denominator, -1.0), 0.0)
-    peak = offsets[0] + (k + 0.5 + np.minimum(np.maximum(shift, -0.5), 0.5)) * (offsets[1] - offsets[0])
-    return np.where(np.isfinite(half), peak, np.nan)
-
-
-def _blur_sigma_px(extremes: tuple[np.ndarray, np.ndarray], gradient: np.ndarray, offsets: np.ndarray) -> float:
-    """The edges' blur (px, median over the profiles, from their (lowest, highest) values): a Gaussian-blurred
-    step of height h rises at most h / (sigma sqrt(2 pi)) per pixel."""
-    height = extremes[1] - extremes[0]
-    steepest = gradient.max(axis=1) / (offsets[1] - offsets[0])  # per pixel
-    ok = steepest > 0
-    return _median(height[ok] / (steepest[ok] * math.sqrt(2 * math.pi))) if ok.any() else 0.0
-
-
-def _median(values: np.ndarray) -> float:
-    """np.median of a 1-D array, from a partial sort."""
-    n = len(values)
-    middle = n // 2
-    if n % 2:
-        return float(np.partition(values, middle)[middle])
-    low, high = np.partition(values, [middle - 1, middle])[middle - 1 : middle + 1].tolist()
-    return 0.5 * (low + high)
-
-
-def _fit_lines(points: np.ndarray, found: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Total-least-squares lines through each side's points (4, n, 2), those where `found` (4, n): (a point on
-    each (4, 2), its unit direction (4, 2)), each the major axis of its side's scatter."""
-    weight = found.astype(float)
-    points = np.where(found[..., None], points, 0.0)
-    centre = np.einsum("ijk,ij->ik", points, weight) / weight.sum(axis=1)[:, None]
-    d = (points - centre[:, None, :]) * weight[..., None]
-    dx, dy = d[..., 0], d[..., 1]
-    sxx, syy, sxy = (dx * dx).sum(axis=1), (dy * dy).sum(axis=1), (dx * dy).sum(axis=1)
-    angles = [0.5 * math.atan2(2 * c, a - b) for a, b, c in zip(sxx.tolist(), syy.tolist(), sxy.tolist())]
-    return centre, np.array([[math.cos(angle), math.sin(angle)] for angle in angles])
-
-
-def _corners_of_lines(points: np.ndarray, directions: np.ndarray) -> np.ndarray:
-    """Corner i (4, 2) where side i - 1's line meets side i's, for lines through points (4, 2) along directions
-    (in floats: four intersections cost less so than as numpy calls)."""
-    lines = list(zip(points.tolist(), directions.tolist()))
-    corners = []
-    for ((px, py), (ux, uy)), ((qx, qy), (vx, vy)) in zip([lines[i] for i in PREVIOUS_CORNER], lines):
-        along = ((qx - px) * vy - (qy - py) * vx) / (ux * vy - uy * vx)
-        corners.append([px + along * ux, py + along * uy])
-    return np.array(corners)
