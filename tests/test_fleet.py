@@ -20,7 +20,8 @@ from pythontuio import TuioClient
 from rrd import entities
 
 import sim
-from sim.loop.fleet import Fleet, footprint_gap
+from sim.loop.coordination import footprint_gap
+from sim.loop.fleet import Fleet
 from sim.loop.planning import default_robot
 from sim.scenario.parse import load_scenario, parse_scenario
 from sim.world.build import build_model, robots_touch_sensors, touch_sensors

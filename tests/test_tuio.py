@@ -92,19 +92,19 @@ def streamed(tmp_path_factory):
 
 def _run_with_sink(scenario, sink):
     """sim.run, with one more frame sink on the simulation it makes."""
-    import sim.loop.experiment as experiment
+    import sim.loop.loops as loops
 
-    made = experiment.Simulation
+    made = loops.Simulation
 
     class Watched(made):
         def __init__(self, *args, frame_sinks=(), **kwargs):
             super().__init__(*args, frame_sinks=(*frame_sinks, sink), **kwargs)
 
-    experiment.Simulation = Watched
+    loops.Simulation = Watched
     try:
         return sim.run(scenario, seed=0)
     finally:
-        experiment.Simulation = made
+        loops.Simulation = made
 
 
 def test_a_tuio_client_gets_one_set_per_decoded_frame_and_fseq_rises(streamed):

@@ -7,11 +7,11 @@ Its face is lazy: the capture's process imports sim.loop.transport alone, withou
 
 _API = {
     "run": "sim.loop.experiment",
-    "RunResult": "sim.loop.experiment",
+    "RunResult": "sim.loop.results",
     "Simulation": "sim.loop.simulation",
     "Fleet": "sim.loop.fleet",
-    "FleetOutcome": "sim.loop.fleet",
-    "FleetResult": "sim.loop.experiment",
+    "FleetOutcome": "sim.loop.outcome",
+    "FleetResult": "sim.loop.results",
     "Outcome": "sim.loop.outcome",
     "Timing": "sim.loop.outcome",
     "summarise": "sim.loop.summary",

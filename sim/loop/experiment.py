@@ -13,15 +13,15 @@ from typing import Literal
 
 import numpy as np
 
-from planner.pso_planner import Plan
 from sim.control.plugins import Controller, Planner
 from sim.errors import BadInput
 from sim.links.external import ExternalController
 from sim.links.tuio import TuioStream, parse_address
-from sim.loop.fleet import Fleet, FleetOutcome
+from sim.loop.fleet import Fleet
+from sim.loop.loops import open_loop
 from sim.loop.outcome import Outcome
+from sim.loop.results import FleetResult, RunResult
 from sim.loop.simulation import Simulation
-from sim.loop.summary import summarise, summarise_fleet
 from sim.outputs.figure import Route, draw_routes
 from sim.outputs.folder import FIGURE, INTERRUPTED_ROSBAG, RECORDING, ROSBAG, SUMMARY, OutputDir
 from sim.outputs.log import TeeLog
@@ -41,29 +41,6 @@ from sim.outputs.rosbag import require as require_rosbags
 from sim.scenario.model import Scenario
 
 
-@dataclass(frozen=True)
-class RunResult:
-    """One run: `summary` is summary.json's dict; the plan and the outcome's arrays are the run's measurements."""
-
-    summary: dict
-    plan: Plan
-    outcome: Outcome
-
-    @property
-    def ok(self) -> bool:
-        return self.outcome.reached_goal
-
-    @property
-    def driven(self) -> np.ndarray:
-        """(n, 2) true axle-centre positions at each control step (m)."""
-        return self.outcome.driven
-
-    @property
-    def estimates(self) -> np.ndarray:
-        """(n, 3) the estimate the controller was given at each control step (NaN before the first decode)."""
-        return self.outcome.estimates
-
-
 def run(
     scenario: Scenario,
     *,
@@ -77,7 +54,7 @@ def run(
     control: str | None = None,
     control_timeout_s: float = 5.0,
     rosbag: bool = False,
-) -> "RunResult | FleetResult":
+) -> RunResult | FleetResult:
     """Plan and run the closed loop (a FleetResult for a scenario with [[robots]]); every option by keyword. out=None writes and prints nothing; else out/run.rrd, summary.json, plan.png,
     or summary.json alone with record="summary" (sweeps of hundreds of runs).
 
@@ -99,47 +76,42 @@ def run(
     rec, memory = (
         open_recording(scenario.name, seed, tuple(r.name for r in scenario.robots)) if recorded else (None, None)
     )
-    log = _run_log(rec, scenario) if recorded else None
+    log = _RunLogs.of(rec, scenario) if recorded else None
     simulation = None
     try:
-        if scenario.is_fleet:
-            simulation = Fleet(
-                scenario, logs=log.logs if log is not None else None, frame_sinks=links.sinks, realtime=realtime
-            )
-        else:
-            simulation = Simulation(
-                scenario,
-                planner=planner,
-                controller=links.controller or controller,
-                log=TeeLog(log, bag) if log is not None and bag is not None else log or bag,
-                frame_sinks=links.sinks,
-                realtime=realtime,
-            )
+        simulation = open_loop(
+            scenario,
+            logs=_with_bag(log, bag),
+            planner=planner,
+            controller=links.controller or controller,
+            frame_sinks=links.sinks,
+            realtime=realtime,
+        )
         if out is None:
-            plan = simulation.reset(seed)
+            simulation.reset(seed)
             outcome = _drive(simulation, progress)
-            return _result(scenario, seed, plan, outcome, rrd=None)
+            return simulation.run_result(seed, outcome, rrd=None)
         # Everything that can be refused as bad input was checked above, before the folder is touched.
         with OutputDir(out) as folder:
             with _bag_of_run(bag, folder, scenario, simulation):
                 try:
-                    plan = simulation.reset(seed)
+                    simulation.reset(seed)
                 except KeyboardInterrupt:  # Ctrl-C or SIGTERM while it plans: the folder keeps what was recorded
                     if rec is not None:
                         log.close()
                         folder.keep_interrupted(close_recording(rec, memory))
                         rec = None
                     raise
-                if bag is not None:
-                    bag.plan(0.0, plan.path)
+                if bag is not None:  # a robot alone's: a fleet's run is refused a bag
+                    bag.plan(0.0, simulation.plans[0].path)
                 if log is None:
                     outcome = _drive(simulation, progress)
                 else:
                     recording, rec = (rec, memory), None  # _recorded closes it, whatever ends the run
-                    outcome = _recorded(scenario, simulation, plan, folder, progress, *recording, log)
+                    outcome = _recorded(scenario, simulation, folder, progress, *recording, log)
             if bag is not None:
                 outcome.timing.rosbag_s += bag.seconds
-            result = _result(scenario, seed, plan, outcome, rrd=None if log is None else RECORDING)
+            result = simulation.run_result(seed, outcome, rrd=None if log is None else RECORDING)
             folder.write(SUMMARY, (json.dumps(result.summary, indent=2, allow_nan=False) + "\n").encode())
             folder.commit()
             # The outputs are whole: releasing the folder, the renderers and the capture process is not to be cut
@@ -160,29 +132,6 @@ def run(
             simulation = log = bag = rec = memory = recording = None
             if held is not None:
                 _release_signals(held)
-
-
-@dataclass(frozen=True)
-class FleetResult:
-    """A fleet's run ([[robots]]): `summary` is summary.json's dict; `robots` each robot's own RunResult (its
-    summary as summary.json's `robots` has it, its plan, its outcome) by name; `outcome` the fleet's."""
-
-    summary: dict
-    robots: dict[str, RunResult]
-    outcome: FleetOutcome
-
-    @property
-    def ok(self) -> bool:
-        return self.outcome.reached_goal
-
-
-def _result(scenario: Scenario, seed: int, plan, outcome, rrd: str | None) -> "RunResult | FleetResult":
-    """The run's result and summary: one robot's, or a fleet's (plan: each robot's by name)."""
-    if not scenario.is_fleet:
-        return RunResult(summarise(scenario, seed, plan, outcome, rrd=rrd), plan, outcome)
-    summary = summarise_fleet(scenario, seed, plan, outcome, rrd=rrd)
-    robots = {name: RunResult(part, plan[name], outcome.robots[name]) for name, part in zip(plan, summary["robots"])}
-    return FleetResult(summary, robots, outcome)
 
 
 def _refuse_for_fleet(scenario: Scenario, planner, controller, control: str | None, rosbag: bool) -> None:
@@ -209,28 +158,33 @@ def check_rosbag(scenario: Scenario) -> None:
         )
 
 
-class _FleetLog:
-    """A fleet's recording: a RunLog per robot on one stream (each under its own entities), closed together."""
+@dataclass(frozen=True)
+class _RunLogs:
+    """A run's recording: a RunLog a robot on one stream (a robot alone's under the contract's entities, each of a
+    fleet's under its own), closed together."""
 
-    def __init__(self, logs: list[RunLog]) -> None:
-        self.logs = logs
+    logs: tuple[RunLog, ...]
+
+    @classmethod
+    def of(cls, rec, scenario: Scenario) -> "_RunLogs":
+        c = scenario.camera
+        return cls(
+            tuple(
+                RunLog(rec, jpeg_quality=c.jpeg_quality, raw_images=c.raw_images, tag_id=m.tag_id, robot=m.name)
+                for m in scenario.members
+            )
+        )
 
     def close(self) -> None:
         for log in self.logs:
             log.close()
 
 
-def _run_log(rec, scenario: Scenario) -> "RunLog | _FleetLog":
-    """The run's recording log: the robot's, or each of a fleet's."""
-    c = scenario.camera
-    if not scenario.is_fleet:
-        return RunLog(rec, jpeg_quality=c.jpeg_quality, raw_images=c.raw_images, tag_id=scenario.robot.tag.id)
-    return _FleetLog(
-        [
-            RunLog(rec, jpeg_quality=c.jpeg_quality, raw_images=c.raw_images, tag_id=r.tag_id, robot=r.name)
-            for r in scenario.robots
-        ]
-    )
+def _with_bag(log: _RunLogs | None, bag: BagLog | None) -> tuple | None:
+    """Each robot's log: its recording's, with the ROS 2 bag beside a robot alone's; None with neither."""
+    if bag is None:
+        return None if log is None else log.logs
+    return (bag,) if log is None else (TeeLog(log.logs[0], bag),)
 
 
 @dataclass
@@ -288,7 +242,7 @@ def _release_signals(held: tuple[dict, list]) -> None:
 
 
 @contextlib.contextmanager
-def _bag_of_run(bag: BagLog | None, folder: OutputDir, scenario: Scenario, simulation: Simulation):
+def _bag_of_run(bag: BagLog | None, folder: OutputDir, scenario: Scenario, simulation: Simulation | Fleet):
     """The run's ROS 2 bag, if asked, around its plan and its loop: opened in the folder; closed whole when they
     end; on Ctrl-C or SIGTERM closed (its index and metadata written) and kept as rosbag.interrupted/; on an error
     let go (the folder removes it)."""
@@ -309,13 +263,13 @@ def _bag_of_run(bag: BagLog | None, folder: OutputDir, scenario: Scenario, simul
 
 
 def _recorded(
-    scenario: Scenario, simulation: Simulation, plan: Plan, folder: OutputDir, progress: bool, rec, memory, log: RunLog
+    scenario: Scenario, simulation: Simulation | Fleet, folder: OutputDir, progress: bool, rec, memory, log: _RunLogs
 ) -> Outcome:
     """The run with its recording (opened by the caller, closed here) and figure written to the folder, pending its
     commit."""
     interrupted = False
     try:
-        _log_static(rec, scenario, simulation, plan)
+        _log_static(rec, scenario, simulation)
         outcome = _drive(simulation, progress)
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the recording so far is kept, under a name that says so
         interrupted = True
@@ -329,18 +283,21 @@ def _recorded(
             folder.keep_interrupted(recording)
     folder.write(RECORDING, recording)
     if outcome.last_frame is not None:
-        folder.write(FIGURE, draw_routes(outcome.last_frame, simulation.pinhole, _routes(scenario, plan, outcome)))
+        folder.write(
+            FIGURE, draw_routes(outcome.last_frame, simulation.pinhole, _routes(scenario, simulation, outcome))
+        )
     return outcome
 
 
-def _routes(scenario: Scenario, plan, outcome) -> list[Route]:
-    """What plan.png draws: the robot's plan and drive, or each of a fleet's."""
-    if not scenario.is_fleet:
-        return [Route(plan.path, outcome.driven, scenario.start, scenario.goal)]
-    return [Route(plan[r.name].path, outcome.robots[r.name].driven, r.start, r.goal, r.name) for r in scenario.robots]
+def _routes(scenario: Scenario, simulation: Simulation | Fleet, outcome) -> list[Route]:
+    """What plan.png draws: each robot's plan and drive."""
+    return [
+        Route(plan.path, own.driven, m.start, m.goal, m.name)
+        for m, plan, own in zip(scenario.members, simulation.plans, outcome.robot_outcomes)
+    ]
 
 
-def _drive(simulation: Simulation, progress: bool) -> Outcome:
+def _drive(simulation: Simulation | Fleet, progress: bool) -> Outcome:
     """Step until done, with a one-line progress report on stderr if asked.
 
     Python's cyclic garbage collector is paused meanwhile: the loop's objects are freed by reference counting (a
@@ -366,7 +323,7 @@ def _drive(simulation: Simulation, progress: bool) -> Outcome:
             gc.enable()
 
 
-def bag_world(scenario: Scenario, simulation: Simulation) -> BagWorld:
+def bag_world(scenario: Scenario, simulation: Simulation | Fleet) -> BagWorld:
     """What the run's bag states once: the decoder's camera, the wheels, the obstacles."""
     camera, robot = simulation.decoder_camera.model, simulation.robot
     rows = np.flatnonzero([not o.dynamic for o in scenario.obstacles])
@@ -386,17 +343,13 @@ def bag_world(scenario: Scenario, simulation: Simulation) -> BagWorld:
     )
 
 
-def _log_static(rec, scenario: Scenario, simulation, plan) -> None:
+def _log_static(rec, scenario: Scenario, simulation: Simulation | Fleet) -> None:
     """What does not change over the run: the arena, the obstacles, the plan, the PSO history, the camera; in a fleet
     each robot's plan, history and shapes under its own entities."""
     obstacles = np.array([[o.x, o.y, o.radius] for o in scenario.obstacles if not o.dynamic]).reshape(-1, 3)
     log_world(rec, scenario.arena_size, obstacles, scenario.sim.obstacle_height)
-    robots = (
-        [(None, scenario.start, scenario.goal, plan)]
-        if not scenario.is_fleet
-        else [(r.name, r.start, r.goal, plan[r.name]) for r in scenario.robots]
-    )
-    for name, start, goal, robot_plan in robots:
+    for member, robot_plan in zip(scenario.members, simulation.plans):
+        name, start, goal = member.name, member.start, member.goal
         paths = EntityPaths.of(name)
         log_plan(
             rec,

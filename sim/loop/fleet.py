@@ -22,37 +22,17 @@ from sim.camera.render import OverheadCamera
 from sim.control.plugins import FrameSink, PluginError, PluginFailed
 from sim.loop.coordination import Coordination, footprint_gap
 from sim.loop.lane import Lane, Seat
-from sim.loop.outcome import Outcome, Status, Timing
+from sim.loop.outcome import FleetOutcome, Status
 from sim.loop.planning import InvalidPathError, inflation
+from sim.loop.results import FleetResult, RunResult
 from sim.loop.stepper import Stepper, merged
+from sim.loop.summary import summarise_fleet
 from sim.outputs.recording import RunLog
 from sim.scenario.model import Scenario, ScenarioError, robot_prefix
 from sim.scenario.validate import check_clearance, check_fleet
 from sim.world.build import build_model, robots_touch_sensors
 from sim.world.robot import robot_params
 from sim.world.state import true_pose
-
-
-@dataclass
-class FleetOutcome:
-    """What a fleet's run measured: each robot's Outcome (by name, in the fleet's order), and the fleet's own."""
-
-    robots: dict[str, Outcome]
-    status: Status  # GOAL_REACHED (every robot), COLLISION (any contact), or the first robot's status otherwise
-    min_separation: float  # smallest true gap (m) between two robots' footprints; negative on contact
-    makespan_s: float | None  # sim time when the last robot was done on its goal; None unless every one reached it
-    sim_time_s: float
-    wall_time_s: float
-    timing: Timing
-    last_frame: np.ndarray | None
-
-    @property
-    def reached_goal(self) -> bool:
-        return all(o.reached_goal for o in self.robots.values())
-
-    @property
-    def collision(self) -> bool:
-        return any(o.collision for o in self.robots.values())
 
 
 class Fleet(Stepper):
@@ -214,6 +194,21 @@ class Fleet(Stepper):
             timing=merged([self.timing, *(o.timing for o in outcomes.values())]),
             last_frame=outcomes[self.names[0]].last_frame,
         )
+
+    @property
+    def plans(self) -> list[Plan]:
+        """Each robot's plan, in the fleet's order (scenario.members')."""
+        return [lane.plan for lane in self.lanes]
+
+    def run_result(self, seed: int, outcome: FleetOutcome, rrd: str | None) -> FleetResult:
+        """The run's result and summary.json's dict, with each robot's own (rrd: the recording's file name)."""
+        plans = dict(zip(self.names, self.plans))
+        summary = summarise_fleet(self.scenario, seed, plans, outcome, rrd=rrd)
+        robots = {
+            name: RunResult(part, plans[name], outcome.robots[name])
+            for name, part in zip(self.names, summary["robots"])
+        }
+        return FleetResult(summary, robots, outcome)
 
     def close(self) -> None:
         """Free every lane's renderers, and the one their captures share."""

@@ -81,6 +81,38 @@ class Outcome:
     control: dict | None = None  # an external controller's link: what it carried (sim/links/external.py)
 
     @property
+    def robot_outcomes(self) -> tuple["Outcome", ...]:
+        """Each robot's outcome, in the scenario's order: this one's alone (a FleetOutcome has one a robot)."""
+        return (self,)
+
+    @property
     def driven(self) -> np.ndarray:
         """(n, 2) true axle-centre positions at each control step."""
         return self.true_poses[:, :2]
+
+
+@dataclass
+class FleetOutcome:
+    """What a fleet's run measured: each robot's Outcome (by name, in the fleet's order), and the fleet's own."""
+
+    robots: dict[str, Outcome]
+    status: Status  # GOAL_REACHED (every robot), COLLISION (any contact), or the first robot's status otherwise
+    min_separation: float  # smallest true gap (m) between two robots' footprints; negative on contact
+    makespan_s: float | None  # sim time when the last robot was done on its goal; None unless every one reached it
+    sim_time_s: float
+    wall_time_s: float
+    timing: Timing
+    last_frame: np.ndarray | None
+
+    @property
+    def reached_goal(self) -> bool:
+        return all(o.reached_goal for o in self.robots.values())
+
+    @property
+    def collision(self) -> bool:
+        return any(o.collision for o in self.robots.values())
+
+    @property
+    def robot_outcomes(self) -> tuple[Outcome, ...]:
+        """Each robot's outcome, in the fleet's order."""
+        return tuple(self.robots.values())

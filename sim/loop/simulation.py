@@ -21,7 +21,9 @@ from sim.camera.detector import TagDetector
 from sim.control.plugins import Controller, FrameSink, Planner
 from sim.loop.lane import Lane, Seat
 from sim.loop.outcome import Outcome, Status
+from sim.loop.results import RunResult
 from sim.loop.stepper import Stepper, merged
+from sim.loop.summary import summarise
 from sim.loop.transport import InlineCapture
 from sim.outputs.log import Log
 from sim.scenario.model import Scenario, ScenarioError
@@ -183,6 +185,15 @@ class Simulation(Stepper):
         if not closed:  # what the log still buffered was sent in this call
             self.wall_s += time.perf_counter() - t0
         return replace(outcome, wall_time_s=self.wall_s, timing=merged([outcome.timing, self.timing]))
+
+    @property
+    def plans(self) -> list[Plan]:
+        """The run's plan, as a fleet gives one a robot (scenario.members' order)."""
+        return [self.lane.plan]
+
+    def run_result(self, seed: int, outcome: Outcome, rrd: str | None) -> RunResult:
+        """The run's result and summary.json's dict (rrd: the recording's file name, if one was written)."""
+        return RunResult(summarise(self.scenario, seed, self.lane.plan, outcome, rrd=rrd), self.lane.plan, outcome)
 
     def close(self) -> None:
         """Free the renderers' GL contexts and stop the capture's process, if it has one."""

@@ -95,6 +95,16 @@ class FleetRobot:
     controller_kind: str | None = None
 
 
+@dataclass(frozen=True)
+class Member:
+    """One robot of a run as the run's outputs name it: its name (None: a robot alone), start, goal and tag id."""
+
+    name: str | None
+    start: Pose
+    goal: Pose
+    tag_id: int
+
+
 @dataclass(frozen=True, kw_only=True)
 class Scenario:
     name: str
@@ -139,6 +149,14 @@ class Scenario:
                 if i > 0
             ),
         )
+
+    @property
+    def members(self) -> tuple[Member, ...]:
+        """Each robot of a run as its outputs name it, in the scenario's order: a robot alone (name None), or each
+        of [[robots]]."""
+        if not self.robots:
+            return (Member(name=None, start=self.start, goal=self.goal, tag_id=self.robot.tag.id),)
+        return tuple(Member(name=r.name, start=r.start, goal=r.goal, tag_id=r.tag_id) for r in self.robots)
 
     @property
     def is_fleet(self) -> bool:
