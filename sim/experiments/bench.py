@@ -281,7 +281,18 @@ def run_benchmarks(
         document = [t.json() for _, tables, _ in done for t in tables]
         json_path.write_text(json.dumps(document, indent=1, allow_nan=False) + "\n")
     if markdown_path is not None:
-        markdown_path.write_text(benchmarks_markdown(done, quick))
+        markdown_path.write_text(benchmarks_markdown(done, quick) + kept_part(markdown_path))
+
+
+# BENCHMARKS.md's hand-written part starts at this line; writing the tables anew keeps it.
+KEPT_MARKER = "<!-- kept:"
+
+
+def kept_part(path: Path) -> str:
+    """The hand-written end of an existing BENCHMARKS.md (from KEPT_MARKER on), to follow the tables; "" for none."""
+    text = path.read_text() if path.is_file() else ""
+    at = text.find(KEPT_MARKER)
+    return "" if at < 0 else "\n" + text[at:]
 
 
 def benchmarks_markdown(done: list[tuple[str, list[Table], float]], quick: bool) -> str:
