@@ -17,18 +17,18 @@ env.set_defaults()
 
 # name -> the module that defines it
 _API = {
-    "load_scenario": "sim.scenario",
-    "Scenario": "sim.scenario",
-    "ScenarioError": "sim.scenario",
+    "load_scenario": "sim.scenario.parse",
+    "Scenario": "sim.scenario.model",
+    "ScenarioError": "sim.scenario.model",
     "run": "sim.loop",
     "RunResult": "sim.loop",
     "Simulation": "sim.loop",
     "Fleet": "sim.loop",
     "FleetResult": "sim.loop",
     "Outcome": "sim.loop",
-    "Planner": "sim.control",
-    "Controller": "sim.control",
-    "FrameSink": "sim.control",
+    "Planner": "sim.control.plugins",
+    "Controller": "sim.control.plugins",
+    "FrameSink": "sim.control.plugins",
     "BadInput": "sim.errors",
     "RunFailed": "sim.errors",
 }

@@ -15,8 +15,9 @@ import sim
 from planner.path import densify
 from sim.control.path import path_geometry
 from sim.control.samson import PathController
+from sim.loop.clearance import footprint_clearance
 from sim.loop.planning import default_robot
-from sim.loop.replanning import MovingWorld, footprint_clearance
+from sim.loop.replanning import MovingWorld
 from sim.scenario.parse import parse_scenario
 from sim.world.config import Obstacle
 from sim.world.motion import Movers, position, present, velocity

@@ -129,6 +129,48 @@ def test_no_import_hides_inside_a_function():
     assert not hidden
 
 
+# The wings whose faces name their modules and import nothing (loop's is the API's lazy face, gym's registers its
+# environment, as Gymnasium asks).
+PLAIN_FACES = ("camera", "world", "control", "links", "outputs", "scenario", "experiments")
+# No file in sim/ or planner/ is longer than this.
+MOST_LINES = 600
+
+
+def test_each_wing_face_names_the_modules_other_wings_use_and_imports_nothing():
+    """A face is thin: importing one module of a wing loads nothing else of it, and the face's __all__ is exactly
+    the wing's modules that other wings import."""
+    known, wrong = modules(), []
+    used: dict[str, set[str]] = {face: set() for face in PLAIN_FACES}
+    for module, path in known.items():
+        for name in imports(path, nested=False) | imports(path, nested=True):
+            target = resolve(name, known)
+            if target and wing(target) in used and wing(target) != wing(module) and target.count(".") == 2:
+                used[wing(target)].add(target.split(".")[2])
+    for face in PLAIN_FACES:
+        path = SIM / face / "__init__.py"
+        tree = ast.parse(path.read_text())
+        if any(isinstance(node, ast.Import | ast.ImportFrom) for node in ast.walk(tree)):
+            wrong.append(f"sim/{face}/__init__.py imports")
+        listed = next(
+            ast.literal_eval(node.value)
+            for node in tree.body
+            if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "__all__"
+        )
+        if sorted(listed) != sorted(used[face]):
+            wrong.append(f"sim/{face}: __all__ {sorted(listed)}, used by other wings {sorted(used[face])}")
+    assert not wrong, "\n".join(wrong)
+
+
+def test_no_file_in_sim_or_planner_is_over_600_lines():
+    long = {
+        str(path.relative_to(ROOT)): n
+        for package in ("sim", "planner")
+        for path in (ROOT / package).rglob("*.py")
+        if (n := len(path.read_text().splitlines())) > MOST_LINES
+    }
+    assert not long
+
+
 def test_the_layout_check_can_fail():
     """The checks above read real imports: the CLI's own function-level ones are found."""
     assert "sim.loop.experiment.run" not in imports(SIM / "cli.py", nested=False)

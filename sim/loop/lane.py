@@ -39,12 +39,13 @@ from sim.control.samson import ControllerConfig
 from sim.control.wheel_pi import WheelSpeedPI
 from sim.links.external import ControllerSilent, ExternalController
 from sim.loop.capture import CameraChain
+from sim.loop.clearance import Clearance
 from sim.loop.decoder import decoder_camera
 from sim.loop.frames import LaneFrames
 from sim.loop.guard import HOLD_REASONS, STOPPED_SPEED, STOPPED_YAW, Guard
 from sim.loop.outcome import Outcome, Status, Timing
 from sim.loop.planning import inflation, make_plan, problem_for
-from sim.loop.replanning import MovingWorld, Others, footprint_clearance
+from sim.loop.replanning import MovingWorld, Others
 from sim.loop.transport import InlineCapture, open_capture
 from sim.outputs.log import Log, NullLog
 from sim.scenario.model import Scenario
@@ -52,7 +53,6 @@ from sim.scenario.validate import check_world
 from sim.world.build import TOUCH_SENSOR, touch_sensors
 from sim.world.config import SimConfig
 from sim.world.kinematics import wheel_speeds
-from sim.world.motion import there as mocap_there
 from sim.world.motor import motor_params
 from sim.world.robot import RobotIds, RobotParams, resolve_ids
 from sim.world.state import true_pose, true_velocity
@@ -113,9 +113,6 @@ class LaneState:
     # speed, left and right setpoint) rows, and the armature currents after each step where MuJoCo has them.
     wheels: list = field(default_factory=list)
     currents: list = field(default_factory=list)
-    min_clearance: float = math.inf
-    # Where the last look at the fixed obstacles' circle bounds was, and by how much they all exceeded the gap then.
-    clearance_from: tuple = ((0.0, 0.0), -math.inf)
     least_upright: float = 1.0  # the smallest cosine of the body's tilt yet (its z axis against the world's)
 
 
@@ -197,10 +194,9 @@ class Lane:
         )
         self.touch_sensors = touch_sensors(self.model, seat.prefix)
         self.replan_mode = scenario.replan if self.alone else scenario.planner.replan or "on_change"
-        # The obstacles' true centres (n, 2) and radii, for the smallest clearance the robot keeps (min_clearance_m).
-        self.obstacle_centres = np.array([[o.x, o.y] for o in scenario.obstacles], dtype=float).reshape(-1, 2)
-        self.obstacle_radii = np.array([o.radius for o in scenario.obstacles], dtype=float)
-        self.mover_rows = np.flatnonzero([o.dynamic for o in scenario.obstacles])
+        # The smallest clearance the robot keeps (min_clearance_m), and the obstacles as it measures them.
+        self.clearance = Clearance(scenario.obstacles, self.robot.footprint, self.robot.circumscribed_radius)
+        self.obstacle_radii, self.mover_rows = self.clearance.radii, self.clearance.mover_rows
         self.timestep = self.model.opt.timestep
         # What every physics step reads and writes, looked up once (MjData's views are made anew on each access).
         self._sensors, self._ctrl = self.data.sensordata, self.data.ctrl
@@ -260,6 +256,7 @@ class Lane:
             raise PluginError(f"{self.controller_name!r} is not a controller: it has no `done` after reset()")
         self.timeout = run_timeout(s.sim, s.controller, self.plan.length)
         self.state = LaneState()
+        self.clearance.reset()
         self.path = self.plan.path
         self.guard.reset(problem)
         return self.plan
@@ -359,8 +356,7 @@ class Lane:
         """The run ends on a touch: the smallest gap is at most zero."""
         st = self.state
         st.status = Status.COLLISION
-        self.clearance(true_pose(self.data, self.ids))
-        st.min_clearance = min(st.min_clearance, 0.0)
+        self.clearance.touched(true_pose(self.data, self.ids), self.data.mocap_pos)
 
     def end(self, status: Status, failure: str | None = None) -> None:
         """The run ends with this status, and why (a failure, or a fleet's halt)."""
@@ -423,7 +419,7 @@ class Lane:
             self.log.fused(st.step, d.time, estimate, self.estimator.covariance, self.estimator.twist)
             logged = time.perf_counter() - t1
         truth = true_pose(d, self.ids)
-        self.clearance(truth)
+        self.clearance.look(truth, self.data.mocap_pos)
         st.times.append(d.time)
         st.true_poses.append(truth)
         st.estimates.append(estimate if estimate is not None else np.full(3, np.nan))
@@ -481,34 +477,6 @@ class Lane:
         if not all(math.isfinite(value) for value in setpoints):
             raise PluginFailed(f"controller {name!r} returned ({first:g}, {second:g}) at {t:.2f} s sim: no wheel speed")
         return setpoints
-
-    def clearance(self, truth: np.ndarray) -> None:
-        """The smallest gap yet between the robot's footprint and an obstacle there (sampled each control step, and
-        at a collision): a bound from the circumscribed circle first, the footprint only where it could be smaller."""
-        st = self.state
-        centres, radii = self.obstacle_centres, self.obstacle_radii
-        if not len(radii):
-            return
-        if self.moving is None:
-            # Fixed obstacles: each one's circle bound falls by at most what the robot moves, so none can come under
-            # the smallest gap yet before the robot has moved the slack the last look left.
-            (x, y), slack = st.clearance_from
-            if math.hypot(truth[0] - x, truth[1] - y) < slack - 1e-9:
-                return
-        else:
-            centres = centres.copy()
-            where = self.data.mocap_pos
-            centres[self.mover_rows] = where[:, :2]
-            there = np.ones(len(radii), dtype=bool)
-            there[self.mover_rows] = mocap_there(where[:, 2])
-            centres, radii = centres[there], radii[there]
-        bound = np.hypot(centres[:, 0] - truth[0], centres[:, 1] - truth[1]) - radii - self.robot.circumscribed_radius
-        near = bound < st.min_clearance
-        if near.any():
-            gap = footprint_clearance(self.robot.footprint, truth, centres[near], radii[near])
-            st.min_clearance = min(st.min_clearance, gap)
-        elif self.moving is None:
-            st.clearance_from = (truth[0], truth[1]), float(bound.min()) - st.min_clearance
 
     # Reading the robot.
 
@@ -598,7 +566,7 @@ class Lane:
             replans=guard.replans,
             replan_times=np.array(guard.replan_times),
             safety_stops=guard.safety_stops,
-            min_clearance=st.min_clearance,
+            min_clearance=self.clearance.smallest,
             max_tilt_deg=math.degrees(math.acos(max(-1.0, min(1.0, st.least_upright)))),
         )
 

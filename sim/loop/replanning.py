@@ -273,33 +273,3 @@ def _track_circles(centre: np.ndarray, track: np.ndarray, radius: float) -> list
 def look_s(speed: float, period_s: float, latency_s: float) -> float:
     """How long (s) the safety layer's look lasts for a robot going `speed` (m/s): its reaction and braking."""
     return period_s + latency_s + SAFETY_REACTION_S + max(speed, 0.0) / SAFETY_DECELERATION
-
-
-def footprint_clearance(footprint: np.ndarray, pose: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> float:
-    """The smallest distance (m) between the robot's footprint, a convex polygon (k, 2) in its own frame, at pose (3,)
-    and the circles (centres (n, 2), radii (n,)); negative by how deep they overlap; inf for none.
-
-    Worked out in Python floats, edge by edge: planner/geometry.py's segment_point_distance's arithmetic in its
-    order, bit for bit, at a quarter of its cost for the one or two circles a control step asks about."""
-    if not len(centres):
-        return math.inf
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    x0, y0 = float(pose[0]), float(pose[1])
-    corners = footprint.tolist()
-    edges = list(zip(corners, corners[1:] + corners[:1]))
-    smallest = math.inf
-    for (cx, cy), radius in zip(centres.tolist(), radii.tolist()):
-        rx, ry = cx - x0, cy - y0
-        px, py = c * rx + s * ry, -s * rx + c * ry  # the circle's centre in the robot's frame
-        edge, inside = math.inf, True
-        for (ax, ay), (bx, by) in edges:
-            abx, aby = bx - ax, by - ay
-            length2 = abx * abx + aby * aby
-            t = ((px - ax) * abx + (py - ay) * aby) / (length2 if length2 > 0.0 else 1.0)
-            t = min(max(t, 0.0), 1.0)
-            ox, oy = px - (ax + t * abx), py - (ay + t * aby)
-            edge = min(edge, math.sqrt(ox * ox + oy * oy))
-            # Inside a counter-clockwise polygon: on the left of every edge.
-            inside = inside and abx * (py - ay) - aby * (px - ax) >= 0
-        smallest = min(smallest, (-edge if inside else edge) - radius)
-    return smallest

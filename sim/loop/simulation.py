@@ -165,7 +165,7 @@ class Simulation(Stepper):
             frames=lane.frames.frames,
             detected=lane.frames.detected,
             cross_track_rms_m=float(np.sqrt(np.mean(cross**2))) if len(cross) else None,
-            min_clearance_m=None if math.isinf(st.min_clearance) else float(st.min_clearance),
+            min_clearance_m=None if math.isinf(lane.clearance.smallest) else float(lane.clearance.smallest),
         )
 
     def conclude(self) -> Status | None:

@@ -27,15 +27,8 @@ def summarise(scenario: Scenario, seed: int, plan: Plan, outcome: Outcome, rrd: 
     heading_rms = rms(errors[:, 1])
     fused_heading_rms = rms(fused[:, 1])
     return {
-        "scenario": scenario.name,
-        "seed": seed,
-        "status": outcome.status,
-        **({} if outcome.failure is None else {"failure": outcome.failure}),
-        "reached_goal": outcome.reached_goal,
-        "collision": outcome.collision,
-        "sim_time_s": round(outcome.sim_time_s, 4),
-        "wall_time_s": round(outcome.wall_time_s, 3),
-        "real_time_factor": rounded(outcome.sim_time_s / outcome.wall_time_s if outcome.wall_time_s > 0 else None, 2),
+        **_verdict(scenario, seed, outcome),
+        **_times(outcome),
         "plan": {
             "planner": outcome.planner,
             "length_m": round(plan.length, 6),
@@ -80,9 +73,38 @@ def summarise(scenario: Scenario, seed: int, plan: Plan, outcome: Outcome, rrd: 
         "safety_stops": outcome.safety_stops,
         "min_clearance_m": rounded(outcome.min_clearance, 6),
         "max_tilt_deg": round(outcome.max_tilt_deg, 3),
-        "timing": {key: round(value, 3) for key, value in vars(outcome.timing).items()},
+        "timing": _timing(outcome),
         "rrd": rrd,
     }
+
+
+def _verdict(scenario: Scenario, seed: int, outcome) -> dict:
+    """What every summary opens with, a robot alone's or a fleet's: the run, how it ended, and why where a robot's
+    controller or planner failed or a hold timed out (`failure`)."""
+    failure = getattr(outcome, "failure", None)  # a fleet's robots each say their own
+    return {
+        "scenario": scenario.name,
+        "seed": seed,
+        "status": outcome.status,
+        **({} if failure is None else {"failure": failure}),
+        "reached_goal": outcome.reached_goal,
+        "collision": outcome.collision,
+    }
+
+
+def _times(outcome) -> dict:
+    """The run's sim time and wall time (s), and their ratio."""
+    wall = outcome.wall_time_s
+    return {
+        "sim_time_s": round(outcome.sim_time_s, 4),
+        "wall_time_s": round(wall, 3),
+        "real_time_factor": rounded(outcome.sim_time_s / wall if wall > 0 else None, 2),
+    }
+
+
+def _timing(outcome) -> dict:
+    """The loop's wall time by stage (s)."""
+    return {key: round(value, 3) for key, value in vars(outcome.timing).items()}
 
 
 # What a fleet's summary keeps at its top, not in each robot's object.
@@ -97,22 +119,15 @@ def summarise_fleet(scenario: Scenario, seed: int, plans: dict, outcome, rrd: st
         own = summarise(scenario.lane(i), seed, plans[r.name], outcome.robots[r.name], rrd=None)
         calibration = calibration or own["calibration"]
         robots.append({"name": r.name, "tag_id": r.tag_id, **{k: v for k, v in own.items() if k not in FLEET_WIDE}})
-    wall = outcome.wall_time_s
     return {
-        "scenario": scenario.name,
-        "seed": seed,
-        "status": outcome.status,
-        "reached_goal": outcome.reached_goal,
-        "collision": outcome.collision,
+        **_verdict(scenario, seed, outcome),
         "coordination": scenario.fleet.coordination,
         "min_separation_m": rounded(outcome.min_separation, 6),
         "makespan_s": rounded(outcome.makespan_s, 4),
-        "sim_time_s": round(outcome.sim_time_s, 4),
-        "wall_time_s": round(wall, 3),
-        "real_time_factor": rounded(outcome.sim_time_s / wall if wall > 0 else None, 2),
+        **_times(outcome),
         "camera": camera_settings(scenario),
         "calibration": calibration,  # the camera's: the same in every robot's own
-        "timing": {key: round(value, 3) for key, value in vars(outcome.timing).items()},
+        "timing": _timing(outcome),
         "robots": robots,
         "rrd": rrd,
     }
