@@ -11,6 +11,7 @@ __all__ = [
     "calibration",
     "config",
     "detector",
+    "jpeg",
     "lens",
     "noise",
     "optics",

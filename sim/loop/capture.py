@@ -15,6 +15,7 @@ import numpy as np
 
 from sim.camera.config import CameraConfig
 from sim.camera.detector import Detection, DetectorConfig, TagDetector
+from sim.camera.jpeg import encode_jpeg
 from sim.camera.noise import SensorNoise
 from sim.camera.optics import Optics
 from sim.camera.render import OverheadCamera
@@ -42,6 +43,9 @@ class FrameJob:
     recording: bool = True
     # In a world that moves: the mocap bodies' positions (k, 3) when the shutter closed (None: nothing moves).
     mocap: np.ndarray | None = None
+    # Encode the frame recorded whole as JPEG here too (a capture in a process of its own: off the loop's thread);
+    # its window is encoded wherever the recording takes JPEG.
+    encode_full: bool = False
 
 
 @dataclass(frozen=True)
@@ -55,6 +59,12 @@ class FrameResult:
     full: tuple[np.ndarray, np.ndarray] | None
     render_s: float
     detect_s: float
+    # The window, and the frame recorded whole as the recording shows it, as the recording keeps them (JPEG at
+    # camera.jpeg_quality), encoded here for a recording that takes JPEG, and the wall time that took (s): in a
+    # capture process of its own, off the loop's thread.
+    read_jpeg: bytes | None = None
+    full_jpeg: bytes | None = None
+    encode_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -103,6 +113,7 @@ class Capture:
         self.window_frame = np.zeros((c.height, c.width), dtype=np.uint8)
         self.last_window: Window | None = None
         self.optics = Optics(c)
+        self.ideal = self.optics.ideal and c.noise_std == 0  # the recording shows the RGB render, else the grey frame
         # A fleet's other robots: where their free joints are in qpos, and their geoms, left out of a window's render
         # when they are out of its reach (they would not show in it).
         others = [resolve_ids(model, prefix) for prefix in chain.others]
@@ -126,6 +137,7 @@ class Capture:
     def capture(self, job: FrameJob) -> FrameResult:
         """Render, degrade and decode one frame. With area-of-interest readout the decoder reads a window around
         the predicted tag, and a full frame only when it must search (no prediction, or the window missed)."""
+        c = self.chain.camera
         window, found, full, read, piece = None, None, None, None, None
         render_s = detect_s = 0.0
         if not job.lost and self._reads_window(job.predicted):
@@ -156,7 +168,26 @@ class Capture:
             detect_s += time.perf_counter() - t1
         elif job.record:  # a frame to record with no recording to take it: its noise drawn in its turn all the same
             self.noise.draw()
-        return FrameResult(found=found, read=read, window=window, full=full, render_s=render_s, detect_s=detect_s)
+        read_jpeg = full_jpeg = None
+        t0 = time.perf_counter()
+        if job.recording and not c.raw_images:
+            if read is not None:
+                read_jpeg = encode_jpeg(read, c.jpeg_quality)
+            if job.encode_full and job.record and full is not None:
+                # What the recording shows: the decoder's grey frame whenever the camera is not ideal.
+                full_jpeg = encode_jpeg(full[0] if self.ideal else full[1], c.jpeg_quality)
+        encode_s = time.perf_counter() - t0
+        return FrameResult(
+            found=found,
+            read=read,
+            window=window,
+            full=full,
+            render_s=render_s,
+            detect_s=detect_s,
+            read_jpeg=read_jpeg,
+            full_jpeg=full_jpeg,
+            encode_s=encode_s,
+        )
 
     def rendered(self, job: FrameJob, window: Window | None) -> np.ndarray:
         """The frame (or window) the shutter saw: one render, or the mean over the exposure."""

@@ -143,6 +143,7 @@ class LaneFrames:
             lost=lost,
             record=record,
             recording=lane.recording,
+            encode_full=not lane.capture_inline,
             mocap=None if lane.moving is None else d.mocap_pos.copy(),
         )
         now_pose = true_pose(d, lane.ids)
@@ -195,16 +196,17 @@ class LaneFrames:
         if result.read is not None:
             self.windows += 1
             window = result.window
-            log.window(step, now, result.read, self.pinhole.K, (window.x0, window.y0))
+            log.window(step, now, result.read, self.pinhole.K, (window.x0, window.y0), result.read_jpeg)
         # The recording shows what the decoder saw: the degraded grey frame whenever the camera is not ideal.
         seen = delivered = None
         if frame.record and result.full is not None:
             seen = result.full[0] if lane.optics_ideal else result.full[1]
             delivered = result.full[1]
             self.last_frame = result.full[0]
-        log.frame(step, now, seen, None if found is None else found.corners, delivered)
+        log.frame(step, now, seen, None if found is None else found.corners, delivered, result.full_jpeg)
         log.truth(step, now, frame.true_pose)
-        timing.log_s += time.perf_counter() - t0
+        # The window's JPEG is the log's work wherever it was done; on the loop's thread where the capture is inline.
+        timing.log_s += time.perf_counter() - t0 + (result.encode_s if lane.capture_inline else 0.0)
 
     def exposure_poses(self, exposure: float) -> np.ndarray:
         """The robot's true poses (k, 3) at the instants rendered over an exposure ending now: as many as keep the

@@ -6,6 +6,7 @@ calling each lane's phases of a physics step in turn: `before_step(k)` (frames d
 the controller), `drive_wheels()`, `after_step()` (whether it touched an obstacle), and `end_period()`.
 """
 
+import itertools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -164,6 +165,7 @@ class Lane:
         inline = inline_capture or not self.alone
         # A process of its own starts now, while the board is calibrated.
         self.capture = InlineCapture() if inline else open_capture(scenario.camera)
+        self.capture_inline = isinstance(self.capture, InlineCapture)
         try:
             self.decoder_camera = decoder_camera(scenario.world, self.camera.truth)
             chain = CameraChain(
@@ -340,9 +342,10 @@ class Lane:
         (MuJoCo's state with inductance, eq. 11, else eq. 12's (V - K_t phi_dot) / R_a), speeds and setpoints."""
         st = self.state
         t0 = time.perf_counter()
-        rows = np.array(st.wheels)
-        n = len(rows)
-        volts, speeds = np.array(st.voltages[-n:]), rows[:, 1:3]
+        n = len(st.wheels)
+        rows = np.fromiter(itertools.chain.from_iterable(st.wheels), float, 5 * n).reshape(n, 5)
+        volts = np.fromiter(itertools.chain.from_iterable(st.voltages[-n:]), float, 2 * n).reshape(n, 2)
+        speeds = rows[:, 1:3]
         if self.motor_acts is not None:
             currents = np.array(st.currents)
         else:

@@ -23,17 +23,20 @@ class Log(Protocol):
         """Both motors at each physics step of a control period: steps (n,), sim times (n,), and (n, 2) arrays of
         (left, right) voltage (V), current (A), speed and setpoint (rad/s)."""
 
-    def truth(self, step: int, time: float, pose, velocity) -> None:
-        """MuJoCo's pose (x, y, theta) and body velocity (v, omega)."""
+    def truth(self, step: int, time: float, pose) -> None:
+        """MuJoCo's pose (x, y, theta) at a frame."""
 
     def decoded(self, step: int, time: float, pose) -> None:
         """A frame's decoded pose (x, y, theta), or None."""
 
-    def frame(self, step: int, time: float, image, corners, decoded) -> None:
-        """A recorded frame (H, W) grey or None, the tag's corners in it (4, 2) or None, and the decoded pose."""
+    def frame(self, step: int, time: float, image, corners, delivered, jpeg=None) -> None:
+        """A frame: the image to record (RGB, or grey as the decoder saw it) or None for a frame not recorded whole,
+        the tag's corners in it (4, 2) or None for a miss, the grey frame the camera delivered (or None), and the
+        image as JPEG where the capture encoded it."""
 
-    def window(self, step: int, time: float, window, corners) -> None:
-        """The decoder's window of a frame and the tag's corners in it."""
+    def window(self, step: int, time: float, gray, K, offset, jpeg=None) -> None:
+        """The window (h, w) grey the decoder read, under the camera's matrix K (3, 3) moved by the window's
+        offset (x0, y0) px; jpeg: it as JPEG already, where the capture encoded it."""
 
     def errors_estimate(self, step: int, time: float, position: float, heading_deg: float) -> None:
         """A decoded pose's error against the truth: position (m) and heading (deg)."""

@@ -10,12 +10,13 @@ import uuid
 from collections import defaultdict
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
+from types import SimpleNamespace
 
-import cv2
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from sim.camera.jpeg import encode_jpeg
 from sim.outputs.log import Event
 
 APPLICATION = "diffbot"
@@ -24,7 +25,7 @@ SEPARATION = "/fleet/separation"
 # Buffered series are sent every 30 s of sim time at 2 ms (each send costs the loop its columns' conversion: few,
 # large chunks), the trails as they stand every 3 s, encoded frames in batches of 5 s at 30 Hz.
 SCALAR_FLUSH_STEPS = 15000
-TRAIL_STEPS = 1500
+TRAIL_STEPS = 2500
 # The trails are drawn this high over the floor (m).
 TRAIL_HEIGHT = 0.005
 IMAGE_BATCH = 150
@@ -215,14 +216,6 @@ def nanoseconds(seconds):
     return np.round(np.asarray(seconds, dtype=float) * 1e9).astype("timedelta64[ns]")
 
 
-def encode_jpeg(image: np.ndarray, quality: int) -> bytes:
-    """JPEG bytes of an RGB (H, W, 3) or grey (H, W) frame; a contiguous BGR copy of an RGB one encodes four times
-    faster than a reversed view."""
-    pixels = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
-    _, jpeg = cv2.imencode(".jpg", pixels, [cv2.IMWRITE_JPEG_QUALITY, quality])
-    return jpeg.tobytes()
-
-
 @dataclass(frozen=True)
 class EntityPaths:
     """Where one robot's entities are: a robot alone has the contract's paths (/world/robot/..., /motors/left/...); a
@@ -304,8 +297,23 @@ class RunLog:
         self.tag_label = f"tag {tag_id}" if robot is None else f"{robot} (tag {tag_id})"
         self.jpeg_quality = jpeg_quality
         self.raw_images = raw_images
-        self.scalars: dict[str, tuple[list[int], list[float], list[float]]] = defaultdict(lambda: ([], [], []))
-        self.poses: dict[str, tuple[list[int], list[float], list[np.ndarray]]] = defaultdict(lambda: ([], [], []))
+        # Scalar series in groups logged together: (their entities) -> (step, time, a value each) rows.
+        self.series: dict[tuple[str, ...], list[tuple]] = defaultdict(list)
+        # Poses by entity: (step, time, x, y, theta) rows.
+        self.poses: dict[str, list[tuple]] = defaultdict(list)
+        p = self.paths
+        self.entities = SimpleNamespace(
+            detected=(f"{p.camera}/detected",),
+            pose_error=(f"{p.errors}/pose_position", f"{p.errors}/pose_heading"),
+            velocity=tuple(f"{p.estimate}/{name}" for name in ("speed", "yaw_rate", "true_speed", "true_yaw_rate")),
+            fused_std=(f"{p.estimate}/fused_position_std",),
+            age=(f"{p.estimate}/measurement_age",),
+            tracking=(f"{p.errors}/cross_track", f"{p.errors}/heading"),
+            separation=(SEPARATION,),
+            true=f"{p.robot}/true",
+            estimated=f"{p.robot}/estimated",
+            fused=f"{p.robot}/fused",
+        )
         self.tags: tuple[list[int], list[float], list[np.ndarray]] = ([], [], [])
         self.trails: dict[str, tuple[list[float], list[float]]] = defaultdict(lambda: ([], []))  # x and y (m)
         # The trails are stamped at the newest true pose; they are logged again only once it has moved on.
@@ -319,11 +327,9 @@ class RunLog:
         self.window_at: tuple | None = None
         self.window_pinholes: tuple[list[int], list[float], list[tuple]] = ([], [], [])  # (K, (w, h)) as it moved
 
-    def scalar(self, entity: str, step: int, time: float, value: float) -> None:
-        steps, times, values = self.scalars[entity]
-        steps.append(step)
-        times.append(time)
-        values.append(value)
+    def _row(self, entities: tuple[str, ...], step: int, time: float, *values: float) -> None:
+        """One row of a group of scalar series logged together: a value for each of `entities`."""
+        self.series[entities].append((step, time, *values))
 
     def motors(self, steps, times, volts, currents, speeds, setpoints) -> None:
         """Both motors at each wheel-control step of a control period: steps (n,), times (n,), and (n, 2) arrays of
@@ -339,29 +345,36 @@ class RunLog:
 
     def truth(self, step: int, time: float, pose: np.ndarray) -> None:
         """MuJoCo's pose of the robot at a frame (m, rad)."""
-        self._pose("true", step, time, pose)
+        self._pose("true", self.entities.true, step, time, pose)
         self.trail_stamp = step, time
 
     def decoded(self, step: int, time: float, pose: np.ndarray) -> None:
         """The pose the decoder read off a frame (m, rad)."""
-        self._pose("estimated", step, time, pose)
+        self._pose("estimated", self.entities.estimated, step, time, pose)
 
-    def _pose(self, name: str, step: int, time: float, pose: np.ndarray) -> None:
-        """One of the robot's poses (ROBOT_COLOURS' names), and a point of its trail."""
-        steps, times, values = self.poses[f"{self.paths.robot}/{name}"]
-        steps.append(step)
-        times.append(time)
-        values.append(np.array(pose, dtype=float))
+    def _pose(self, name: str, entity: str, step: int, time: float, pose: np.ndarray) -> None:
+        """One of the robot's poses (ROBOT_COLOURS' names) under its entity, and a point of its trail."""
+        x, y, theta = pose.tolist()
+        self.poses[entity].append((step, time, x, y, theta))
         xs, ys = self.trails[name]
-        xs.append(float(pose[0]))
-        ys.append(float(pose[1]))
+        xs.append(x)
+        ys.append(y)
 
-    def frame(self, step: int, time: float, image: np.ndarray | None, corners: np.ndarray | None, decoded=None) -> None:
+    def frame(
+        self,
+        step: int,
+        time: float,
+        image: np.ndarray | None,
+        corners: np.ndarray | None,
+        decoded=None,
+        jpeg: bytes | None = None,
+    ) -> None:
         """One camera frame: the full image (RGB, or grey as the decoder saw it) under the pinhole when one is
         recorded (image None: not this frame), and every frame the decoded tag outline, or a miss marked. (decoded:
-        the grey frame the camera delivered, even from an ideal one, for the bag.)"""
+        the grey frame the camera delivered, even from an ideal one, for the bag; jpeg: the image encoded already,
+        by the capture.)"""
         if image is not None:
-            self._image("/world/camera/image", step, time, image)
+            self._image("/world/camera/image", step, time, image, jpeg)
         if corners is not None:
             steps, times, strips = self.tags
             steps.append(step)
@@ -370,11 +383,20 @@ class RunLog:
         else:
             self._at(step, time)
             self.rec.log(f"{self.paths.camera}/events", rr.TextLog("tag not decoded", level=rr.TextLogLevel.WARN))
-        self.scalar(f"{self.paths.camera}/detected", step, time, 0.0 if corners is None else 1.0)
+        self._row(self.entities.detected, step, time, 0.0 if corners is None else 1.0)
 
-    def window(self, step: int, time: float, gray: np.ndarray, K: np.ndarray, offset: tuple[int, int]) -> None:
+    def window(
+        self,
+        step: int,
+        time: float,
+        gray: np.ndarray,
+        K: np.ndarray,
+        offset: tuple[int, int],
+        jpeg: bytes | None = None,
+    ) -> None:
         """The window the decoder read, under a pinhole whose principal point is moved by the window's offset:
-        the camera's own image plane, so it lies where it was read in the full image."""
+        the camera's own image plane, so it lies where it was read in the full image (jpeg: it encoded already, at
+        the recording's quality, by the capture)."""
         height, width = gray.shape
         if (offset, (width, height)) != self.window_at:  # the pinhole is logged again only when the window moves
             self.window_at = offset, (width, height)
@@ -384,43 +406,41 @@ class RunLog:
             steps.append(step)
             times.append(time)
             pinholes.append((K_window, (width, height)))
-        self._image(self.paths.window, step, time, gray)
+        self._image(self.paths.window, step, time, gray, jpeg)
 
-    def _image(self, entity: str, step: int, time: float, image: np.ndarray) -> None:
-        """An RGB (H, W, 3) or grey (H, W) image at (step, time)."""
+    def _image(self, entity: str, step: int, time: float, image: np.ndarray, encoded: bytes | None = None) -> None:
+        """An RGB (H, W, 3) or grey (H, W) image at (step, time) (encoded: its JPEG, made already)."""
         if self.raw_images:
             self._at(step, time)
             self.rec.log(entity, rr.Image(image, color_model="L" if image.ndim == 2 else "RGB"))
             return
-        if image.shape[0] * image.shape[1] < THREAD_ENCODE_PIXELS:
+        if encoded is not None:
+            jpeg = encoded
+        elif image.shape[0] * image.shape[1] < THREAD_ENCODE_PIXELS:
             jpeg = encode_jpeg(image, self.jpeg_quality)
         else:
             if self.encoder is None:
                 self.encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="jpeg")
-            jpeg = self.encoder.submit(encode_jpeg, image.copy(), self.jpeg_quality)
+            jpeg = self.encoder.submit(encode_jpeg, image, self.jpeg_quality)  # the frame is the capture's no more
         self.encoded.append((entity, step, time, jpeg))
         if len(self.encoded) >= IMAGE_BATCH:
             self._send_images()
 
     def errors_estimate(self, step: int, time: float, position: float, heading_deg: float) -> None:
         """The decoded pose against the truth: position (m) and heading (deg)."""
-        self.scalar(f"{self.paths.errors}/pose_position", step, time, position)
-        self.scalar(f"{self.paths.errors}/pose_heading", step, time, heading_deg)
+        self._row(self.entities.pose_error, step, time, position, heading_deg)
 
     def velocity(self, step: int, time: float, estimated: tuple[float, float], true: tuple[float, float]) -> None:
         """Forward speed (m/s) and yaw rate (rad/s) from successive frames, beside the truth."""
-        self.scalar(f"{self.paths.estimate}/speed", step, time, estimated[0])
-        self.scalar(f"{self.paths.estimate}/yaw_rate", step, time, estimated[1])
-        self.scalar(f"{self.paths.estimate}/true_speed", step, time, true[0])
-        self.scalar(f"{self.paths.estimate}/true_yaw_rate", step, time, true[1])
+        self._row(self.entities.velocity, step, time, *estimated, *true)
 
     def fused(self, step: int, time: float, pose: np.ndarray, covariance: np.ndarray | None, twist: tuple) -> None:
         """The estimate the controller uses (m, rad) and, from a filter, its 1-sigma position uncertainty (m) from
         its covariance (3, 3); the odometry's twist is the bag's."""
-        self._pose("fused", step, time, pose)
+        self._pose("fused", self.entities.fused, step, time, pose)
         position_std = position_spread(covariance)
         if position_std is not None:
-            self.scalar(f"{self.paths.estimate}/fused_position_std", step, time, position_std)
+            self._row(self.entities.fused_std, step, time, position_std)
 
     def ground_truth(self, *args) -> None:
         """MuJoCo's pose at each control step: the recording has it at each frame (truth), this is the bag's."""
@@ -433,7 +453,7 @@ class RunLog:
 
     def arrival(self, step: int, time: float, exposed: float) -> None:
         """A decoded pose reaching the estimator at `time`: its age (s) since its exposure, the camera's latency."""
-        self.scalar(f"{self.paths.estimate}/measurement_age", step, time, time - exposed)
+        self._row(self.entities.age, step, time, time - exposed)
 
     def plan_version(self, step: int, time: float, path: np.ndarray) -> None:
         """A replan's path, in force from `time` on."""
@@ -449,7 +469,7 @@ class RunLog:
 
     def separation(self, step: int, time: float, gap: float) -> None:
         """A fleet's smallest true gap between two robots' footprints (m), on its first robot's recording."""
-        self.scalar(SEPARATION, step, time, gap)
+        self._row(self.entities.separation, step, time, gap)
 
     def movers(
         self,
@@ -477,8 +497,7 @@ class RunLog:
 
     def errors_tracking(self, step: int, time: float, cross_track: float, heading_deg: float) -> None:
         """The true pose against the plan: cross-track (m, left positive) and heading error (deg)."""
-        self.scalar(f"{self.paths.errors}/cross_track", step, time, cross_track)
-        self.scalar(f"{self.paths.errors}/heading", step, time, heading_deg)
+        self._row(self.entities.tracking, step, time, cross_track, heading_deg)
 
     def flush(self) -> None:
         """Send every buffered series as columns, and the trails as they stand."""
@@ -492,18 +511,20 @@ class RunLog:
                         f"{self.paths.motors}/{side}/{quantity}", steps, times, rr.Scalars.columns(scalars=values)
                     )
             self.motor_rows, self.motor_count = [], 0
-        for entity, (steps, times, values) in self.scalars.items():
-            if steps:
-                self._columns(entity, steps, times, rr.Scalars.columns(scalars=values))
-        for entity, (steps, times, poses) in self.poses.items():
-            if steps:
-                poses_array = np.array(poses)
-                half = 0.5 * poses_array[:, 2]
-                quaternions = np.column_stack([np.zeros((len(half), 2)), np.sin(half), np.cos(half)])
-                translations = np.column_stack([poses_array[:, :2], np.zeros(len(half))])
-                self._columns(
-                    entity, steps, times, rr.Transform3D.columns(translation=translations, quaternion=quaternions)
-                )
+        for entities, rows in self.series.items():
+            table = np.array(rows)
+            steps, times = table[:, 0].astype(np.int64), table[:, 1]
+            for k, entity in enumerate(entities):
+                self._columns(entity, steps, times, rr.Scalars.columns(scalars=table[:, 2 + k]))
+        for entity, rows in self.poses.items():
+            table = np.array(rows)
+            steps, times = table[:, 0].astype(np.int64), table[:, 1]
+            half = 0.5 * table[:, 4]
+            quaternions = np.column_stack([np.zeros((len(half), 2)), np.sin(half), np.cos(half)])
+            translations = np.column_stack([table[:, 2:4], np.zeros(len(half))])
+            self._columns(
+                entity, steps, times, rr.Transform3D.columns(translation=translations, quaternion=quaternions)
+            )
         steps, times, pinholes = self.window_pinholes
         if steps:
             columns = rr.Pinhole.columns(
@@ -524,7 +545,7 @@ class RunLog:
                 rr.LineStrips2D.columns(strips=np.stack(strips), labels=[self.tag_label] * len(strips)),
             )
         self._log_trails()
-        self.scalars.clear()
+        self.series.clear()
         self.poses.clear()
         self.tags = ([], [], [])
 

@@ -268,7 +268,9 @@ class BagLog(NullLog):
         self._raw("/tf", time, packer.pack(values))
 
     @_timed
-    def frame(self, step: int, time: float, image: np.ndarray | None, corners, decoded: np.ndarray | None) -> None:
+    def frame(
+        self, step: int, time: float, image: np.ndarray | None, corners, decoded: np.ndarray | None, jpeg=None
+    ) -> None:
         """A full frame as the decoder saw it (grey, after the camera's whole chain), with the camera's calibration."""
         if decoded is None:
             return
