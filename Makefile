@@ -1,5 +1,5 @@
 # Quick start: `make run` (default scenario, writes out/run.rrd and out/summary.json), `make test`.
-# The test environment has the ray, ompl, gym and rosbag extras: CI runs a small sweep on a local Ray instance, plans
+# The test environment has the ray, ompl, gym, rosbag and ros2 extras: CI runs a small sweep on a local Ray instance, plans
 # with OMPL, checks the Gymnasium environment and reads back the ROS 2 bags runs write.
 # `make run` needs the core alone (mujoco, numpy, OpenCV, Rerun, python-osc); `make test` adds the test extras.
 PYTHON ?= python3
@@ -17,7 +17,7 @@ $(CORE): pyproject.toml
 	touch $(CORE)
 
 $(STAMP): $(CORE)
-	$(BIN)/pip install --quiet -e ".[test,ray,ompl,gym,rosbag]"
+	$(BIN)/pip install --quiet -e ".[test,ray,ompl,gym,rosbag,ros2]"
 	touch $(STAMP)
 
 install: $(STAMP)

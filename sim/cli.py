@@ -152,6 +152,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         control=args.control,
         control_timeout_s=args.control_timeout,
         rosbag=args.rosbag,
+        ros2=args.ros2,
     )
     print(result_line(result.summary))
     if result.ok:
@@ -288,6 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--realtime", action="store_true", help="pace the simulation by the wall clock")
     run.add_argument("--rosbag", action="store_true", help="also write DIR/rosbag/, the run as a ROS 2 bag (MCAP)")
+    run.add_argument(
+        "--ros2", action="store_true", help="the run is also a live ROS 2 node publishing the bag's topics ([ros2])"
+    )
     run.add_argument("--control", metavar="HOST:PORT", help="listen here for an external controller's wheel commands")
     run.add_argument(
         "--control-timeout",

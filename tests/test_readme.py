@@ -43,8 +43,11 @@ def other_cpus(key: str) -> float:
 
 @pytest.fixture(scope="module")
 def paper_run():
-    """`make run`'s run, in memory: paper, seed 0."""
-    return sim.run(sim.load_scenario("paper"), seed=0)
+    """`make run`'s run, in memory (paper, seed 0), as the README's own lines make it."""
+    block = next(block for block in python_blocks("README.md") if "sim.run(" in block)
+    namespace: dict = {}
+    exec(compile(block, "README.md", "exec"), namespace)
+    return namespace["result"]
 
 
 def test_the_readme_is_a_newcomers_page_and_every_link_leads_somewhere():
@@ -100,11 +103,8 @@ def test_the_first_run_is_explained_with_its_own_figures(paper_run):
     assert s["reached_goal"] and s["final_error"]["tolerance_m"] == 0.01 and s["final_error"]["tolerance_deg"] == 2.0
 
 
-def test_the_readmes_api_lines_run():
-    block = next(block for block in python_blocks("README.md") if "sim.run(" in block)
-    namespace: dict = {}
-    exec(compile(block, "README.md", "exec"), namespace)
-    assert namespace["result"].summary["reached_goal"]
+def test_the_readmes_api_lines_run(paper_run):
+    assert paper_run.summary["scenario"] == "paper" and paper_run.summary["seed"] == 0 and paper_run.ok
 
 
 def test_the_custom_planner_and_controller_example_reaches_the_goal_with_the_figures_quoted(paper_run):

@@ -36,6 +36,7 @@ from sim.outputs.recording import (
     log_world,
     open_recording,
 )
+from sim.outputs.ros2 import LiveLog
 from sim.outputs.rosbag import BagLog, BagWorld
 from sim.outputs.rosbag import require as require_rosbags
 from sim.scenario.model import Scenario
@@ -54,6 +55,7 @@ def run(
     control: str | None = None,
     control_timeout_s: float = 5.0,
     rosbag: bool = False,
+    ros2: bool = False,
 ) -> RunResult | FleetResult:
     """Plan and run the closed loop (a FleetResult for a scenario with [[robots]]); every option by keyword. out=None writes and prints nothing; else out/run.rrd, summary.json, plan.png,
     or summary.json alone with record="summary" (sweeps of hundreds of runs).
@@ -64,12 +66,14 @@ def run(
     With [tuio] address set, every frame that reaches the decoder is streamed as TUIO 1.1 (sim/links/tuio.py).
     control: HOST:PORT where an external controller's wheel commands are awaited (sim/links/external.py), in
     lockstep, or as they come with realtime; it replaces the scenario's controller. rosbag: also out/rosbag/, the
-    run as a ROS 2 bag (sim/outputs/rosbag.py; the rosbags extra), with either `record`."""
+    run as a ROS 2 bag (sim/outputs/rosbag.py; the rosbags extra), with either `record`. ros2: the run is also a
+    live ROS 2 node publishing the bag's topics as it goes ([ros2] domain_id and namespace; the ros2 extra)."""
     if rosbag and out is None:
         raise BadInput("sim.run(rosbag=True) needs out: the bag is written in the run's folder")
     if scenario.is_fleet:
-        _refuse_for_fleet(scenario, planner, controller, control, rosbag)
+        _refuse_for_fleet(scenario, planner, controller, control, rosbag, ros2)
     bag = BagLog() if rosbag else None  # a missing extra is bad input, found before anything is built
+    live = LiveLog(scenario.ros2) if ros2 else None
     links = Links.open(scenario, control, realtime, control_timeout_s)  # addresses first: they cost nothing to check
     held: tuple[dict, list] | None = None
     recorded = out is not None and record == "full"
@@ -81,19 +85,22 @@ def run(
     try:
         simulation = open_loop(
             scenario,
-            logs=_with_bag(log, bag),
+            logs=_with_ros(log, bag, live),
             planner=planner,
             controller=links.controller or controller,
             frame_sinks=links.sinks,
             realtime=realtime,
         )
         if out is None:
-            simulation.reset(seed)
-            outcome = _drive(simulation, progress)
+            with _live_run(live, scenario, simulation):
+                simulation.reset(seed)
+                _plan_to(live, simulation)
+                outcome = _drive(simulation, progress)
+            _count_live(live, outcome)
             return simulation.run_result(seed, outcome, rrd=None)
         # Everything that can be refused as bad input was checked above, before the folder is touched.
         with OutputDir(out) as folder:
-            with _bag_of_run(bag, folder, scenario, simulation):
+            with _bag_of_run(bag, folder, scenario, simulation), _live_run(live, scenario, simulation):
                 try:
                     simulation.reset(seed)
                 except KeyboardInterrupt:  # Ctrl-C or SIGTERM while it plans: the folder keeps what was recorded
@@ -102,8 +109,8 @@ def run(
                         folder.keep_interrupted(close_recording(rec, memory))
                         rec = None
                     raise
-                if bag is not None:  # a robot alone's: a fleet's run is refused a bag
-                    bag.plan(0.0, simulation.plans[0].path)
+                _plan_to(bag, simulation)
+                _plan_to(live, simulation)
                 if log is None:
                     outcome = _drive(simulation, progress)
                 else:
@@ -111,6 +118,7 @@ def run(
                     outcome = _recorded(scenario, simulation, folder, progress, *recording, log)
             if bag is not None:
                 outcome.timing.rosbag_s += bag.seconds
+            _count_live(live, outcome)
             result = simulation.run_result(seed, outcome, rrd=None if log is None else RECORDING)
             folder.write(SUMMARY, (json.dumps(result.summary, indent=2, allow_nan=False) + "\n").encode())
             folder.commit()
@@ -134,7 +142,9 @@ def run(
                 _release_signals(held)
 
 
-def _refuse_for_fleet(scenario: Scenario, planner, controller, control: str | None, rosbag: bool) -> None:
+def _refuse_for_fleet(
+    scenario: Scenario, planner, controller, control: str | None, rosbag: bool, ros2: bool = False
+) -> None:
     """What a fleet's run does not take, refused before anything is built."""
     if planner is not None or controller is not None:
         raise BadInput(
@@ -145,6 +155,10 @@ def _refuse_for_fleet(scenario: Scenario, planner, controller, control: str | No
         raise BadInput("--control: an external controller drives one robot, and this scenario has [[robots]]")
     if rosbag:
         check_rosbag(scenario)
+    if ros2:
+        raise BadInput(
+            f"--ros2: {scenario.name!r} has [[robots]], and a fleet is not published live yet; run it without --ros2"
+        )
 
 
 def check_rosbag(scenario: Scenario) -> None:
@@ -180,11 +194,41 @@ class _RunLogs:
             log.close()
 
 
-def _with_bag(log: _RunLogs | None, bag: BagLog | None) -> tuple | None:
-    """Each robot's log: its recording's, with the ROS 2 bag beside a robot alone's; None with neither."""
-    if bag is None:
+def _with_ros(log: _RunLogs | None, bag: BagLog | None, live: LiveLog | None) -> tuple | None:
+    """Each robot's log: its recording's, with the ROS 2 bag and the live ROS 2 node beside a robot alone's (a
+    fleet's run is refused both); None with none of them."""
+    ros = [part for part in (bag, live) if part is not None]
+    if not ros:
         return None if log is None else log.logs
-    return (bag,) if log is None else (TeeLog(log.logs[0], bag),)
+    parts = ([] if log is None else [log.logs[0]]) + ros
+    return (parts[0],) if len(parts) == 1 else (TeeLog(*parts),)
+
+
+def _plan_to(ros: BagLog | None, simulation: Simulation | Fleet) -> None:
+    """The first plan, at t = 0, to the bag or the live node (a robot alone's)."""
+    if ros is not None:
+        ros.plan(0.0, simulation.plans[0].path)
+
+
+@contextlib.contextmanager
+def _live_run(live: LiveLog | None, scenario: Scenario, simulation: Simulation | Fleet):
+    """The live ROS 2 node, if asked, around the run's plan and loop: started with what never changes, and closed
+    (everything queued published) however they end."""
+    if live is None:
+        yield
+        return
+    live.open(bag_world(scenario, simulation))
+    try:
+        yield
+    finally:
+        live.close()
+
+
+def _count_live(live: LiveLog | None, outcome) -> None:
+    """What the live node published, into the outcome (summary.json's `ros2`), and its wall time on the loop's."""
+    if live is not None:
+        outcome.ros2 = live.report()
+        outcome.timing.rosbag_s += live.seconds
 
 
 @dataclass

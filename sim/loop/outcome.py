@@ -79,6 +79,7 @@ class Outcome:
     )  # smallest true gap (m) between footprint and obstacle, in the plane; < 0 on contact
     max_tilt_deg: float = 0.0  # the body's largest tilt from upright (deg) over every physics step: pitch and roll
     control: dict | None = None  # an external controller's link: what it carried (sim/links/external.py)
+    ros2: dict | None = None  # the live ROS 2 node's counts (sim/outputs/ros2.py), set by sim.run; None without one
 
     @property
     def robot_outcomes(self) -> tuple["Outcome", ...]:

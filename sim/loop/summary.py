@@ -74,6 +74,7 @@ def summarise(scenario: Scenario, seed: int, plan: Plan, outcome: Outcome, rrd: 
         "min_clearance_m": rounded(outcome.min_clearance, 6),
         "max_tilt_deg": round(outcome.max_tilt_deg, 3),
         "timing": _timing(outcome),
+        "ros2": outcome.ros2,
         "rrd": rrd,
     }
 
@@ -128,6 +129,7 @@ def summarise_fleet(scenario: Scenario, seed: int, plans: dict, outcome, rrd: st
         "camera": camera_settings(scenario),
         "calibration": calibration,  # the camera's: the same in every robot's own
         "timing": _timing(outcome),
+        "ros2": None,  # a fleet is not published live yet
         "robots": robots,
         "rrd": rrd,
     }

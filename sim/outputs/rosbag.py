@@ -167,6 +167,11 @@ class BagLog(NullLog):
                 )
         except Exception as error:
             raise self._failed(error) from None
+        self._opened(world)
+
+    def _opened(self, world: BagWorld) -> None:
+        """What never changes, written once the writer is open: the camera's calibration, /tf_static, /obstacles."""
+        self.world = world
         self.camera_info = self._camera_info(world)
         T = self.types
         static = [

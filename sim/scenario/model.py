@@ -15,6 +15,7 @@ from sim.control.samson import ControllerConfig
 from sim.control.wheel_pi import WheelControlConfig
 from sim.errors import BadInput
 from sim.links.tuio import TuioConfig
+from sim.outputs.ros2 import Ros2Config
 from sim.world.config import MotorConfig, Obstacle, Placement, Pose, RobotConfig, SimConfig, World
 
 # The testbed's own judgement of "goal reached" (contract): the true final pose within these of the goal.
@@ -126,6 +127,7 @@ class Scenario:
     wheel_control: WheelControlConfig = field(default_factory=WheelControlConfig)
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
     tuio: TuioConfig = field(default_factory=TuioConfig)
+    ros2: Ros2Config = field(default_factory=Ros2Config)
     expect: Expectations = field(default_factory=Expectations)
     # Several robots under the camera ([[robots]]; start and goal are then the first's); () for one robot.
     robots: tuple[FleetRobot, ...] = ()

@@ -23,6 +23,7 @@ from sim.control.plugins import PluginError, make_controller, make_planner
 from sim.control.samson import ControllerConfig
 from sim.control.wheel_pi import WheelControlConfig
 from sim.links.tuio import TuioConfig
+from sim.outputs.ros2 import Ros2Config
 from sim.scenario.model import (
     GOAL_TOLERANCE_DEG,
     GOAL_TOLERANCE_M,
@@ -67,6 +68,7 @@ OPTION_TABLES: dict[str, type] = {
     "wheel_control": WheelControlConfig,
     "odometry": OdometryConfig,
     "tuio": TuioConfig,
+    "ros2": Ros2Config,
     "fleet": FleetConfig,
 }
 REQUIRED = ("name", "arena", "start", "goal")  # start and goal: unless [[robots]] gives each robot's
