@@ -153,6 +153,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         control_timeout_s=args.control_timeout,
         rosbag=args.rosbag,
         ros2=args.ros2,
+        ros2_control=args.ros2_control,
     )
     print(result_line(result.summary))
     if result.ok:
@@ -291,6 +292,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--rosbag", action="store_true", help="also write DIR/rosbag/, the run as a ROS 2 bag (MCAP)")
     run.add_argument(
         "--ros2", action="store_true", help="the run is also a live ROS 2 node publishing the bag's topics ([ros2])"
+    )
+    run.add_argument(
+        "--ros2-control",
+        action="store_true",
+        help="with --ros2: a ROS 2 node's /cmd_vel drives the wheels, in lockstep on /clock unless --realtime",
     )
     run.add_argument("--control", metavar="HOST:PORT", help="listen here for an external controller's wheel commands")
     run.add_argument(

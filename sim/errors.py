@@ -16,3 +16,7 @@ class RunFailed(RuntimeError):
     """A run, plan or calibration that could not be carried through (exit 1)."""
 
     prefix = ""
+
+
+class ControllerSilent(RunFailed):
+    """A controller in another process (over OSC, or ROS 2) sent nothing for its timeout: the run cannot go on."""

@@ -4,6 +4,7 @@ what cannot be done is bad input. Every ROS 2 process runs inside a network name
 loopback exists, with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST."""
 
 import json
+import math
 import os
 import shlex
 import shutil
@@ -48,14 +49,16 @@ def run_command(*args: str) -> str:
 
 @pytest.fixture(scope="module")
 def heard(tmp_path_factory):
-    """A run of `paper_ideal` with --ros2 and --rosbag while a listener node in another process subscribes."""
+    """A run of the short scenario with --ros2 and --rosbag while a listener node in another process subscribes."""
     folder = tmp_path_factory.mktemp("ros2")
     listened, log = folder / "heard.json", folder / "listener.log"
+    scenario = folder / "short.toml"
+    scenario.write_text(SHORT_TOML)
     script = f"""
 {shlex.quote(sys.executable)} {shlex.quote(str(LISTENER))} {listened} > {log} 2>&1 &
 LISTENER=$!
 for i in $(seq 200); do grep -q ready {log} && break; sleep 0.1; done
-{run_command("paper_ideal", "--ros2", "--set", "ros2.wait_subscribers=1", "--rosbag", "--out", str(folder / "out"))}
+{run_command(str(scenario), "--ros2", "--set", "ros2.wait_subscribers=1", "--rosbag", "--out", str(folder / "out"))}
 sleep 1
 kill -INT $LISTENER
 wait $LISTENER
@@ -83,7 +86,7 @@ def test_a_node_in_another_process_hears_every_message_the_summary_counts(heard)
     summary, stamps, _ = heard
     published = summary["ros2"]["published"]
     for topic in PER_STEP:
-        assert len(stamps[topic]) == published[topic] > 1000, topic
+        assert len(stamps[topic]) == published[topic] > 300, topic
     assert published["/plan"] == 1 and len(stamps["/plan"]) == 1  # latched: heard though it came first
     assert summary["ros2"]["commands"] == 0 and summary["reached_goal"]
 
@@ -136,3 +139,52 @@ RAW = {
     "goal": {"x": 1.2, "y": 0.4, "theta_deg": 0.0},
     "obstacles": [],
 }
+
+
+FOLLOWER = ROOT / "scripts" / "ros2_follower.py"
+
+
+def test_a_ros2_node_drives_the_robot_in_lockstep_the_same_twice_and_as_its_law_does_in_process(tmp_path):
+    """scripts/ros2_follower.py on /cmd_vel: two runs give one summary, and the same pure pursuit run in process
+    (tuio_controller.py's law, as a plug-in) ends within 1 mm of it."""
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(SHORT_TOML)
+    plan, log = tmp_path / "plan.json", tmp_path / "follower.log"
+    runs = "\n".join(
+        run_command(str(scenario), "--ros2", "--ros2-control", "--record", "summary", "--out", str(tmp_path / name))
+        for name in ("first", "second")
+    )
+    script = f"""
+{" ".join(shlex.quote(part) for part in [*DIFFBOT, "plan", str(scenario)])} > {plan}
+{shlex.quote(sys.executable)} {shlex.quote(str(FOLLOWER))} --plan {plan} > {log} 2>&1 &
+FOLLOWER=$!
+for i in $(seq 200); do grep -q ready {log} && break; sleep 0.1; done
+{runs}
+kill -INT $FOLLOWER
+wait $FOLLOWER
+"""
+    result = isolated(script)
+    assert result.returncode == 0, result.stderr[-3000:]
+    first, second = (json.loads((tmp_path / name / "summary.json").read_text()) for name in ("first", "second"))
+    assert first["reached_goal"] and first["controller"] == "Ros2Controller"
+    assert first["ros2"]["commands"] == first["ros2"]["published"]["/odom"] > 100
+    assert "/cmd_vel" not in first["ros2"]["published"]  # the controller's topic, not the run's
+    assert timeless(first) == timeless(second)
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from tuio_controller import PurePursuit
+
+    goal = json.loads(plan.read_text())["goal"]
+
+    class InProcess:
+        def reset(self, path, goal_pose):
+            self.law, self.done = PurePursuit(path, math.radians(goal["theta_deg"])), False
+
+        def follow(self, path):
+            self.law = PurePursuit(path, self.law.goal_heading)
+
+        def step(self, estimate, t):
+            v, omega, self.done = self.law.command(estimate)
+            return v, omega
+
+    alone = sim.run(sim.load_scenario(str(scenario)), seed=0, controller=InProcess()).summary
+    assert abs(alone["final_error"]["position_m"] - first["final_error"]["position_m"]) < 1e-3

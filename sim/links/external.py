@@ -33,15 +33,11 @@ import numpy as np
 from pythonosc.osc_message import OscMessage, ParseError
 from pythonosc.osc_message_builder import OscMessageBuilder
 
-from sim.errors import RunFailed
+from sim.errors import ControllerSilent
 from sim.links.tuio import AddressError, parse_address, warn_beyond_loopback
 
 HELLO, WHEELS, TICK, END = "/diffbot/hello", "/diffbot/wheels", "/diffbot/tick", "/diffbot/end"
 RESEND_S = 0.02
-
-
-class ControllerSilent(RunFailed):
-    """The external controller sent nothing for the timeout: the run cannot go on."""
 
 
 @dataclass

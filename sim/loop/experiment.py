@@ -36,7 +36,7 @@ from sim.outputs.recording import (
     log_world,
     open_recording,
 )
-from sim.outputs.ros2 import LiveLog
+from sim.outputs.ros2 import LiveLog, Ros2Controller
 from sim.outputs.rosbag import BagLog, BagWorld
 from sim.outputs.rosbag import require as require_rosbags
 from sim.scenario.model import Scenario
@@ -56,6 +56,7 @@ def run(
     control_timeout_s: float = 5.0,
     rosbag: bool = False,
     ros2: bool = False,
+    ros2_control: bool = False,
 ) -> RunResult | FleetResult:
     """Plan and run the closed loop (a FleetResult for a scenario with [[robots]]); every option by keyword. out=None writes and prints nothing; else out/run.rrd, summary.json, plan.png,
     or summary.json alone with record="summary" (sweeps of hundreds of runs).
@@ -67,13 +68,21 @@ def run(
     control: HOST:PORT where an external controller's wheel commands are awaited (sim/links/external.py), in
     lockstep, or as they come with realtime; it replaces the scenario's controller. rosbag: also out/rosbag/, the
     run as a ROS 2 bag (sim/outputs/rosbag.py; the rosbags extra), with either `record`. ros2: the run is also a
-    live ROS 2 node publishing the bag's topics as it goes ([ros2] domain_id and namespace; the ros2 extra)."""
+    live ROS 2 node publishing the bag's topics as it goes ([ros2] domain_id and namespace; the ros2 extra);
+    ros2_control: a ROS 2 node on /cmd_vel drives the wheels in place of the scenario's controller, in lockstep (or
+    as it comes with realtime), silent for control_timeout_s ending the run."""
     if rosbag and out is None:
         raise BadInput("sim.run(rosbag=True) needs out: the bag is written in the run's folder")
     if scenario.is_fleet:
         _refuse_for_fleet(scenario, planner, controller, control, rosbag, ros2)
+    if ros2_control and not ros2:
+        raise BadInput("--ros2-control needs --ros2: the commands come to the run's ROS 2 node")
+    if ros2_control and control is not None:
+        raise BadInput("--ros2-control and --control: one controller drives the wheels, not two")
     bag = BagLog() if rosbag else None  # a missing extra is bad input, found before anything is built
-    live = LiveLog(scenario.ros2) if ros2 else None
+    live = LiveLog(scenario.ros2, controlled=ros2_control) if ros2 else None
+    tolerance = scenario.goal_tolerance_m, scenario.goal_tolerance_deg
+    commanded = Ros2Controller(live, realtime, control_timeout_s, tolerance) if ros2_control else None
     links = Links.open(scenario, control, realtime, control_timeout_s)  # addresses first: they cost nothing to check
     held: tuple[dict, list] | None = None
     recorded = out is not None and record == "full"
@@ -87,7 +96,7 @@ def run(
             scenario,
             logs=_with_ros(log, bag, live),
             planner=planner,
-            controller=links.controller or controller,
+            controller=links.controller or commanded or controller,
             frame_sinks=links.sinks,
             realtime=realtime,
         )
@@ -218,6 +227,8 @@ def _live_run(live: LiveLog | None, scenario: Scenario, simulation: Simulation |
         yield
         return
     live.open(bag_world(scenario, simulation))
+    if live.controller is not None:
+        live.controller.attach()
     try:
         yield
     finally:

@@ -403,13 +403,20 @@ class Lane:
         """Dead-reckon the estimate, step the controller on it, score the true cross-track against the plan."""
         st, d = self.state, self.data
         t0 = time.perf_counter()
-        estimate = self.estimator.odometry(d.time, self.encoder_angles())
         logged = bagged = 0.0
+        if self.log_control:  # the control step's sim time, first (/clock: a node in lockstep acts on it)
+            self.log.tick(st.step, d.time)
+            bagged = time.perf_counter() - t0
+        estimate = self.estimator.odometry(d.time, self.encoder_angles())
         if estimate is not None:
             if self.moving is not None:
                 self.guard.look(estimate, d.time)
             if st.status is not None:
                 return
+            # The estimate the controller is given goes out before it answers (/odom: a ROS 2 controller acts on it).
+            t1 = time.perf_counter()
+            self.log.fused(st.step, d.time, estimate, self.estimator.covariance, self.estimator.twist)
+            logged = time.perf_counter() - t1
             # A held robot brakes no harder than its tyres and its caster carry; a fleet's robot also follows a command
             # that jumps no faster (a robot alone is planned for from where it stops instead: Guard.braking_rest).
             if self.guard.hold is not None:
@@ -418,9 +425,6 @@ class Lane:
                 st.setpoints = self.command(estimate, d.time)
             else:
                 st.setpoints = self.guard.slewed(st.setpoints, self.command(estimate, d.time))
-            t1 = time.perf_counter()
-            self.log.fused(st.step, d.time, estimate, self.estimator.covariance, self.estimator.twist)
-            logged = time.perf_counter() - t1
         truth = true_pose(d, self.ids)
         self.clearance.look(truth, self.data.mocap_pos)
         st.times.append(d.time)
@@ -430,7 +434,7 @@ class Lane:
         if self.log_control:
             t1 = time.perf_counter()
             self.log_state(truth, velocity)
-            bagged = time.perf_counter() - t1
+            bagged += time.perf_counter() - t1
             st.timing.rosbag_s += bagged
         if math.hypot(velocity[0], velocity[1]) > TRACKING_SPEED and self.scoring_path.length > 0:
             st.path_hint, _, e_y, e_theta, _ = path_errors(self.scoring_path, truth, st.path_hint)

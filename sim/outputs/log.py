@@ -66,6 +66,9 @@ class Log(Protocol):
     def separation(self, step: int, time: float, gap: float) -> None:
         """A fleet's smallest gap between two robots (m)."""
 
+    def tick(self, step: int, time: float) -> None:
+        """A control step begins (the bag's /clock), before the estimate and the controller's answer."""
+
     def ground_truth(self, step: int, time: float, pose, velocity) -> None:
         """The truth at a control step, for the bag's /ground_truth/odom."""
 
@@ -128,6 +131,9 @@ class NullLog:
         pass
 
     def movers(self, *args) -> None:
+        pass
+
+    def tick(self, *args) -> None:
         pass
 
     def ground_truth(self, *args) -> None:

@@ -442,6 +442,9 @@ class RunLog:
         if position_std is not None:
             self._row(self.entities.fused_std, step, time, position_std)
 
+    def tick(self, *args) -> None:
+        """A control step begins: the recording's timelines need no tick (this is the bag's /clock)."""
+
     def ground_truth(self, *args) -> None:
         """MuJoCo's pose at each control step: the recording has it at each frame (truth), this is the bag's."""
 

@@ -13,13 +13,14 @@ inside a network namespace of their own with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCAL
 """
 
 import importlib
+import math
 import queue
 import threading
 import time
 from dataclasses import dataclass
 
 from planner.bounds import bounded, check_bounds
-from sim.errors import BadInput
+from sim.errors import BadInput, ControllerSilent
 from sim.outputs.rosbag import TOPICS, BagLog, BagWorld
 
 INSTALL = "pip install -e '.[ros2]'"
@@ -65,15 +66,19 @@ def require() -> None:
 class LiveLog(BagLog):
     """The bag's messages, published live by a node of the run's instead of written to a file."""
 
-    def __init__(self, config: Ros2Config) -> None:
+    def __init__(self, config: Ros2Config, controlled: bool = False) -> None:
+        """controlled: a ROS 2 controller drives the wheels (Ros2Controller): /cmd_vel is its, not the run's."""
         require()
         super().__init__()
         self.config = config
+        self.controlled = controlled
+        self.executor = self.spinner = None
         self.published: dict[str, int] = {}
         self.pending: queue.SimpleQueue = queue.SimpleQueue()
         self.context = self.node = self.thread = None
         self.publishers: dict = {}
         self.failure: BaseException | None = None
+        self.controller: Ros2Controller | None = None
 
     def open(self, world: BagWorld) -> None:
         """Start the node, its publishers and its publishing thread; then what never changes, as the bag does."""
@@ -99,7 +104,7 @@ class LiveLog(BagLog):
         )
         for topic, msgtype in TOPICS.items():
             kind = _message_type(msgtype)
-            if kind is None:
+            if kind is None or (self.controlled and topic == "/cmd_vel"):
                 continue
             qos = (
                 qos_profile_sensor_data if topic in SENSOR_TOPICS else latched if topic in LATCHED_TOPICS else reliable
@@ -110,6 +115,13 @@ class LiveLog(BagLog):
         self._await_subscribers()
         self.thread = threading.Thread(target=self._publish, name="ros2", daemon=True)
         self.thread.start()
+        if self.controlled:  # the node's subscriptions are served on a thread of their own
+            from rclpy.executors import SingleThreadedExecutor
+
+            self.executor = SingleThreadedExecutor(context=self.context)
+            self.executor.add_node(self.node)
+            self.spinner = threading.Thread(target=self._spin, name="ros2-spin", daemon=True)
+            self.spinner.start()
         self.writer = self  # the bag's writes come here (write() below), each under its topic's name
         self.connections = {topic: topic for topic in TOPICS}
         self.shown = "ROS 2"
@@ -128,6 +140,19 @@ class LiveLog(BagLog):
                 )
             time.sleep(0.01)
 
+    def flush(self) -> None:
+        """Return once every message queued so far has been published."""
+        done = threading.Event()
+        self.pending.put(done)
+        done.wait()
+
+    def _spin(self) -> None:
+        while self.context is not None and self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # the context shut down under the executor: the run is closing
+                return
+
     def close(self) -> None:
         """Publish what is still queued, then stop the thread and the node; closing twice is harmless."""
         if self.thread is not None:
@@ -144,6 +169,9 @@ class LiveLog(BagLog):
         self.close()
 
     def shutdown(self) -> None:
+        if self.executor is not None:
+            self.executor.shutdown(timeout_sec=1.0)
+            self.executor = None
         if self.node is not None:
             self.node.destroy_node()
             self.node = None
@@ -153,9 +181,14 @@ class LiveLog(BagLog):
             self.context = None
 
     def report(self) -> dict:
-        """summary.json's `ros2`: what was published per topic, and (with no controller on /cmd_vel yet) no
-        commands taken."""
-        return {"published": dict(self.published), "commands": 0, "stale": 0, "malformed": 0}
+        """summary.json's `ros2`: what was published per topic, and what a controller on /cmd_vel sent."""
+        taken = self.controller.stats if self.controller is not None else None
+        return {
+            "published": dict(self.published),
+            "commands": 0 if taken is None else taken.commands,
+            "stale": 0 if taken is None else taken.stale,
+            "malformed": 0 if taken is None else taken.malformed,
+        }
 
     # The bag's writer, in the bag's calls.
 
@@ -167,6 +200,9 @@ class LiveLog(BagLog):
     def _publish(self) -> None:
         """The publishing thread: each queued message in order, until close()."""
         while (item := self.pending.get()) is not None:
+            if isinstance(item, threading.Event):  # a flush: everything before it is out
+                item.set()
+                continue
             topic, data = item
             try:
                 self.publishers[topic].publish(data)
@@ -182,3 +218,128 @@ def _message_type(msgtype: str):
         return getattr(importlib.import_module(f"{package}.msg"), name)
     except (ImportError, AttributeError):
         return None
+
+
+@dataclass
+class CommandStats:
+    """What came on /cmd_vel: commands taken, periods whose newest command was stale (real time: the wheels stopped),
+    and messages that were not a finite Twist."""
+
+    commands: int = 0
+    stale: int = 0
+    malformed: int = 0
+
+
+class Ros2Controller:
+    """The Controller protocol answered by a ROS 2 node on /cmd_vel (geometry_msgs/Twist or TwistStamped: m/s and
+    rad/s in base_link), over the run's live node (LiveLog, controlled).
+
+    Lockstep (the default): at each control step the run's /clock and the estimate (/odom) go out first, then the
+    run waits for the command of that step: a TwistStamped stamped with it, or the first Twist after it; silence for
+    `timeout_s` ends the run (ControllerSilent, exit 1). Real time: the newest command is applied as it stands, and
+    the wheels stop once it is older than `stale_s` of wall time. The run judges the goal itself; the node is done
+    once it commands nothing with the estimate within the goal's tolerance."""
+
+    wheel_commands = False  # (v, omega), as the scenario's controllers answer
+
+    def __init__(
+        self, live: LiveLog, realtime: bool, timeout_s: float, tolerance: tuple[float, float], stale_s: float = 0.25
+    ) -> None:
+        self.live, self.realtime, self.timeout_s, self.stale_s = live, realtime, timeout_s, stale_s
+        self.tolerance_m, self.tolerance_rad = tolerance[0], math.radians(tolerance[1])
+        self.stats = CommandStats()
+        self.lock = threading.Condition()
+        self.newest: tuple[int, float, float, float] | None = None  # (arrival number, stamp s or nan, v, omega)
+        self.arrivals = 0
+        self.goal = None
+        self.done = False
+        live.controller = self
+
+    def attach(self) -> None:
+        """Subscribe to /cmd_vel, once the live node is open and a controller has come."""
+        from geometry_msgs.msg import Twist, TwistStamped
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        name = "cmd_vel" if self.live.config.namespace else "/cmd_vel"
+        node = self.live.node
+        # One type a topic in a DDS participant: the one the controller publishes (Twist unless it stamps them).
+        if self._await_controller() == "geometry_msgs/msg/TwistStamped":
+            stamped = lambda m: self._heard(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.twist)  # noqa: E731
+            self.subscription = node.create_subscription(TwistStamped, name, stamped, qos)
+        else:
+            self.subscription = node.create_subscription(Twist, name, lambda m: self._heard(math.nan, m), qos)
+
+    def _await_controller(self) -> str:
+        """Wait (at most timeout_s) until a node publishes on /cmd_vel and hears /odom (in lockstep, what the run
+        publishes before it would be lost to it); the type it publishes."""
+        node, odom = self.live.node, self.live.publishers["/odom"]
+        name = node.resolve_topic_name("cmd_vel" if self.live.config.namespace else "/cmd_vel")
+        deadline = time.monotonic() + self.timeout_s
+        while not (publishers := node.get_publishers_info_by_topic(name)) or odom.get_subscription_count() < 1:
+            if time.monotonic() > deadline:
+                raise ControllerSilent(
+                    f"--ros2-control: no node publishing /cmd_vel and hearing /odom came in {self.timeout_s:g} s"
+                )
+            time.sleep(0.01)
+        return publishers[0].topic_type
+
+    def _heard(self, stamp: float, twist) -> None:
+        v, omega = twist.linear.x, twist.angular.z
+        with self.lock:
+            if not (math.isfinite(v) and math.isfinite(omega)):
+                self.stats.malformed += 1
+                return
+            self.arrivals += 1
+            self.newest = (self.arrivals, stamp, float(v), float(omega), time.monotonic())
+            self.lock.notify_all()
+
+    def reset(self, path, goal) -> None:
+        self.goal, self.done = goal, False
+
+    def follow(self, path) -> None:
+        """A replan's path: the node hears it on /plan."""
+
+    def step(self, estimate, t: float) -> tuple[float, float]:
+        seen = self.arrivals
+        self.live.flush()  # /clock and /odom of this step are out
+        with self.lock:
+            if self.realtime:
+                newest = self.newest
+                if newest is None or time.monotonic() - newest[4] > self.stale_s:
+                    self.stats.stale += newest is not None
+                    command = (0.0, 0.0)
+                else:
+                    command = newest[2], newest[3]
+            else:
+                deadline = time.monotonic() + self.timeout_s
+                while not self._answers(seen, t):
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        raise ControllerSilent(
+                            f"--ros2-control: no command on /cmd_vel for {self.timeout_s:g} s (at {t:.2f} s sim)"
+                        )
+                    self.lock.wait(left)
+                command = self.newest[2], self.newest[3]
+            self.stats.commands += 1
+        self._judge(estimate, command)
+        return command
+
+    def _answers(self, seen: int, t: float) -> bool:
+        """Whether the newest command answers the step at sim time t: stamped with it, or unstamped and newer."""
+        newest = self.newest
+        if newest is None or newest[0] <= seen:
+            return False
+        return math.isnan(newest[1]) or abs(newest[1] - t) < 5e-4
+
+    def _judge(self, estimate, command) -> None:
+        """Done: nothing commanded, and the estimate on the goal within its tolerance."""
+        if self.goal is None or command != (0.0, 0.0):
+            self.done = False
+            return
+        position = math.hypot(estimate[0] - self.goal[0], estimate[1] - self.goal[1])
+        heading = abs(math.remainder(estimate[2] - self.goal[2], 2 * math.pi))
+        self.done = position <= self.tolerance_m and heading <= self.tolerance_rad
+
+    def link_report(self) -> dict:
+        return {"commands": self.stats.commands, "stale": self.stats.stale, "malformed": self.stats.malformed}

@@ -224,10 +224,13 @@ class BagLog(NullLog):
         self._raw("/odom", time, self.packers["/odom"].pack(values + ZEROS_36))
         self.base = time, [sec, nanosec, x, y, 0.0, 0.0, 0.0, qz, qw]
 
+    def tick(self, step: int, time: float) -> None:
+        """A control step begins: /clock."""
+        self._raw("/clock", time, self.packers["/clock"].pack(_stamp(time)))
+
     def ground_truth(self, step: int, time: float, pose, velocity) -> None:
-        """MuJoCo's pose and world velocity (xdot, ydot, thetadot) at a control step: /ground_truth/odom and /clock."""
+        """MuJoCo's pose and world velocity (xdot, ydot, thetadot) at a control step: /ground_truth/odom."""
         sec, nanosec = _stamp(time)
-        self._raw("/clock", time, self.packers["/clock"].pack((sec, nanosec)))
         x, y, theta = pose
         xdot, ydot, yaw_rate = velocity
         c, s = math.cos(theta), math.sin(theta)
