@@ -142,7 +142,7 @@ class LaneFrames:
             predicted=None if predicted is None else predicted.copy(),
             lost=lost,
             record=record,
-            recording=lane.recording,
+            recording=lane.frames_logged,
             encode_full=not lane.capture_inline,
             mocap=None if lane.moving is None else d.mocap_pos.copy(),
         )

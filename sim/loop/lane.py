@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from planner.exact import exact_shortest_path
 from planner.geometry import wrap_angle
 from planner.problem import NoPathError
 from planner.pso_planner import Plan
@@ -45,7 +44,7 @@ from sim.loop.decoder import decoder_camera
 from sim.loop.frames import LaneFrames
 from sim.loop.guard import HOLD_REASONS, STOPPED_SPEED, STOPPED_YAW, Guard
 from sim.loop.outcome import Outcome, Status, Timing
-from sim.loop.planning import inflation, make_plan, problem_for
+from sim.loop.planning import has_path, inflation, make_plan, problem_for
 from sim.loop.replanning import MovingWorld, Others
 from sim.loop.transport import InlineCapture, open_capture
 from sim.outputs.log import Log, NullLog
@@ -154,6 +153,8 @@ class Lane:
             check_interface(controller, self.controller_name, "controller")
         self.log = log or NullLog()
         self.recording = type(self.log) is not NullLog
+        # Whether the log takes the frames recorded whole (the recording and the bag do; a live node may not).
+        self.frames_logged = self.recording and bool(getattr(self.log, "frames_logged", True))
         # Whether the log takes the motors at every physics step (the recording does; the ROS 2 bag does not).
         self.log_motors = self.recording and bool(getattr(self.log, "motors_logged", True))
         # And whether it takes the truth, the command and the wheels at each control step (the bag does).
@@ -235,7 +236,7 @@ class Lane:
         except NoPathError:
             # In a world that moves, no path now is no path yet: the robot holds on its start and plans again, as it
             # does for a replan that finds none (a door shut for the run's first seconds).
-            if self.moving is None or self.replan_mode == "never" or not _has_path(problem_for(s, self.robot, True)):
+            if self.moving is None or self.replan_mode == "never" or not has_path(problem_for(s, self.robot, True)):
                 raise  # nothing that moves is in the way: waiting opens nothing
             self.plan = Plan.of_path(problem, problem.start_xy[None].copy(), 0.0)
         self.replan_rng = np.random.default_rng([seed, 3, *key])
@@ -583,15 +584,6 @@ class Lane:
             self.capture.close()
         finally:
             self.camera.close()
-
-
-def _has_path(problem) -> bool:
-    """Whether any path keeps the problem's clearance (the exact planner's answer)."""
-    try:
-        exact_shortest_path(problem)
-    except NoPathError:
-        return False
-    return True
 
 
 def _shown(value: object) -> str:

@@ -11,6 +11,7 @@ import mujoco
 import numpy as np
 
 from planner import PlannerConfig
+from planner.exact import exact_shortest_path
 from planner.geometry import segment_penetration
 from planner.path import densify
 from planner.problem import NoPathError, Problem, make_problem
@@ -148,3 +149,12 @@ def plan_scenario(scenario: Scenario, seed: int, robot: RobotParams | None = Non
     planner = planner or make_planner(scenario.planner, scenario.base_dir)
     rng = np.random.default_rng(seed)
     return make_plan(planner, problem_for(scenario, robot), rng, scenario.planner.spacing_m, name)
+
+
+def has_path(problem: Problem) -> bool:
+    """Whether any path keeps the problem's clearance (the exact planner's answer)."""
+    try:
+        exact_shortest_path(problem)
+    except NoPathError:
+        return False
+    return True

@@ -18,6 +18,7 @@ class Log(Protocol):
 
     motors_logged: bool  # whether motors() is wanted for every physics step (a cost the loop skips otherwise)
     control_logged: bool  # whether ground_truth(), command() and wheels() are wanted each control step
+    frames_logged: bool  # whether frame() wants the frames recorded whole (their renders cost the loop)
 
     def motors(self, steps, times, volts, currents, speeds, setpoints) -> None:
         """Both motors at each physics step of a control period: steps (n,), sim times (n,), and (n, 2) arrays of
@@ -159,6 +160,7 @@ class TeeLog:
         self.logs = logs
         self.motors_logged = any(getattr(log, "motors_logged", True) for log in logs)
         self.control_logged = any(getattr(log, "control_logged", True) for log in logs)
+        self.frames_logged = any(getattr(log, "frames_logged", True) for log in logs)
 
     def __getattr__(self, name: str):
         calls = [getattr(log, name) for log in self.logs]

@@ -43,6 +43,7 @@ class Ros2Config:
     domain_id: int = bounded(0, 0, 232, "ROS 2 domain ids on Linux")
     namespace: str = ""
     wait_subscribers: int = bounded(0, 0, 100, "subscribers of /clock awaited before the run starts")
+    images: bool = True  # /camera/image_raw and /camera/camera_info (false: neither, and no frame rendered for them)
     wait_s: float = bounded(10.0, 0.1, 600.0, "s of wall time the run waits for them")
 
     def __post_init__(self) -> None:
@@ -72,6 +73,7 @@ class LiveLog(BagLog):
         super().__init__()
         self.config = config
         self.controlled = controlled
+        self.frames_logged = config.images
         self.executor = self.spinner = None
         self.published: dict[str, int] = {}
         self.pending: queue.SimpleQueue = queue.SimpleQueue()
@@ -104,7 +106,8 @@ class LiveLog(BagLog):
         )
         for topic, msgtype in TOPICS.items():
             kind = _message_type(msgtype)
-            if kind is None or (self.controlled and topic == "/cmd_vel"):
+            unwanted = (self.controlled and topic == "/cmd_vel") or (topic in SENSOR_TOPICS and not self.config.images)
+            if kind is None or unwanted:
                 continue
             qos = (
                 qos_profile_sensor_data if topic in SENSOR_TOPICS else latched if topic in LATCHED_TOPICS else reliable
