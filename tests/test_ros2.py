@@ -10,6 +10,7 @@ import shlex
 import shutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -99,17 +100,12 @@ def test_the_live_stamps_rise_and_are_the_bags(heard):
         assert live == bag_stamps(bag, topic), topic
 
 
-def test_with_ros2_and_nothing_subscribed_the_summary_is_the_runs_without_it(tmp_path):
-    scenario = tmp_path / "short.toml"
-    scenario.write_text(SHORT_TOML)
-    script = f"""
-{run_command(str(scenario), "--ros2", "--record", "summary", "--out", str(tmp_path / "live"))}
-{run_command(str(scenario), "--record", "summary", "--out", str(tmp_path / "plain"))}
-"""
-    result = isolated(script)
-    assert result.returncode == 0, result.stderr[-3000:]
-    live, plain = (json.loads((tmp_path / name / "summary.json").read_text()) for name in ("live", "plain"))
-    assert live.pop("ros2")["published"]["/clock"] > 0 and plain.pop("ros2") is None
+def test_with_ros2_the_summary_is_the_runs_without_it(heard):
+    """Publishing feeds nothing back: the run heard live (with its bag) gives the summary of the same run in memory."""
+    summary, _, _ = heard
+    plain = sim.run(parse_scenario(tomllib.loads(SHORT_TOML), "short.toml"), seed=0).summary
+    assert plain["ros2"] is None
+    live = {**summary, "ros2": None, "rrd": None, "scenario": plain["scenario"]}
     assert timeless(live) == timeless(plain)
 
 
@@ -144,9 +140,10 @@ RAW = {
 FOLLOWER = ROOT / "scripts" / "ros2_follower.py"
 
 
+@pytest.mark.slow
 def test_a_ros2_node_drives_the_robot_in_lockstep_the_same_twice_and_as_its_law_does_in_process(tmp_path):
     """scripts/ros2_follower.py on /cmd_vel: two runs give one summary, and the same pure pursuit run in process
-    (tuio_controller.py's law, as a plug-in) ends within 1 mm of it."""
+    (tuio_controller.py's law, as a plug-in) ends within 1 mm of it (scripts/ros2_bench.py measures it on paper)."""
     scenario = tmp_path / "short.toml"
     scenario.write_text(SHORT_TOML)
     plan, log = tmp_path / "plan.json", tmp_path / "follower.log"
@@ -188,3 +185,26 @@ wait $FOLLOWER
 
     alone = sim.run(sim.load_scenario(str(scenario)), seed=0, controller=InProcess()).summary
     assert abs(alone["final_error"]["position_m"] - first["final_error"]["position_m"]) < 1e-3
+
+
+def test_a_ros2_node_drives_the_robot_to_its_goal_in_lockstep(tmp_path):
+    """scripts/ros2_follower.py answers every step's /odom on /cmd_vel, and the run, which no longer publishes
+    /cmd_vel itself, reaches its goal on those commands alone."""
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(SHORT_TOML)
+    plan, log = tmp_path / "plan.json", tmp_path / "follower.log"
+    script = f"""
+{" ".join(shlex.quote(part) for part in [*DIFFBOT, "plan", str(scenario)])} > {plan}
+{shlex.quote(sys.executable)} {shlex.quote(str(FOLLOWER))} --plan {plan} > {log} 2>&1 &
+FOLLOWER=$!
+for i in $(seq 200); do grep -q ready {log} && break; sleep 0.1; done
+{run_command(str(scenario), "--ros2", "--ros2-control", "--record", "summary", "--out", str(tmp_path / "run"))}
+kill -INT $FOLLOWER
+wait $FOLLOWER
+"""
+    result = isolated(script)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["reached_goal"] and summary["controller"] == "Ros2Controller"
+    assert summary["ros2"]["commands"] == summary["ros2"]["published"]["/odom"] > 100
+    assert "/cmd_vel" not in summary["ros2"]["published"] and summary["ros2"]["malformed"] == 0
