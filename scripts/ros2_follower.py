@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from geometry_msgs.msg import TwistStamped
+from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMessage
 from rclpy.node import Node
@@ -50,6 +50,7 @@ class Follower(Node):
         )
         self.commands = self.create_publisher(TwistStamped, "/cmd_vel", reliable)
         self.create_subscription(PathMessage, "/plan", self.on_plan, latched)
+        self.create_subscription(PoseStamped, "/goal_pose", self.on_goal, latched)
         self.create_subscription(Odometry, "/odom", self.on_odom, reliable)
 
     def on_plan(self, message: PathMessage) -> None:
@@ -57,6 +58,10 @@ class Follower(Node):
         points = np.array([[p.pose.position.x, p.pose.position.y] for p in message.poses], dtype=float)
         heading = self.goal_heading if self.goal_heading is not None else yaw(message.poses[-1].pose.orientation)
         self.pursuit = PurePursuit(points, heading) if len(points) > 1 else None
+
+    def on_goal(self, message: PoseStamped) -> None:
+        """A new goal for the run: its heading is the final turn's (the run's replan comes on /plan)."""
+        self.goal_heading = yaw(message.pose.orientation)
 
     def on_odom(self, message: Odometry) -> None:
         pose = message.pose.pose

@@ -208,3 +208,51 @@ wait $FOLLOWER
     assert summary["reached_goal"] and summary["controller"] == "Ros2Controller"
     assert summary["ros2"]["commands"] == summary["ros2"]["published"]["/odom"] > 100
     assert "/cmd_vel" not in summary["ros2"]["published"] and summary["ros2"]["malformed"] == 0
+
+
+GOAL_NODE = """
+import math, signal, sys
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+rclpy.init()
+node = rclpy.create_node("goal")
+qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+publisher = node.create_publisher(PoseStamped, "/goal_pose", qos)
+goal = PoseStamped()
+goal.header.frame_id = "map"
+goal.pose.position.x, goal.pose.position.y = float(sys.argv[1]), float(sys.argv[2])
+goal.pose.orientation.z, goal.pose.orientation.w = math.sin(float(sys.argv[3]) / 2), math.cos(float(sys.argv[3]) / 2)
+publisher.publish(goal)
+from rosgraph_msgs.msg import Clock
+node.create_subscription(Clock, "/clock", lambda message: None, 10)  # so the run can wait for this node
+stopping = []
+signal.signal(signal.SIGINT, lambda *_: stopping.append(True))
+print("ready", flush=True)
+while not stopping:
+    rclpy.spin_once(node, timeout_sec=0.05)
+"""
+
+
+def test_a_goal_on_goal_pose_replaces_the_scenarios_and_the_run_is_judged_by_it(tmp_path):
+    """A node sends one /goal_pose, as RViz does: the robot replans to it from its estimate and stops on it; the
+    summary's final error is against it."""
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(SHORT_TOML)
+    node, log = tmp_path / "goal.py", tmp_path / "goal.log"
+    node.write_text(GOAL_NODE)
+    script = f"""
+{shlex.quote(sys.executable)} {node} 1.0 2.2 0.5 > {log} 2>&1 &
+GOAL=$!
+for i in $(seq 200); do grep -q ready {log} && break; sleep 0.1; done
+{run_command(str(scenario), "--ros2", "--set", "ros2.wait_subscribers=1", "--record", "summary", "--out", str(tmp_path / "run"))}
+kill -INT $GOAL
+wait $GOAL
+"""
+    result = isolated(script)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["ros2"]["goals"] == 1 and summary["ros2"]["goals_refused"] == 0
+    assert summary["reached_goal"] and summary["final_error"]["position_m"] < 0.01
+    assert summary["replans"] >= 1

@@ -105,7 +105,7 @@ def run(
                 simulation.reset(seed)
                 _plan_to(live, simulation)
                 outcome = _drive(simulation, progress)
-            _count_live(live, outcome)
+            _count_live(live, outcome, simulation)
             return simulation.run_result(seed, outcome, rrd=None)
         # Everything that can be refused as bad input was checked above, before the folder is touched.
         with OutputDir(out) as folder:
@@ -127,7 +127,7 @@ def run(
                     outcome = _recorded(scenario, simulation, folder, progress, *recording, log)
             if bag is not None:
                 outcome.timing.rosbag_s += bag.seconds
-            _count_live(live, outcome)
+            _count_live(live, outcome, simulation)
             result = simulation.run_result(seed, outcome, rrd=None if log is None else RECORDING)
             folder.write(SUMMARY, (json.dumps(result.summary, indent=2, allow_nan=False) + "\n").encode())
             folder.commit()
@@ -226,6 +226,7 @@ def _live_run(live: LiveLog | None, scenario: Scenario, simulation: Simulation |
     if live is None:
         yield
         return
+    live.goal_sink = getattr(simulation, "set_goal", None)  # a robot alone's (a fleet is refused --ros2)
     live.open(bag_world(scenario, simulation))
     if live.controller is not None:
         live.controller.attach()
@@ -235,10 +236,12 @@ def _live_run(live: LiveLog | None, scenario: Scenario, simulation: Simulation |
         live.close()
 
 
-def _count_live(live: LiveLog | None, outcome) -> None:
-    """What the live node published, into the outcome (summary.json's `ros2`), and its wall time on the loop's."""
+def _count_live(live: LiveLog | None, outcome, simulation: Simulation | Fleet) -> None:
+    """What the live node published and the goals it took, into the outcome (summary.json's `ros2`), and its wall
+    time on the loop's."""
     if live is not None:
-        outcome.ros2 = live.report()
+        taken, refused = simulation.goals
+        outcome.ros2 = {**live.report(), "goals": taken, "goals_refused": refused}
         outcome.timing.rosbag_s += live.seconds
 
 

@@ -2,6 +2,7 @@
 predicted in its way, how a held robot brakes, and when it is let go (sim/loop/replanning.py's machinery put to one
 lane's use). A robot alone and a fleet's robot differ in one thing here: how a command that jumps is followed."""
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -15,7 +16,7 @@ from sim.control.path import PathGeometry, path_errors
 from sim.control.plugins import PluginFailed
 from sim.control.samson import BRAKE_FACTOR, FOLLOW_TURN_DEG
 from sim.loop.outcome import Hold, Status
-from sim.loop.planning import InvalidPathError, replan
+from sim.loop.planning import InvalidPathError, inflation, problem_from, replan
 from sim.loop.replanning import (
     CHECK_PERIOD_S,
     MIN_REPLAN_INTERVAL_S,
@@ -25,6 +26,9 @@ from sim.loop.replanning import (
     look_s,
 )
 from sim.outputs.log import Event
+from sim.scenario.model import ScenarioError
+from sim.scenario.validate import check_clearance
+from sim.world.config import Pose
 from sim.world.kinematics import body_velocity, wheel_speeds
 
 # Stopped means slower than this at the axle centre (m/s) and in yaw (rad/s).
@@ -212,6 +216,40 @@ class Guard:
         lane.log.event(
             Event.REPLAN, lane.state.step, t, f"replan {st.replans}: {1e3 * elapsed:.1f} ms, {plan.length:.3f} m"
         )
+
+    def retarget(self, goal: Pose, estimate: np.ndarray, t: float) -> None:
+        """The goal replaced at sim time t: a goal outside the arena or within an obstacle's clearance is refused
+        (counted, and said in the run's events); else the plan to it from the estimate is the path in force."""
+        lane = self.lane
+        s = dataclasses.replace(lane.scenario, goal=goal)
+        try:
+            check_clearance(s, inflation(lane.robot, s.planner), lane.robot.circumscribed_radius, check_start=False)
+        except ScenarioError as error:
+            lane.goals_refused += 1
+            lane.log.event(Event.REPLAN, lane.state.step, t, f"new goal refused: {error}", warn=True)
+            return
+        lane.scenario, lane.goals = s, lane.goals + 1
+        if lane.moving is not None:
+            lane.moving.scenario = s
+        problem = problem_from(s, lane.robot, estimate) if lane.moving is None else lane.moving.problem(t, estimate)
+        started = time.perf_counter()
+        try:
+            plan = self.plan_from(problem)
+        except NoPathError:
+            self.state.replans += 1
+            self.state.replan_times.append(time.perf_counter() - started)
+            self.stop(t, Hold.NO_PATH, "no path to the new goal: holding")
+            return
+        except (InvalidPathError, PluginFailed) as error:
+            lane.end(Status.PLANNER_FAILED, str(error))
+            return
+        self.state.replans += 1
+        self.state.replan_times.append(time.perf_counter() - started)
+        self.state.path_index = 0
+        lane.follow(plan.path, new_goal=True)
+        lane.allow(t, plan.length)
+        lane.log.plan_version(lane.state.step, t, plan.path)
+        lane.log.event(Event.REPLAN, lane.state.step, t, f"new goal ({goal.x:.3f}, {goal.y:.3f}): {plan.length:.3f} m")
 
     def plan_from(self, problem) -> Plan:
         """A replan of this problem, at the scenario's budget and spacing."""

@@ -35,7 +35,6 @@ from sim.control.plugins import (
     make_planner,
     plugin_name,
 )
-from sim.control.samson import ControllerConfig
 from sim.control.wheel_pi import WheelSpeedPI
 from sim.links.external import ControllerSilent, ExternalController
 from sim.loop.capture import CameraChain
@@ -44,14 +43,14 @@ from sim.loop.decoder import decoder_camera
 from sim.loop.frames import LaneFrames
 from sim.loop.guard import HOLD_REASONS, STOPPED_SPEED, STOPPED_YAW, Guard
 from sim.loop.outcome import Outcome, Status, Timing
-from sim.loop.planning import has_path, inflation, make_plan, problem_for
+from sim.loop.planning import has_path, inflation, make_plan, problem_for, run_timeout
 from sim.loop.replanning import MovingWorld, Others
 from sim.loop.transport import InlineCapture, open_capture
 from sim.outputs.log import Log, NullLog
 from sim.scenario.model import Scenario
 from sim.scenario.validate import check_world
 from sim.world.build import TOUCH_SENSOR, touch_sensors
-from sim.world.config import SimConfig
+from sim.world.config import Pose
 from sim.world.kinematics import wheel_speeds
 from sim.world.motor import motor_params
 from sim.world.robot import RobotIds, RobotParams, resolve_ids
@@ -64,15 +63,6 @@ WHEEL_SPEED_MARGIN = 0.8
 # The motors go to the log in blocks of at least this many physics steps (one second at the default 2 ms): one
 # call a step cost the loop a third of what the physics did.
 MOTOR_BLOCK_STEPS = 500
-# However slow the controller is set to cruise, the run allows this many times the path's length at that speed.
-CRUISE_TIME_FACTOR = 2.0
-
-
-def run_timeout(sim: SimConfig, controller: ControllerConfig, length: float) -> float:
-    """Sim seconds the run may take: the base, and per metre of path the configured share or, for a controller set
-    to cruise slowly, twice the time at its cruise speed, whichever is longer."""
-    per_m = max(sim.timeout_per_m_s, CRUISE_TIME_FACTOR / controller.cruise_speed)
-    return sim.timeout_base_s + per_m * length
 
 
 @dataclass(frozen=True)
@@ -216,6 +206,8 @@ class Lane:
         self.scoring_path: PathGeometry | None = None
         self.timeout = math.inf
         self.state: LaneState | None = None
+        self.pending_goal: Pose | None = None  # a new goal (set_goal), taken at the next control step
+        self.goals = self.goals_refused = 0
 
     def reset(self, seed: int = 0) -> Plan:
         """Plan from this seed and put the robot's loop on its start (the world is reset by its stepper); raises
@@ -373,15 +365,21 @@ class Lane:
 
     # What the guard asks of its lane.
 
-    def follow(self, path: np.ndarray) -> None:
-        """A replan's path in force: scored from its start, handed to the controller (its `follow`, else reset)."""
+    def set_goal(self, goal: Pose) -> None:
+        """A new goal for the run, from any thread (a ROS 2 node's /goal_pose): at the next control step the robot
+        replans to it from its estimate, and the run is judged against it."""
+        self.pending_goal = goal
+
+    def follow(self, path: np.ndarray, new_goal: bool = False) -> None:
+        """A replan's path in force: scored from its start, handed to the controller (its `follow`, else reset; a new
+        goal's, reset with it)."""
         s = self.scenario
         self.path = path
         self.scoring_path = path_geometry(path)
         self.state.path_hint = 0
         follow = getattr(self.controller, "follow", None)
         try:
-            if callable(follow):
+            if callable(follow) and not new_goal:
                 follow(path.copy())
             else:
                 self.controller.reset(path.copy(), np.array([s.goal.x, s.goal.y, s.goal.theta]))
@@ -409,6 +407,11 @@ class Lane:
             self.log.tick(st.step, d.time)
             bagged = time.perf_counter() - t0
         estimate = self.estimator.odometry(d.time, self.encoder_angles())
+        if estimate is not None and self.pending_goal is not None:
+            goal, self.pending_goal = self.pending_goal, None
+            self.guard.retarget(goal, estimate, d.time)
+            if st.status is not None:
+                return
         if estimate is not None:
             if self.moving is not None:
                 self.guard.look(estimate, d.time)

@@ -17,10 +17,12 @@ from planner.path import densify
 from planner.problem import NoPathError, Problem, make_problem
 from planner.pso_planner import Plan
 from sim.control.plugins import failed, make_planner, plugin_name
+from sim.control.samson import ControllerConfig
 from sim.errors import RunFailed
 from sim.scenario.model import Scenario
 from sim.scenario.validate import check_clearance
 from sim.world.build import build_model
+from sim.world.config import SimConfig
 from sim.world.robot import ROBOT_XML, RobotParams, robot_params
 
 # How far a path's ends may lie from start and goal, and how much it may cut bounds and clearances (m).
@@ -59,6 +61,20 @@ def problem_for(scenario: Scenario, robot: RobotParams, fixed_only: bool = False
         scenario.arena_size,
         clearance,
         robot.circumscribed_radius,
+    )
+
+
+def problem_from(scenario: Scenario, robot: RobotParams, pose: np.ndarray) -> Problem:
+    """The planning problem from the robot's pose (3,) as it is estimated to the scenario's goal, among its obstacles
+    that are there from the start (a new goal's plan in a world where nothing moves); the start is kept inside the
+    arena by the robot's radius, and not held to the clearance (the robot is where it is)."""
+    margin = robot.circumscribed_radius
+    start = np.array(pose, dtype=float)
+    start[:2] = np.clip(start[:2], margin, np.array(scenario.arena_size) - margin)
+    fixed = np.array([[o.x, o.y, o.radius] for o in scenario.obstacles if not o.dynamic]).reshape(-1, 3)
+    goal = scenario.goal
+    return make_problem(
+        start, (goal.x, goal.y, goal.theta), fixed, scenario.arena_size, inflation(robot, scenario.planner), margin
     )
 
 
@@ -158,3 +174,14 @@ def has_path(problem: Problem) -> bool:
     except NoPathError:
         return False
     return True
+
+
+# However slow the controller is set to cruise, the run allows this many times the path's length at that speed.
+CRUISE_TIME_FACTOR = 2.0
+
+
+def run_timeout(sim: SimConfig, controller: ControllerConfig, length: float) -> float:
+    """Sim seconds the run may take: the base, and per metre of path the configured share or, for a controller set
+    to cruise slowly, twice the time at its cruise speed, whichever is longer."""
+    per_m = max(sim.timeout_per_m_s, CRUISE_TIME_FACTOR / controller.cruise_speed)
+    return sim.timeout_base_s + per_m * length

@@ -28,6 +28,7 @@ from sim.loop.transport import InlineCapture
 from sim.outputs.log import Log
 from sim.scenario.model import Scenario, ScenarioError
 from sim.world.build import build_model
+from sim.world.config import Pose
 from sim.world.robot import robot_params
 from sim.world.state import true_pose
 
@@ -133,6 +134,17 @@ class Simulation(Stepper):
             raise AttributeError("the decoder runs in the capture's process")
         return self.capture.capture.detector
 
+    def set_goal(self, x: float, y: float, theta: float) -> None:
+        """A new goal (m, m, rad), from any thread: at the next control step the robot replans to it from its
+        estimate, and the run is judged against it (a goal outside the arena or within an obstacle's clearance is
+        refused, and said in the run's events)."""
+        self.lane.set_goal(Pose(x=float(x), y=float(y), theta=float(theta)))
+
+    @property
+    def goals(self) -> tuple[int, int]:
+        """New goals taken and refused so far."""
+        return self.lane.goals, self.lane.goals_refused
+
     def lane_ended(self, i: int) -> None:
         """A robot alone ends its run where it is: nothing is stepped after."""
 
@@ -193,7 +205,8 @@ class Simulation(Stepper):
 
     def run_result(self, seed: int, outcome: Outcome, rrd: str | None) -> RunResult:
         """The run's result and summary.json's dict (rrd: the recording's file name, if one was written)."""
-        return RunResult(summarise(self.scenario, seed, self.lane.plan, outcome, rrd=rrd), self.lane.plan, outcome)
+        scenario = self.lane.scenario  # with the goal it was last given
+        return RunResult(summarise(scenario, seed, self.lane.plan, outcome, rrd=rrd), self.lane.plan, outcome)
 
     def close(self) -> None:
         """Free the renderers' GL contexts and stop the capture's process, if it has one."""

@@ -81,6 +81,8 @@ class LiveLog(BagLog):
         self.publishers: dict = {}
         self.failure: BaseException | None = None
         self.controller: Ros2Controller | None = None
+        self.goal_sink = None  # where a /goal_pose goes: Simulation.set_goal(x, y, theta)
+        self.malformed_goals = 0
 
     def open(self, world: BagWorld) -> None:
         """Start the node, its publishers and its publishing thread; then what never changes, as the bag does."""
@@ -118,13 +120,17 @@ class LiveLog(BagLog):
         self._await_subscribers()
         self.thread = threading.Thread(target=self._publish, name="ros2", daemon=True)
         self.thread.start()
-        if self.controlled:  # the node's subscriptions are served on a thread of their own
-            from rclpy.executors import SingleThreadedExecutor
+        from geometry_msgs.msg import PoseStamped
+        from rclpy.executors import SingleThreadedExecutor
 
-            self.executor = SingleThreadedExecutor(context=self.context)
-            self.executor.add_node(self.node)
-            self.spinner = threading.Thread(target=self._spin, name="ros2-spin", daemon=True)
-            self.spinner.start()
+        # A new goal, as RViz sends one (reliable; transient local takes one published before the run came too).
+        goal = "goal_pose" if self.config.namespace else "/goal_pose"
+        self.node.create_subscription(PoseStamped, goal, self._goal, latched)
+        # The node's subscriptions are served on a thread of their own.
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.spinner = threading.Thread(target=self._spin, name="ros2-spin", daemon=True)
+        self.spinner.start()
         self.writer = self  # the bag's writes come here (write() below), each under its topic's name
         self.connections = {topic: topic for topic in TOPICS}
         self.shown = "ROS 2"
@@ -142,6 +148,15 @@ class LiveLog(BagLog):
                     f"ros2.wait_subscribers: {found} of {wanted} subscribers of /clock came in {self.config.wait_s:g} s"
                 )
             time.sleep(0.01)
+
+    def _goal(self, message) -> None:
+        """/goal_pose: handed to the run (goal_sink: Simulation.set_goal) as (x, y, yaw)."""
+        p, q = message.pose.position, message.pose.orientation
+        values = (p.x, p.y, 2.0 * math.atan2(q.z, q.w))
+        if not all(math.isfinite(v) for v in values):
+            self.malformed_goals += 1
+        elif self.goal_sink is not None:
+            self.goal_sink(*values)
 
     def flush(self) -> None:
         """Return once every message queued so far has been published."""
@@ -190,7 +205,7 @@ class LiveLog(BagLog):
             "published": dict(self.published),
             "commands": 0 if taken is None else taken.commands,
             "stale": 0 if taken is None else taken.stale,
-            "malformed": 0 if taken is None else taken.malformed,
+            "malformed": self.malformed_goals + (0 if taken is None else taken.malformed),
         }
 
     # The bag's writer, in the bag's calls.

@@ -143,11 +143,14 @@ def check_world(scenario: Scenario, model: mujoco.MjModel, robot: RobotParams) -
         )
 
 
-def check_clearance(scenario: Scenario, inflation: float, wall_margin: float, where: str = "") -> None:
+def check_clearance(
+    scenario: Scenario, inflation: float, wall_margin: float, where: str = "", check_start: bool = True
+) -> None:
     """Start and goal must leave the robot `wall_margin` from the walls and `inflation` from every obstacle edge
-    (where: what the keys are under, a fleet's `robots[i].`)."""
+    (where: what the keys are under, a fleet's `robots[i].`; check_start false: the goal alone, a new one)."""
     size_x, size_y = scenario.arena_size
-    for key, pose in ((f"{where}start", scenario.start), (f"{where}goal", scenario.goal)):
+    poses = ((f"{where}start", scenario.start), (f"{where}goal", scenario.goal))
+    for key, pose in poses if check_start else poses[1:]:
         # A scenario made in code (dataclasses.replace) has not been through the file's checks: outside is outside.
         if not (0.0 <= pose.x <= size_x and 0.0 <= pose.y <= size_y):
             raise ScenarioError(
