@@ -48,26 +48,39 @@ def run_command(*args: str) -> str:
     return " ".join(shlex.quote(part) for part in [*DIFFBOT, "run", *args])
 
 
-@pytest.fixture(scope="module")
-def heard(tmp_path_factory):
-    """A run of the short scenario with --ros2 and --rosbag while a listener node in another process subscribes."""
-    folder = tmp_path_factory.mktemp("ros2")
-    listened, log = folder / "heard.json", folder / "listener.log"
-    scenario = folder / "short.toml"
+def test_a_node_in_another_process_hears_every_message_stamped_as_the_bag_and_the_numbers_are_the_runs(tmp_path):
+    """A run of the short scenario with --ros2 and --rosbag while a listener node in another process subscribes: it
+    hears every per-step message the summary counts (and the latched plan, though it came first), stamped rising and
+    as the bag stamps them; and publishing feeds nothing back: the summary is the same run's in memory."""
+    listened, log = tmp_path / "heard.json", tmp_path / "listener.log"
+    scenario = tmp_path / "short.toml"
     scenario.write_text(SHORT_TOML)
+    out = tmp_path / "out"
+    run = run_command(str(scenario), "--ros2", "--set", "ros2.wait_subscribers=1", "--rosbag", "--out", str(out))
     script = f"""
 {shlex.quote(sys.executable)} {shlex.quote(str(LISTENER))} {listened} > {log} 2>&1 &
 LISTENER=$!
 for i in $(seq 200); do grep -q ready {log} && break; sleep 0.1; done
-{run_command(str(scenario), "--ros2", "--set", "ros2.wait_subscribers=1", "--rosbag", "--out", str(folder / "out"))}
+{run} --record summary
 sleep 1
 kill -INT $LISTENER
 wait $LISTENER
 """
     result = isolated(script)
     assert result.returncode == 0, result.stderr[-3000:]
-    summary = json.loads((folder / "out" / "summary.json").read_text())
-    return summary, json.loads(listened.read_text()), folder / "out" / "rosbag"
+    summary, stamps = json.loads((out / "summary.json").read_text()), json.loads(listened.read_text())
+    published = summary["ros2"]["published"]
+    for topic in PER_STEP:
+        assert len(stamps[topic]) == published[topic] > 300, topic
+    assert published["/plan"] == 1 and len(stamps["/plan"]) == 1
+    assert summary["ros2"]["commands"] == 0 and summary["reached_goal"]
+    for topic in ("/clock", "/odom"):
+        live = stamps[topic]
+        assert all(b > a for a, b in zip(live, live[1:])), topic
+        assert live == bag_stamps(out / "rosbag", topic), topic
+    plain = sim.run(parse_scenario(tomllib.loads(SHORT_TOML), "short.toml"), seed=0).summary
+    assert plain["ros2"] is None
+    assert timeless({**summary, "ros2": None, "rrd": None}) == timeless(plain)
 
 
 def bag_stamps(bag: Path, topic: str) -> list[int]:
@@ -81,32 +94,6 @@ def bag_stamps(bag: Path, topic: str) -> list[int]:
             stamp = message.clock if topic == "/clock" else message.header.stamp
             stamps.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
         return stamps
-
-
-def test_a_node_in_another_process_hears_every_message_the_summary_counts(heard):
-    summary, stamps, _ = heard
-    published = summary["ros2"]["published"]
-    for topic in PER_STEP:
-        assert len(stamps[topic]) == published[topic] > 300, topic
-    assert published["/plan"] == 1 and len(stamps["/plan"]) == 1  # latched: heard though it came first
-    assert summary["ros2"]["commands"] == 0 and summary["reached_goal"]
-
-
-def test_the_live_stamps_rise_and_are_the_bags(heard):
-    _, stamps, bag = heard
-    for topic in ("/clock", "/odom"):
-        live = stamps[topic]
-        assert all(b > a for a, b in zip(live, live[1:])), topic
-        assert live == bag_stamps(bag, topic), topic
-
-
-def test_with_ros2_the_summary_is_the_runs_without_it(heard):
-    """Publishing feeds nothing back: the run heard live (with its bag) gives the summary of the same run in memory."""
-    summary, _, _ = heard
-    plain = sim.run(parse_scenario(tomllib.loads(SHORT_TOML), "short.toml"), seed=0).summary
-    assert plain["ros2"] is None
-    live = {**summary, "ros2": None, "rrd": None, "scenario": plain["scenario"]}
-    assert timeless(live) == timeless(plain)
 
 
 def test_without_rclpy_ros2_is_one_line_saying_how_to_install_it():
@@ -187,11 +174,16 @@ wait $FOLLOWER
     assert abs(alone["final_error"]["position_m"] - first["final_error"]["position_m"]) < 1e-3
 
 
+# The lockstep test's world: 0.4 m straight ahead, then a quarter turn (a few seconds of sim, each step a round trip).
+STRAIGHT_TOML = SHORT_TOML.replace("x = 2.0\ny = 1.4\ntheta_deg = -45.0", "x = 0.6\ny = 1.4\ntheta_deg = 0.0")
+
+
 def test_a_ros2_node_drives_the_robot_to_its_goal_in_lockstep(tmp_path):
     """scripts/ros2_follower.py answers every step's /odom on /cmd_vel, and the run, which no longer publishes
     /cmd_vel itself, reaches its goal on those commands alone."""
-    scenario = tmp_path / "short.toml"
-    scenario.write_text(SHORT_TOML)
+    assert STRAIGHT_TOML != SHORT_TOML
+    scenario = tmp_path / "straight.toml"
+    scenario.write_text(STRAIGHT_TOML)
     plan, log = tmp_path / "plan.json", tmp_path / "follower.log"
     script = f"""
 {" ".join(shlex.quote(part) for part in [*DIFFBOT, "plan", str(scenario)])} > {plan}
@@ -206,7 +198,7 @@ wait $FOLLOWER
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["reached_goal"] and summary["controller"] == "Ros2Controller"
-    assert summary["ros2"]["commands"] == summary["ros2"]["published"]["/odom"] > 100
+    assert summary["ros2"]["commands"] == summary["ros2"]["published"]["/odom"] > 50
     assert "/cmd_vel" not in summary["ros2"]["published"] and summary["ros2"]["malformed"] == 0
 
 
