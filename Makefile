@@ -5,20 +5,26 @@
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+PIP := $(VENV)/.pip
 CORE := $(VENV)/.core
 STAMP := $(VENV)/.installed
 
 .PHONY: install run test bench lint clean
 
-$(CORE): pyproject.toml
+# The venv and a current pip, which every other target builds on.
+$(PIP):
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
+	touch $(PIP)
+
+$(CORE): pyproject.toml $(PIP)
 	$(BIN)/pip install --quiet -e .
 	touch $(CORE)
 
-$(STAMP): $(CORE)
+# The test environment in one install (the core with it): one resolve, one editable build.
+$(STAMP): pyproject.toml $(PIP)
 	$(BIN)/pip install --quiet -e ".[test,ray,ompl,gym,rosbag,ros2]"
-	touch $(STAMP)
+	touch $(STAMP) $(CORE)
 
 install: $(STAMP)
 
@@ -34,8 +40,8 @@ bench: $(STAMP)
 	$(BIN)/pip install --quiet -e ".[bench,rosbag]"
 	$(BIN)/diffbot bench
 
-# The formatter's check and the linter, as CI runs them after the tests.
-lint: $(CORE)
+# The formatter's check and the linter, as CI runs them before the tests: ruff alone, not the package.
+lint: $(PIP)
 	$(BIN)/pip install --quiet "ruff==0.17.8"
 	$(BIN)/ruff format --check sim planner scripts tests
 	$(BIN)/ruff check sim planner scripts tests
