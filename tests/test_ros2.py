@@ -174,8 +174,9 @@ wait $FOLLOWER
     assert abs(alone["final_error"]["position_m"] - first["final_error"]["position_m"]) < 1e-3
 
 
-# The lockstep test's world: 0.4 m straight ahead, then a quarter turn (a few seconds of sim, each step a round trip).
-STRAIGHT_TOML = SHORT_TOML.replace("x = 2.0\ny = 1.4\ntheta_deg = -45.0", "x = 0.6\ny = 1.4\ntheta_deg = 0.0")
+# The lockstep test's world: 0.4 m straight ahead, facing the way it goes (a few seconds of sim, each step a round
+# trip; the goal's heading is the path's, which the follower takes without a plan file).
+STRAIGHT_TOML = SHORT_TOML.replace("x = 2.0\ny = 1.4\ntheta_deg = -45.0", "x = 0.6\ny = 1.4\ntheta_deg = 90.0")
 
 
 def test_a_ros2_node_drives_the_robot_to_its_goal_in_lockstep(tmp_path):
@@ -184,10 +185,9 @@ def test_a_ros2_node_drives_the_robot_to_its_goal_in_lockstep(tmp_path):
     assert STRAIGHT_TOML != SHORT_TOML
     scenario = tmp_path / "straight.toml"
     scenario.write_text(STRAIGHT_TOML)
-    plan, log = tmp_path / "plan.json", tmp_path / "follower.log"
+    log = tmp_path / "follower.log"  # the goal's heading is the path's last: no --plan needed
     script = f"""
-{" ".join(shlex.quote(part) for part in [*DIFFBOT, "plan", str(scenario)])} > {plan}
-{shlex.quote(sys.executable)} {shlex.quote(str(FOLLOWER))} --plan {plan} > {log} 2>&1 &
+{shlex.quote(sys.executable)} {shlex.quote(str(FOLLOWER))} > {log} 2>&1 &
 FOLLOWER=$!
 for i in $(seq 200); do grep -q ready {log} && break; sleep 0.1; done
 {run_command(str(scenario), "--ros2", "--ros2-control", "--record", "summary", "--out", str(tmp_path / "run"))}
