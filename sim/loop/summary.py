@@ -113,7 +113,7 @@ FLEET_WIDE = ("scenario", "seed", "camera", "calibration", "rrd", "wall_time_s",
 
 
 def summarise_fleet(scenario: Scenario, seed: int, plans: dict, outcome, rrd: str | None) -> dict:
-    """The contract's summary.json for a fleet's run (sim/loop/fleet.py's FleetOutcome): the fleet's verdict, the
+    """The contract's summary.json for a fleet's run (sim/loop/outcome.py's FleetOutcome): the fleet's verdict, the
     smallest gap between two robots, the makespan, and each robot's summary as one robot's run has it."""
     robots, calibration = [], None
     for i, r in enumerate(scenario.robots):
