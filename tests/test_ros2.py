@@ -248,3 +248,18 @@ wait $GOAL
     assert summary["ros2"]["goals"] == 1 and summary["ros2"]["goals_refused"] == 0
     assert summary["reached_goal"] and summary["final_error"]["position_m"] < 0.01
     assert summary["replans"] >= 1
+
+
+def test_no_ros2_controller_coming_is_exit_1_in_one_line(tmp_path):
+    """--ros2-control with no node on /cmd_vel: after --control-timeout, one line and exit 1 (the node shut down
+    cleanly, no abort), nothing written."""
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(SHORT_TOML)
+    out = tmp_path / "out"
+    result = isolated(
+        run_command(str(scenario), "--ros2", "--ros2-control", "--control-timeout", "1", "--out", str(out))
+    )
+    assert result.returncode == 1, result.stderr[-2000:]
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no node publishing /cmd_vel" in lines[0]
+    assert not (out / "summary.json").exists()

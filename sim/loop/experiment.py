@@ -228,9 +228,9 @@ def _live_run(live: LiveLog | None, scenario: Scenario, simulation: Simulation |
         return
     live.goal_sink = getattr(simulation, "set_goal", None)  # a robot alone's (a fleet is refused --ros2)
     live.open(bag_world(scenario, simulation))
-    if live.controller is not None:
-        live.controller.attach()
     try:
+        if live.controller is not None:
+            live.controller.attach()
         yield
     finally:
         live.close()
