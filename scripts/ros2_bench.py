@@ -14,7 +14,6 @@ under `unshare -n` unless it is in one already.
 
 import argparse
 import json
-import math
 import os
 import shutil
 import signal
@@ -68,24 +67,11 @@ def follower(scenario: str, folder: Path) -> list[str]:
     finally:
         stopped(node)
     sys.path.insert(0, str(ROOT / "scripts"))
-    from tuio_controller import PurePursuit
+    from tuio_controller import PursuitController
 
     import sim
 
-    goal = json.loads(plan.read_text())["goal"]
-
-    class InProcess:
-        def reset(self, path, goal_pose):
-            self.law, self.done = PurePursuit(path, math.radians(goal["theta_deg"])), False
-
-        def follow(self, path):
-            self.law = PurePursuit(path, self.law.goal_heading)
-
-        def step(self, estimate, t):
-            v, omega, self.done = self.law.command(estimate)
-            return v, omega
-
-    alone = sim.run(sim.load_scenario(scenario), seed=0, controller=InProcess()).summary
+    alone = sim.run(sim.load_scenario(scenario), seed=0, controller=PursuitController()).summary
     first, second = runs
     return [
         f"follower, lockstep: {first['status']} / {second['status']}; the two summaries "

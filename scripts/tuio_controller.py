@@ -99,6 +99,21 @@ class PurePursuit:
         return self.path[j] + (goal_s - along[j]) / max(lengths[j], 1e-12) * segments[j]
 
 
+class PursuitController:
+    """The same law as a controller plug-in in the testbed's own process (sim.run(controller=PursuitController())):
+    what a run driven through the wire is measured against."""
+
+    def reset(self, path: np.ndarray, goal: np.ndarray) -> None:
+        self.law, self.done = PurePursuit(np.asarray(path, dtype=float), float(goal[2])), False
+
+    def follow(self, path: np.ndarray) -> None:
+        self.law = PurePursuit(np.asarray(path, dtype=float), self.law.goal_heading)
+
+    def step(self, estimate: np.ndarray, t: float) -> tuple[float, float]:
+        v, omega, self.done = self.law.command(estimate)
+        return v, omega
+
+
 def message(address: str, *args) -> bytes:
     builder = OscMessageBuilder(address=address)
     for value in args:

@@ -4,7 +4,6 @@ what cannot be done is bad input. Every ROS 2 process runs inside a network name
 loopback exists, with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST."""
 
 import json
-import math
 import os
 import shlex
 import shutil
@@ -155,22 +154,9 @@ wait $FOLLOWER
     assert "/cmd_vel" not in first["ros2"]["published"]  # the controller's topic, not the run's
     assert timeless(first) == timeless(second)
     sys.path.insert(0, str(ROOT / "scripts"))
-    from tuio_controller import PurePursuit
+    from tuio_controller import PursuitController
 
-    goal = json.loads(plan.read_text())["goal"]
-
-    class InProcess:
-        def reset(self, path, goal_pose):
-            self.law, self.done = PurePursuit(path, math.radians(goal["theta_deg"])), False
-
-        def follow(self, path):
-            self.law = PurePursuit(path, self.law.goal_heading)
-
-        def step(self, estimate, t):
-            v, omega, self.done = self.law.command(estimate)
-            return v, omega
-
-    alone = sim.run(sim.load_scenario(str(scenario)), seed=0, controller=InProcess()).summary
+    alone = sim.run(sim.load_scenario(str(scenario)), seed=0, controller=PursuitController()).summary
     assert abs(alone["final_error"]["position_m"] - first["final_error"]["position_m"]) < 1e-3
 
 
