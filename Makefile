@@ -9,7 +9,7 @@ PIP := $(VENV)/.pip
 CORE := $(VENV)/.core
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test bench lint clean
+.PHONY: install ros2 run test bench lint clean
 
 # The venv and a current pip, which every other target builds on.
 $(PIP):
@@ -21,12 +21,19 @@ $(CORE): pyproject.toml $(PIP)
 	$(BIN)/pip install --quiet -e .
 	touch $(CORE)
 
-# The test environment in one install (the core with it): one resolve, one editable build.
+# The test environment in one install (the core with it): one resolve, one editable build. ROS 2's tf2_msgs (for
+# --ros2's /tf and /tf_static) has no wheel: it is built into the venv from its definition, with gcc (about 4 s).
 $(STAMP): pyproject.toml $(PIP)
 	$(BIN)/pip install --quiet -e ".[test,ray,ompl,gym,rosbag,ros2]"
+	$(BIN)/python scripts/build_tf2_msgs.py
 	touch $(STAMP) $(CORE)
 
 install: $(STAMP)
+
+# The live ROS 2 face alone (`diffbot run --ros2`): the ros2 extra and tf2_msgs built beside it.
+ros2: $(CORE)
+	$(BIN)/pip install --quiet -e ".[ros2]"
+	$(BIN)/python scripts/build_tf2_msgs.py
 
 run: $(CORE)
 	$(BIN)/diffbot run paper --out out

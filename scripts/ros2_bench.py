@@ -2,7 +2,8 @@
 
 1. scripts/ros2_follower.py drives a scenario in lockstep twice: one summary? and its final error beside the same
    pure pursuit run in process;
-2. a listener node (tests/ros2_listener.py) hears every /clock and /odom the summary counts, stamped as the bag is;
+2. a listener node (tests/ros2_listener.py) hears every /clock, /tf and /odom the summary counts, stamped as the bag
+   is; and a fleet's (--fleet, corridor_swap): every message of the world's and each robot's topics;
 3. the loop's real-time factor with --ros2 (no images, then images at the record rate) against the run without it,
    the runs interleaved (their ratio is that of loop / bare physics: the physics is the same).
 
@@ -95,12 +96,17 @@ def heard(scenario: str, folder: Path) -> list[str]:
 
     rows = []
     with AnyReader([folder / "heard" / "rosbag"]) as reader:
-        for topic in ("/clock", "/odom"):
+        for topic in ("/clock", "/tf", "/odom"):
             connections = [c for c in reader.connections if c.topic == topic]
             bag = []
             for connection, _, data in reader.messages(connections=connections):
                 message = reader.deserialize(data, connection.msgtype)
-                stamp = message.clock if topic == "/clock" else message.header.stamp
+                if topic == "/clock":
+                    stamp = message.clock
+                elif topic == "/tf":
+                    stamp = message.transforms[0].header.stamp
+                else:
+                    stamp = message.header.stamp
                 bag.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
             live = stamps[topic]
             rows.append(
@@ -109,6 +115,28 @@ def heard(scenario: str, folder: Path) -> list[str]:
                 f"{'the bag' + chr(39) + 's' if live == bag else 'NOT the bag' + chr(39) + 's'}"
             )
     return rows
+
+
+def heard_fleet(scenario: str, folder: Path) -> list[str]:
+    """A fleet's node: what a listener subscribed to each robot's topics under its name heard, of what was sent."""
+    from sim.scenario.parse import load_scenario
+
+    names = [robot.name for robot in load_scenario(scenario).robots]
+    listened = folder / "fleet.json"
+    node = started([sys.executable, str(ROOT / "tests" / "ros2_listener.py"), str(listened), *names], folder / "f.log")
+    try:
+        summary = run(scenario, folder / "fleet", "--ros2", "--set", "ros2.wait_subscribers=1", "--record", "summary")
+    finally:
+        stopped(node)
+    stamps = json.loads(listened.read_text())
+    published = summary["ros2"]["published"]
+    counted = {topic: count for topic, count in published.items() if topic in stamps}
+    whole = sum(len(stamps[topic]) == count for topic, count in counted.items())
+    return [
+        f"fleet {scenario} ({', '.join(names)}): {whole} of {len(counted)} topics heard whole, "
+        f"{sum(len(stamps[t]) for t in counted)} of {sum(counted.values())} messages "
+        f"(/clock {len(stamps['/clock'])}, /tf {len(stamps['/tf'])})"
+    ]
 
 
 def cost(scenario: str, folder: Path, repeats: int) -> list[str]:
@@ -135,6 +163,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="paper")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--fleet", default="corridor_swap", help="the fleet whose topics a listener hears")
     args = parser.parse_args()
     if not isolated() and not os.environ.get("DIFFBOT_ISOLATED"):
         if shutil.which("unshare") is None:
@@ -149,6 +178,7 @@ def main() -> int:
         rows = [f"scenario {args.scenario}, seed 0"]
         rows += follower(args.scenario, folder)
         rows += heard(args.scenario, folder)
+        rows += heard_fleet(args.fleet, folder)
         rows += cost(args.scenario, folder, args.repeats)
     print("\n".join(rows))
     return 0

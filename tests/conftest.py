@@ -79,8 +79,16 @@ TIMINGS = frozenset({"plan_time_s", "wall_time_s", "real_time_factor", "timing"}
 
 
 def timeless(document: dict) -> dict:
-    """The document less its timings, at every depth."""
-    return {k: (timeless(v) if isinstance(v, dict) else v) for k, v in document.items() if k not in TIMINGS}
+    """The document less its timings, at every depth (a fleet's robots' too)."""
+    return {k: _timeless(v) for k, v in document.items() if k not in TIMINGS}
+
+
+def _timeless(value):
+    if isinstance(value, dict):
+        return timeless(value)
+    if isinstance(value, list):
+        return [_timeless(item) for item in value]
+    return value
 
 
 @pytest.fixture(scope="session")

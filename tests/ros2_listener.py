@@ -1,7 +1,8 @@
 """A real rclpy node in a process of its own, for tests/test_ros2.py: it subscribes to a run's topics, counts what
 arrives and keeps each message's stamp, and on SIGINT or SIGTERM writes them as JSON to the file it was given.
+With robot names, a fleet's: each robot's topics under its name (/east/odom), the world's once.
 
-    python tests/ros2_listener.py OUT.json   (prints "ready" once subscribed)
+    python tests/ros2_listener.py OUT.json [NAME ...]   (prints "ready" once subscribed)
 """
 
 import json
@@ -15,25 +16,35 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from tf2_msgs.msg import TFMessage
 
-TOPICS = {
-    "/clock": Clock,
+WORLD = {"/clock": Clock, "/tf": TFMessage, "/tf_static": TFMessage}
+ROBOT = {
     "/odom": Odometry,
     "/ground_truth/odom": Odometry,
     "/cmd_vel": TwistStamped,
     "/joint_states": JointState,
     "/plan": Path,
 }
+LATCHED = ("/tf_static", "/plan")
 
 
 def stamp_of(message) -> int:
-    """The message's time stamp in nanoseconds (a Clock's own, else its header's)."""
-    stamp = message.clock if isinstance(message, Clock) else message.header.stamp
+    """The message's time stamp in nanoseconds (a Clock's own, a TFMessage's first transform's, else its header's)."""
+    if isinstance(message, Clock):
+        stamp = message.clock
+    elif isinstance(message, TFMessage):
+        stamp = message.transforms[0].header.stamp
+    else:
+        stamp = message.header.stamp
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def main() -> None:
-    out = sys.argv[1]
+    out, names = sys.argv[1], sys.argv[2:] or [None]
+    topics = {**WORLD}
+    for name in names:
+        topics.update({topic if name is None else f"/{name}{topic}": kind for topic, kind in ROBOT.items()})
     rclpy.init()
     node = Node("listener")
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -43,13 +54,13 @@ def main() -> None:
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )
-    stamps: dict[str, list[int]] = {topic: [] for topic in TOPICS}
-    for topic, kind in TOPICS.items():
+    stamps: dict[str, list[int]] = {topic: [] for topic in topics}
+    for topic, kind in topics.items():
         node.create_subscription(
             kind,
             topic,
             lambda message, topic=topic: stamps[topic].append(stamp_of(message)),
-            latched if topic == "/plan" else qos,
+            latched if topic.endswith(LATCHED) else qos,
         )
     stopping = []
     for sig in (signal.SIGINT, signal.SIGTERM):

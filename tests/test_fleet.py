@@ -273,8 +273,8 @@ def test_fleet_without_robots_and_the_options_a_fleet_does_not_take_are_refused(
     assert code == 2 and "fleet: coordinates several robots: give them as [[robots]] tables" in err
     path = _write(tmp_path, pair())
     for option, words in (
-        ("--rosbag", "has [[robots]], and a fleet is not written as a ROS 2 bag"),
         ("--control=127.0.0.1:0", "--control: an external controller drives one robot"),
+        ("--ros2-control", "--ros2-control: a ROS 2 node on /cmd_vel drives one robot"),
     ):
         code, _, err = cli("run", str(path), option, "--out", str(tmp_path / "o"))
         assert code == 2 and words in err and len(err.strip().splitlines()) == 1

@@ -23,7 +23,7 @@ from sim.scenario.parse import parse_scenario
 ROOT = Path(__file__).resolve().parent.parent
 DIFFBOT = [sys.executable, "-m", "sim.cli"]
 LISTENER = ROOT / "tests" / "ros2_listener.py"
-PER_STEP = ("/clock", "/odom", "/ground_truth/odom", "/cmd_vel", "/joint_states")
+PER_STEP = ("/clock", "/tf", "/odom", "/ground_truth/odom", "/cmd_vel", "/joint_states")
 
 
 def isolated(script: str, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -71,9 +71,9 @@ wait $LISTENER
     published = summary["ros2"]["published"]
     for topic in PER_STEP:
         assert len(stamps[topic]) == published[topic] > 300, topic
-    assert published["/plan"] == 1 and len(stamps["/plan"]) == 1
+    assert published["/plan"] == published["/tf_static"] == 1 and len(stamps["/plan"]) == len(stamps["/tf_static"]) == 1
     assert summary["ros2"]["commands"] == 0 and summary["reached_goal"]
-    for topic in ("/clock", "/odom"):
+    for topic in ("/clock", "/tf", "/odom"):
         live = stamps[topic]
         assert all(b > a for a, b in zip(live, live[1:])), topic
         assert live == bag_stamps(out / "rosbag", topic), topic
@@ -90,7 +90,12 @@ def bag_stamps(bag: Path, topic: str) -> list[int]:
         stamps = []
         for connection, _, data in reader.messages(connections=connections):
             message = reader.deserialize(data, connection.msgtype)
-            stamp = message.clock if topic == "/clock" else message.header.stamp
+            if topic == "/clock":
+                stamp = message.clock
+            elif topic.startswith("/tf"):
+                stamp = message.transforms[0].header.stamp
+            else:
+                stamp = message.header.stamp
             stamps.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
         return stamps
 
@@ -104,10 +109,42 @@ def test_without_rclpy_ros2_is_one_line_saying_how_to_install_it():
     assert len(lines) == 1 and "--ros2" in lines[0] and "pip install -e '.[ros2]'" in lines[0]
 
 
-def test_a_fleet_or_a_domain_out_of_range_is_bad_input():
+def test_a_fleets_node_publishes_each_robots_topics_under_its_name_and_every_one_is_heard(tmp_path):
+    """corridor_swap live: a listener subscribed to the world's topics and each robot's under its name (/east/odom)
+    hears every message the summary counts, /clock once a control step, and the summary is the run's without it."""
+    listened, log, out = tmp_path / "heard.json", tmp_path / "listener.log", tmp_path / "out"
+    names = ["east", "west"]
+    run = run_command("corridor_swap", "--ros2", "--set", "ros2.wait_subscribers=1", "--record", "summary")
+    script = f"""
+{shlex.quote(sys.executable)} {shlex.quote(str(LISTENER))} {listened} {" ".join(names)} > {log} 2>&1 &
+LISTENER=$!
+for i in $(seq 200); do grep -q ready {log} && break; sleep 0.1; done
+{run} --out {out}
+sleep 1
+kill -INT $LISTENER
+wait $LISTENER
+"""
+    result = isolated(script)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary, stamps = json.loads((out / "summary.json").read_text()), json.loads(listened.read_text())
+    published = summary["ros2"]["published"]
+    assert set(published) >= {f"/{name}/odom" for name in names} and "/odom" not in published
+    for topic, count in published.items():
+        if topic in stamps:
+            assert len(stamps[topic]) == count, topic
+    per_robot = [published[f"/{name}/ground_truth/odom"] for name in names]
+    assert published["/clock"] == max(per_robot) > 300 and published["/tf"] == sum(per_robot)
+    plain = sim.run(sim.load_scenario("corridor_swap"), seed=0).summary
+    robots = [[{k: v for k, v in r.items() if k != "replan_time_s"} for r in s["robots"]] for s in (summary, plain)]
+    assert timeless({**summary, "ros2": None, "rrd": None, "robots": robots[0]}) == timeless(
+        {**plain, "robots": robots[1]}
+    )
+
+
+def test_ros2_control_of_a_fleet_or_a_domain_out_of_range_is_bad_input():
     fleet = sim.load_scenario("corridor_swap")
-    with pytest.raises(BadInput, match="--ros2"):
-        sim.run(fleet, seed=0, ros2=True)
+    with pytest.raises(BadInput, match="--ros2-control"):
+        sim.run(fleet, seed=0, ros2=True, ros2_control=True)
     with pytest.raises(BadInput, match="ros2.domain_id"):
         parse_scenario({**RAW, "ros2": {"domain_id": 999}}, "far.toml")
     with pytest.raises(BadInput, match="ros2.namespace"):
@@ -197,7 +234,7 @@ rclpy.init()
 node = rclpy.create_node("goal")
 qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
-publisher = node.create_publisher(PoseStamped, "/goal_pose", qos)
+publisher = node.create_publisher(PoseStamped, sys.argv[4] if len(sys.argv) > 4 else "/goal_pose", qos)
 goal = PoseStamped()
 goal.header.frame_id = "map"
 goal.pose.position.x, goal.pose.position.y = float(sys.argv[1]), float(sys.argv[2])
@@ -234,6 +271,29 @@ wait $GOAL
     assert summary["ros2"]["goals"] == 1 and summary["ros2"]["goals_refused"] == 0
     assert summary["reached_goal"] and summary["final_error"]["position_m"] < 0.01
     assert summary["replans"] >= 1
+
+
+@pytest.mark.slow
+def test_a_goal_on_a_fleet_robots_goal_pose_is_that_robots(tmp_path):
+    """/east/goal_pose in corridor_swap: east replans to it and is judged by it; west keeps its own."""
+    node, log = tmp_path / "goal.py", tmp_path / "goal.log"
+    node.write_text(GOAL_NODE)
+    run = run_command("corridor_swap", "--ros2", "--set", "ros2.wait_subscribers=1", "--record", "summary")
+    script = f"""
+{shlex.quote(sys.executable)} {node} 1.0 0.6 0.0 /east/goal_pose > {log} 2>&1 &
+GOAL=$!
+for i in $(seq 200); do grep -q ready {log} && break; sleep 0.1; done
+{run} --out {tmp_path / "run"}
+kill -INT $GOAL
+wait $GOAL
+"""
+    result = isolated(script)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["ros2"]["goals"] == 1 and summary["reached_goal"]
+    east, west = summary["robots"]
+    assert east["final_error"]["position_m"] < 0.01 and east["replans"] >= 1
+    assert west["final_error"]["position_m"] < 0.01
 
 
 def test_no_ros2_controller_coming_is_exit_1_in_one_line(tmp_path):

@@ -25,6 +25,7 @@ from sim.loop.experiment import run
 from sim.outputs import cdr
 from sim.outputs.recording import position_spread
 from sim.outputs.rosbag import TOPICS
+from sim.scenario.parse import load_scenario
 
 DIFFBOT = [sys.executable, "-m", "sim.cli"]
 STORE = get_typestore(Stores.ROS2_JAZZY)
@@ -392,16 +393,37 @@ def test_a_bag_that_cannot_be_written_is_named_and_nothing_is_left(tmp_path, mon
     assert not out.exists() or [p.name for p in out.iterdir()] == []
 
 
-def test_a_sweep_or_suite_with_rosbag_refuses_a_fleet_before_any_run(tmp_path):
-    """`sweep corridor_swap --rosbag` and `suite` of a fleet with --rosbag: exit 2 at once, one line naming the
-    scenario, nothing written."""
-    for command in (
-        ["sweep", "corridor_swap", "--rosbag", "--out", str(tmp_path / "sweep")],
-        ["suite", "models/scenarios/corridor_swap.toml", "--rosbag", "--out", str(tmp_path / "suite")],
-    ):
-        done = subprocess.run(
-            [*DIFFBOT, *command], cwd=Path(__file__).resolve().parent.parent, capture_output=True, text=True, timeout=60
-        )
-        assert done.returncode == 2 and "Traceback" not in done.stderr
-        assert "'corridor_swap' has [[robots]]" in done.stderr.strip().splitlines()[-1]
-    assert not (tmp_path / "sweep").exists() and not (tmp_path / "suite").exists()
+def test_a_fleets_bag_has_each_robots_topics_and_frames_under_its_name_and_changes_nothing(tmp_path):
+    """corridor_swap with --rosbag: the world's topics once (/clock a control step, whoever is still running), each
+    robot's under its name, its frames prefixed in one tree on the one /tf, each robot's last true pose its final
+    error in the summary; and the summary is the run's without the bag."""
+    fleet = load_scenario("corridor_swap")
+    names = [r.name for r in fleet.robots]
+    summary = run(fleet, seed=0, out=tmp_path / "bagged", record="summary", rosbag=True).summary
+    topics = read_bag(tmp_path / "bagged" / "rosbag")
+    world = {"/clock", "/tf", "/tf_static", "/obstacles", "/camera/image_raw", "/camera/camera_info"}
+    own = {"/odom", "/ground_truth/odom", "/cmd_vel", "/joint_states", "/plan"}
+    assert set(topics) == world | {f"/{name}{topic}" for name in names for topic in own}
+    clock = [seconds(m.clock) for _, m in topics["/clock"]]
+    assert np.all(np.diff(clock) > 0) and clock[-1] == pytest.approx(summary["sim_time_s"], abs=0.02)
+    per_robot = [len(topics[f"/{name}/ground_truth/odom"]) for name in names]
+    assert max(per_robot) == len(clock) and len(topics["/tf"]) == sum(per_robot)
+    (static,) = [m for _, m in topics["/tf_static"]]
+    edges = {(t.header.frame_id, t.child_frame_id) for t in static.transforms}
+    for _, message in topics["/tf"]:
+        edges |= {(t.header.frame_id, t.child_frame_id) for t in message.transforms}
+    tree = {("map", "camera")}
+    for name in names:
+        tree |= {("map", f"{name}/odom"), (f"{name}/odom", f"{name}/base_link")}
+        tree |= {(f"{name}/base_link", f"{name}/wheel_{side}_link") for side in ("left", "right")}
+    assert edges == tree
+    for name, robot, entry in zip(names, fleet.robots, summary["robots"]):
+        odom = topics[f"/{name}/odom"][-1][1]
+        assert (odom.header.frame_id, odom.child_frame_id) == (f"{name}/odom", f"{name}/base_link")
+        truth = topics[f"/{name}/ground_truth/odom"][-1][1].pose.pose.position
+        error = math.hypot(truth.x - robot.goal.x, truth.y - robot.goal.y)
+        assert entry["name"] == name and abs(error - entry["final_error"]["position_m"]) < 1e-3
+        assert topics[f"/{name}/plan"][0][1].header.frame_id == "map"
+    plain = run(fleet, seed=0).summary
+    robots = [[{k: v for k, v in r.items() if k != "replan_time_s"} for r in s["robots"]] for s in (summary, plain)]
+    assert timeless({**summary, "rrd": None, "robots": robots[0]}) == timeless({**plain, "robots": robots[1]})

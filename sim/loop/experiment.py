@@ -74,7 +74,7 @@ def run(
     if rosbag and out is None:
         raise BadInput("sim.run(rosbag=True) needs out: the bag is written in the run's folder")
     if scenario.is_fleet:
-        _refuse_for_fleet(scenario, planner, controller, control, rosbag, ros2)
+        _refuse_for_fleet(scenario, planner, controller, control, ros2_control)
     if ros2_control and not ros2:
         raise BadInput("--ros2-control needs --ros2: the commands come to the run's ROS 2 node")
     if ros2_control and control is not None:
@@ -94,7 +94,7 @@ def run(
     try:
         simulation = open_loop(
             scenario,
-            logs=_with_ros(log, bag, live),
+            logs=_with_ros(scenario, log, bag, live),
             planner=planner,
             controller=links.controller or commanded or controller,
             frame_sinks=links.sinks,
@@ -151,9 +151,7 @@ def run(
                 _release_signals(held)
 
 
-def _refuse_for_fleet(
-    scenario: Scenario, planner, controller, control: str | None, rosbag: bool, ros2: bool = False
-) -> None:
+def _refuse_for_fleet(scenario: Scenario, planner, controller, control: str | None, ros2_control: bool) -> None:
     """What a fleet's run does not take, refused before anything is built."""
     if planner is not None or controller is not None:
         raise BadInput(
@@ -162,23 +160,16 @@ def _refuse_for_fleet(
         )
     if control is not None:
         raise BadInput("--control: an external controller drives one robot, and this scenario has [[robots]]")
-    if rosbag:
-        check_rosbag(scenario)
-    if ros2:
+    if ros2_control:
         raise BadInput(
-            f"--ros2: {scenario.name!r} has [[robots]], and a fleet is not published live yet; run it without --ros2"
+            f"--ros2-control: a ROS 2 node on /cmd_vel drives one robot, and {scenario.name!r} has [[robots]]"
         )
 
 
 def check_rosbag(scenario: Scenario) -> None:
-    """BadInput unless this scenario's runs can be written as a ROS 2 bag: the rosbags extra, one robot. What
+    """BadInput unless this scenario's runs can be written as a ROS 2 bag (the rosbags extra installed): what
     `--rosbag` on a run, a suite or a sweep checks before any run starts."""
     require_rosbags()
-    if scenario.is_fleet:
-        raise BadInput(
-            f"--rosbag: {scenario.name!r} has [[robots]], and a fleet is not written as a ROS 2 bag yet; run it "
-            "without --rosbag"
-        )
 
 
 @dataclass(frozen=True)
@@ -203,20 +194,24 @@ class _RunLogs:
             log.close()
 
 
-def _with_ros(log: _RunLogs | None, bag: BagLog | None, live: LiveLog | None) -> tuple | None:
-    """Each robot's log: its recording's, with the ROS 2 bag and the live ROS 2 node beside a robot alone's (a
-    fleet's run is refused both); None with none of them."""
+def _with_ros(scenario: Scenario, log: _RunLogs | None, bag: BagLog | None, live: LiveLog | None) -> tuple | None:
+    """Each robot's log, in the fleet's order: its recording's, with its part of the ROS 2 bag and of the live ROS 2
+    node (under its name in a fleet); None with none of them."""
     ros = [part for part in (bag, live) if part is not None]
     if not ros:
         return None if log is None else log.logs
-    parts = ([] if log is None else [log.logs[0]]) + ros
-    return (parts[0],) if len(parts) == 1 else (TeeLog(*parts),)
+    logs = []
+    for i, member in enumerate(scenario.members):
+        parts = ([] if log is None else [log.logs[i]]) + [part.robot(member.name) for part in ros]
+        logs.append(parts[0] if len(parts) == 1 else TeeLog(*parts))
+    return tuple(logs)
 
 
 def _plan_to(ros: BagLog | None, simulation: Simulation | Fleet) -> None:
-    """The first plan, at t = 0, to the bag or the live node (a robot alone's)."""
+    """Each robot's first plan, at t = 0, to the bag or the live node."""
     if ros is not None:
-        ros.plan(0.0, simulation.plans[0].path)
+        for view, plan in zip(ros.robots, simulation.plans):
+            view.plan(0.0, plan.path)
 
 
 @contextlib.contextmanager
@@ -226,7 +221,7 @@ def _live_run(live: LiveLog | None, scenario: Scenario, simulation: Simulation |
     if live is None:
         yield
         return
-    live.goal_sink = getattr(simulation, "set_goal", None)  # a robot alone's (a fleet is refused --ros2)
+    live.goal_sinks = {member.name: simulation.goal_sink(member.name) for member in scenario.members}
     live.open(bag_world(scenario, simulation))
     try:
         if live.controller is not None:

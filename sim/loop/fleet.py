@@ -31,6 +31,7 @@ from sim.outputs.recording import RunLog
 from sim.scenario.model import Scenario, ScenarioError, robot_prefix
 from sim.scenario.validate import check_clearance, check_fleet
 from sim.world.build import build_model, robots_touch_sensors
+from sim.world.config import Pose
 from sim.world.robot import robot_params
 from sim.world.state import true_pose
 
@@ -200,10 +201,24 @@ class Fleet(Stepper):
         """Each robot's plan, in the fleet's order (scenario.members')."""
         return [lane.plan for lane in self.lanes]
 
+    def set_goal(self, robot: str, x: float, y: float, theta: float) -> None:
+        """A new goal (m, m, rad) for the robot of that name, from any thread, as Simulation.set_goal takes one."""
+        self.lanes[self.names.index(robot)].set_goal(Pose(x=float(x), y=float(y), theta=float(theta)))
+
+    def goal_sink(self, robot: str):
+        """Where the named robot's new goals go: set_goal(x, y, theta) for it."""
+        return partial(self.set_goal, robot)
+
+    @property
+    def goals(self) -> tuple[int, int]:
+        """New goals taken and refused so far, by all the robots."""
+        return sum(lane.goals for lane in self.lanes), sum(lane.goals_refused for lane in self.lanes)
+
     def run_result(self, seed: int, outcome: FleetOutcome, rrd: str | None) -> FleetResult:
         """The run's result and summary.json's dict, with each robot's own (rrd: the recording's file name)."""
         plans = dict(zip(self.names, self.plans))
-        summary = summarise_fleet(self.scenario, seed, plans, outcome, rrd=rrd)
+        lanes = [lane.scenario for lane in self.lanes]  # with the goals they were last given
+        summary = summarise_fleet(self.scenario, seed, plans, outcome, rrd=rrd, lanes=lanes)
         robots = {
             name: RunResult(part, plans[name], outcome.robots[name])
             for name, part in zip(self.names, summary["robots"])

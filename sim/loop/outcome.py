@@ -104,6 +104,7 @@ class FleetOutcome:
     wall_time_s: float
     timing: Timing
     last_frame: np.ndarray | None
+    ros2: dict | None = None  # the live ROS 2 node's counts, as Outcome's
 
     @property
     def reached_goal(self) -> bool:

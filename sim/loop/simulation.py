@@ -140,6 +140,10 @@ class Simulation(Stepper):
         refused, and said in the run's events)."""
         self.lane.set_goal(Pose(x=float(x), y=float(y), theta=float(theta)))
 
+    def goal_sink(self, robot: None = None):
+        """Where the robot's new goals go (a fleet's takes its robot's name): set_goal."""
+        return self.set_goal
+
     @property
     def goals(self) -> tuple[int, int]:
         """New goals taken and refused so far."""

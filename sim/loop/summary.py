@@ -112,12 +112,16 @@ def _timing(outcome) -> dict:
 FLEET_WIDE = ("scenario", "seed", "camera", "calibration", "rrd", "wall_time_s", "real_time_factor")
 
 
-def summarise_fleet(scenario: Scenario, seed: int, plans: dict, outcome, rrd: str | None) -> dict:
+def summarise_fleet(
+    scenario: Scenario, seed: int, plans: dict, outcome, rrd: str | None, lanes: list[Scenario] | None = None
+) -> dict:
     """The contract's summary.json for a fleet's run (sim/loop/outcome.py's FleetOutcome): the fleet's verdict, the
-    smallest gap between two robots, the makespan, and each robot's summary as one robot's run has it."""
+    smallest gap between two robots, the makespan, and each robot's summary as one robot's run has it (lanes: each
+    robot's scenario as its run ended, with the goal it was last given; default the fleet's own)."""
     robots, calibration = [], None
     for i, r in enumerate(scenario.robots):
-        own = summarise(scenario.lane(i), seed, plans[r.name], outcome.robots[r.name], rrd=None)
+        own_scenario = scenario.lane(i) if lanes is None else lanes[i]
+        own = summarise(own_scenario, seed, plans[r.name], outcome.robots[r.name], rrd=None)
         calibration = calibration or own["calibration"]
         robots.append({"name": r.name, "tag_id": r.tag_id, **{k: v for k, v in own.items() if k not in FLEET_WIDE}})
     return {
@@ -129,7 +133,7 @@ def summarise_fleet(scenario: Scenario, seed: int, plans: dict, outcome, rrd: st
         "camera": camera_settings(scenario),
         "calibration": calibration,  # the camera's: the same in every robot's own
         "timing": _timing(outcome),
-        "ros2": None,  # a fleet is not published live yet
+        "ros2": outcome.ros2,
         "robots": robots,
         "rrd": rrd,
     }

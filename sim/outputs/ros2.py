@@ -3,9 +3,11 @@
 
 The messages are the bag's own: packed to CDR on the loop's thread, as the bag packs them, and handed to a thread
 of their own that publishes them in order (a publish() costs milliseconds of wall time, which the loop must not
-wait for), none dropped. Each topic's message type is loaded from its package's Python module; a package that is not
-installed (tf2_msgs has no wheel of its own: a sourced ROS 2 installation has it) leaves its topics unpublished, and
-the run's summary says which were (`ros2.published`).
+wait for), none dropped. Each topic's message type is loaded from its package's Python module. tf2_msgs (/tf,
+/tf_static) has no wheel of its own: a sourced ROS 2 installation has it, and `make install` builds it into the
+environment from its interface definition (scripts/build_tf2_msgs.py); a package still missing leaves its topics
+unpublished, said on stderr once, and the run's summary says which were (`ros2.published`). A fleet's node publishes
+each robot's topics under its name, as its bag does, and takes a new goal for each on /<name>/goal_pose.
 
 QoS as ROS 2 users expect it: camera images and their camera_info as sensor data (best effort), /tf_static, /plan
 and /obstacles latched (transient local: a subscriber that comes later gets the last), every other topic reliable. Discovery follows ROS 2's own settings: the tests and benchmarks run
@@ -15,15 +17,18 @@ inside a network namespace of their own with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCAL
 import importlib
 import math
 import queue
+import sys
 import threading
 import time
 from dataclasses import dataclass
 
 from planner.bounds import bounded, check_bounds
 from sim.errors import BadInput, ControllerSilent
-from sim.outputs.rosbag import TOPICS, BagLog, BagWorld
+from sim.outputs.rosbag import BagLog, BagWorld, robot_topic
 
 INSTALL = "pip install -e '.[ros2]'"
+# tf2_msgs has no wheel: a sourced ROS 2 installation has it, or the install builds it (scripts/build_tf2_msgs.py).
+UNPUBLISHED = "their message package is missing (python scripts/build_tf2_msgs.py builds tf2_msgs)"
 # The node's name; topics are absolute unless the scenario gives a namespace.
 NODE = "diffbot"
 # The topics published as sensor data (best effort, the last few kept), and those latched (their last message kept
@@ -81,7 +86,8 @@ class LiveLog(BagLog):
         self.publishers: dict = {}
         self.failure: BaseException | None = None
         self.controller: Ros2Controller | None = None
-        self.goal_sink = None  # where a /goal_pose goes: Simulation.set_goal(x, y, theta)
+        # Where each robot's /goal_pose goes, by its name (None: a robot alone): Simulation.set_goal(x, y, theta).
+        self.goal_sinks: dict = {}
         self.malformed_goals = 0
 
     def open(self, world: BagWorld) -> None:
@@ -106,33 +112,37 @@ class LiveLog(BagLog):
             reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL,
         )
-        for topic, msgtype in TOPICS.items():
-            kind = _message_type(msgtype)
-            unwanted = (self.controlled and topic == "/cmd_vel") or (topic in SENSOR_TOPICS and not self.config.images)
+        for topic, msgtype in self.topics().items():
+            kind, base = _message_type(msgtype), self.kind(topic)
+            unwanted = (self.controlled and base == "/cmd_vel") or (base in SENSOR_TOPICS and not self.config.images)
             if kind is None or unwanted:
                 continue
-            qos = (
-                qos_profile_sensor_data if topic in SENSOR_TOPICS else latched if topic in LATCHED_TOPICS else reliable
-            )
+            qos = qos_profile_sensor_data if base in SENSOR_TOPICS else latched if base in LATCHED_TOPICS else reliable
             name = topic.lstrip("/") if self.config.namespace else topic
             self.publishers[topic] = self.node.create_publisher(kind, name, qos)
             self.published[topic] = 0
+        missing = sorted(topic for topic, msgtype in self.topics().items() if _message_type(msgtype) is None)
+        if missing:
+            print(f"--ros2: {', '.join(missing)} not published: {UNPUBLISHED}", file=sys.stderr)
         self._await_subscribers()
         self.thread = threading.Thread(target=self._publish, name="ros2", daemon=True)
         self.thread.start()
         from geometry_msgs.msg import PoseStamped
         from rclpy.executors import SingleThreadedExecutor
 
-        # A new goal, as RViz sends one (reliable; transient local takes one published before the run came too).
-        goal = "goal_pose" if self.config.namespace else "/goal_pose"
-        self.node.create_subscription(PoseStamped, goal, self._goal, latched)
+        # A new goal, as RViz sends one (reliable; transient local takes one published before the run came too), for
+        # each robot under its name.
+        for robot, sink in self.goal_sinks.items():
+            goal = robot_topic(robot, "/goal_pose")
+            goal = goal.lstrip("/") if self.config.namespace else goal
+            self.node.create_subscription(PoseStamped, goal, lambda m, sink=sink: self._goal(m, sink), latched)
         # The node's subscriptions are served on a thread of their own.
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.spinner = threading.Thread(target=self._spin, name="ros2-spin", daemon=True)
         self.spinner.start()
         self.writer = self  # the bag's writes come here (write() below), each under its topic's name
-        self.connections = {topic: topic for topic in TOPICS}
+        self.connections = {topic: topic for topic in self.topics()}
         self.shown = "ROS 2"
         self._opened(world)
 
@@ -149,14 +159,14 @@ class LiveLog(BagLog):
                 )
             time.sleep(0.01)
 
-    def _goal(self, message) -> None:
-        """/goal_pose: handed to the run (goal_sink: Simulation.set_goal) as (x, y, yaw)."""
+    def _goal(self, message, sink) -> None:
+        """/goal_pose: handed to its robot's run (a sink of goal_sinks: Simulation.set_goal) as (x, y, yaw)."""
         p, q = message.pose.position, message.pose.orientation
         values = (p.x, p.y, 2.0 * math.atan2(q.z, q.w))
         if not all(math.isfinite(v) for v in values):
             self.malformed_goals += 1
-        elif self.goal_sink is not None:
-            self.goal_sink(*values)
+        else:
+            sink(*values)
 
     def flush(self) -> None:
         """Return once every message queued so far has been published."""

@@ -18,6 +18,11 @@ Topics and types (contract), every message stamped in sim time and logged at its
 The frame tree is REP 105's: `map` is the arena's frame (the camera measures in it, so `odom` coincides with it),
 `base_link` the axle centre on the floor (x forward, z up), `camera` the camera's optical frame (x right, y down,
 z along the view), placed where the decoder believes the camera is.
+
+A fleet's bag, as ROS 2 multi-robot setups name them: each robot's topics under its name (/<name>/odom,
+/<name>/ground_truth/odom, /<name>/cmd_vel, /<name>/joint_states, /<name>/plan) and its frames too (<name>/odom,
+<name>/base_link, <name>/wheel_left_link), in one tree on the one /tf: map -> <name>/odom (static) -> <name>/base_link.
+/clock, /tf, /tf_static, /obstacles and the camera's topics are the world's, once.
 """
 
 import functools
@@ -37,6 +42,7 @@ INSTALL = "pip install -e '.[rosbag]'"
 FRAMES = {"map": "map", "odom": "odom", "base": "base_link", "camera": "camera"}
 WHEEL_LINKS = ("wheel_left_link", "wheel_right_link")
 WHEEL_JOINTS = ("wheel_left", "wheel_right")
+# Every topic and its type, by the name a robot alone's has (a fleet's robot's own go under its name: ROBOT_TOPICS).
 TOPICS = {
     "/clock": "rosgraph_msgs/msg/Clock",
     "/tf": "tf2_msgs/msg/TFMessage",
@@ -50,11 +56,23 @@ TOPICS = {
     "/camera/image_raw": "sensor_msgs/msg/Image",
     "/camera/camera_info": "sensor_msgs/msg/CameraInfo",
 }
+ROBOT_TOPICS = ("/odom", "/ground_truth/odom", "/cmd_vel", "/joint_states", "/plan")
 # The variance given to what the floor holds fixed (z, roll, pitch) beside a filter's planar covariance.
 PLANAR_VARIANCE = 1e-9
+PLANAR_AXES = (0, 1, 5)  # x, y and yaw among ROS's (x, y, z, roll, pitch, yaw)
 OBSTACLE_RGBA = (0.15, 0.35, 0.8, 1.0)
 MARKER_ADD, MARKER_DELETE, MARKER_CYLINDER = 0, 2, 3
 ZEROS_36 = [0.0] * 36  # a covariance left unknown
+
+
+def robot_topic(robot: str | None, topic: str) -> str:
+    """A robot's topic by its name: a robot alone's as TOPICS names it, a fleet's robot's under its name."""
+    return topic if robot is None else f"/{robot}{topic}"
+
+
+def robot_frame(robot: str | None, frame: str) -> str:
+    """A robot's frame (odom, base_link, a wheel's link) by its name, as tf2 multi-robot trees prefix them."""
+    return frame if robot is None else f"{robot}/{frame}"
 
 
 def require() -> None:
@@ -85,7 +103,7 @@ class BagWorld:
 
 
 def _timed(method):
-    """A BagLog method whose wall time is added to the bag's `seconds`."""
+    """A bag method whose wall time is added to the bag's `seconds` (a robot's view adds to its bag's)."""
 
     @functools.wraps(method)
     def timed(self, *args, **kwargs):
@@ -93,20 +111,19 @@ def _timed(method):
         try:
             return method(self, *args, **kwargs)
         finally:
-            self.seconds += time.perf_counter() - started
+            getattr(self, "bag", self).seconds += time.perf_counter() - started
 
     return timed
 
 
-class BagLog(NullLog):
-    """The run's ROS 2 bag, fed by the loop's log calls (the RunLog's names; those with no ROS topic are the
-    NullLog's, dropped).
+class BagLog:
+    """The run's ROS 2 bag: the writer, and what is the world's (/clock, /tf_static, /obstacles, the camera). Each
+    robot's messages come through its view, `robot(name)`, the Log its lane is given.
 
     Made before the run's folder is taken (so a missing extra is bad input before anything is written), opened in
     the folder, closed whatever ends the run. A write that fails is an OutputError naming the bag."""
 
-    motors_logged = False  # the wheels go in at the control rate (/joint_states), not at every physics step
-    control_logged = True  # the truth, the command and the wheels at each control step
+    frames_logged = True  # the frames recorded whole, as /camera/image_raw
 
     def __init__(self) -> None:
         require()
@@ -131,24 +148,33 @@ class BagLog(NullLog):
         self.world: BagWorld | None = None
         self.connections: dict = {}
         self.camera_info = None
+        self.robots: list[RobotBag] = []
         # Wall time in open, close, the estimate, frames, plans and markers (the control step's truth, command and
         # wheels are timed by the loop, which gathers them).
         self.seconds = 0.0
-        # The per-step topics, packed directly (sim/outputs/cdr.py); the rest through rosbags' serializer.
-        self.packers = {
-            "/clock": cdr.clock(),
-            "/odom": cdr.odometry(FRAMES["odom"], FRAMES["base"]),
-            "/ground_truth/odom": cdr.odometry(FRAMES["map"], FRAMES["base"]),
-            "/cmd_vel": cdr.twist_stamped(FRAMES["base"]),
-            "/joint_states": cdr.joint_state(WHEEL_JOINTS),
-            "wheels": cdr.transforms([(FRAMES["base"], link) for link in WHEEL_LINKS]),
-            "base and wheels": cdr.transforms(
-                [(FRAMES["odom"], FRAMES["base"])] + [(FRAMES["base"], link) for link in WHEEL_LINKS]
-            ),
-        }
-        # The estimate's transform at this control step, sent on /tf with the wheels' (one message a step).
-        self.base: tuple[float, list] | None = None
+        self.clock_packer = cdr.clock()
+        self.last_clock = -math.inf
         self.image_heads: dict[tuple, cdr.Packer] = {}
+
+    def robot(self, name: str | None = None) -> "RobotBag":
+        """The Log of one robot's messages (name None: a robot alone, under TOPICS' names), made before open."""
+        view = RobotBag(self, name)
+        self.robots.append(view)
+        return view
+
+    def topics(self) -> dict[str, str]:
+        """Every topic of this bag and its type: the world's, and each robot's under its name."""
+        names = [view.name for view in self.robots] or [None]
+        world = {topic: kind for topic, kind in TOPICS.items() if topic not in ROBOT_TOPICS}
+        robots = {robot_topic(name, topic): TOPICS[topic] for name in names for topic in ROBOT_TOPICS}
+        return {**world, **robots}
+
+    @staticmethod
+    def kind(topic: str) -> str:
+        """The name a robot alone gives the topic ("/r1/odom" -> "/odom"): what its QoS and meaning go by."""
+        if topic in TOPICS:
+            return topic
+        return "/" + topic.lstrip("/").split("/", 1)[1]
 
     @_timed
     def open(self, path: Path, world: BagWorld, shown: Path | None = None) -> None:
@@ -160,7 +186,7 @@ class BagLog(NullLog):
         try:
             self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
             self.writer.open()
-            for topic, msgtype in TOPICS.items():
+            for topic, msgtype in self.topics().items():
                 qos = [self.latched] if topic == "/tf_static" else []
                 self.connections[topic] = self.writer.add_connection(
                     topic, msgtype, typestore=self.store, offered_qos_profiles=qos
@@ -170,110 +196,31 @@ class BagLog(NullLog):
         self._opened(world)
 
     def _opened(self, world: BagWorld) -> None:
-        """What never changes, written once the writer is open: the camera's calibration, /tf_static, /obstacles."""
+        """What never changes, written once the writer is open: the camera's calibration, /tf_static (map -> each
+        robot's odom, map -> camera), /obstacles."""
         self.world = world
         self.camera_info = self._camera_info(world)
+        for view in self.robots:
+            view.opened(world)
         T = self.types
+        names = [view.name for view in self.robots] or [None]
         static = [
-            self._transform(0.0, FRAMES["map"], FRAMES["odom"], (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)),
-            self._transform(0.0, FRAMES["map"], FRAMES["camera"], tuple(world.position), _quaternion(world.rotation.T)),
+            self._transform(
+                0.0, FRAMES["map"], robot_frame(name, FRAMES["odom"]), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)
+            )
+            for name in names
         ]
+        static.append(
+            self._transform(0.0, FRAMES["map"], FRAMES["camera"], tuple(world.position), _quaternion(world.rotation.T))
+        )
         self._write("/tf_static", 0.0, T["tf2_msgs/msg/TFMessage"](transforms=static))
         self._write("/obstacles", 0.0, self._markers(0.0, world.obstacle_rows, world.obstacles, MARKER_ADD))
 
-    @_timed
-    def plan(self, time: float, path: np.ndarray) -> None:
-        """The path in force from `time` on, as poses heading along it."""
-        T = self.types
-        header = self._header(time, FRAMES["map"])
-        headings = np.arctan2(np.diff(path[:, 1]), np.diff(path[:, 0]))
-        headings = np.append(headings, headings[-1] if len(headings) else 0.0)
-        poses = [
-            T["geometry_msgs/msg/PoseStamped"](header=header, pose=self._pose(x, y, theta))
-            for (x, y), theta in zip(path.tolist(), headings.tolist())
-        ]
-        self._write("/plan", time, T["nav_msgs/msg/Path"](header=header, poses=poses))
-
-    # The loop's log calls (sim/loop/lane.py and frames.py), by the RunLog's names.
-
-    @_timed
-    def fused(self, step: int, time: float, pose, covariance, twist) -> None:
-        """The estimate the controller used: /odom, and odom -> base_link on /tf (with the wheels', which follow)."""
-        x, y, theta = pose
-        sec, nanosec = _stamp(time)
-        _, _, qz, qw = _yaw(theta)
-        v, omega = twist
-        values = [
-            sec,
-            nanosec,
-            x,
-            y,
-            0.0,
-            0.0,
-            0.0,
-            qz,
-            qw,
-            *_pose_covariance(covariance),
-            v,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            omega,
-        ]
-        self._raw("/odom", time, self.packers["/odom"].pack(values + ZEROS_36))
-        self.base = time, [sec, nanosec, x, y, 0.0, 0.0, 0.0, qz, qw]
-
-    def tick(self, step: int, time: float) -> None:
-        """A control step begins: /clock."""
-        self._raw("/clock", time, self.packers["/clock"].pack(_stamp(time)))
-
-    def ground_truth(self, step: int, time: float, pose, velocity) -> None:
-        """MuJoCo's pose and world velocity (xdot, ydot, thetadot) at a control step: /ground_truth/odom."""
-        sec, nanosec = _stamp(time)
-        x, y, theta = pose
-        xdot, ydot, yaw_rate = velocity
-        c, s = math.cos(theta), math.sin(theta)
-        _, _, qz, qw = _yaw(theta)
-        # The twist in base_link's axes, as Odometry's is.
-        values = [
-            sec,
-            nanosec,
-            x,
-            y,
-            0.0,
-            0.0,
-            0.0,
-            qz,
-            qw,
-            *ZEROS_36,
-            c * xdot + s * ydot,
-            -s * xdot + c * ydot,
-            0.0,
-            0.0,
-            0.0,
-            yaw_rate,
-            *ZEROS_36,
-        ]
-        self._raw("/ground_truth/odom", time, self.packers["/ground_truth/odom"].pack(values))
-
-    def command(self, step: int, time: float, v: float, omega: float) -> None:
-        """The forward speed (m/s) and yaw rate (rad/s) the wheel setpoints ask for."""
-        sec, nanosec = _stamp(time)
-        self._raw("/cmd_vel", time, self.packers["/cmd_vel"].pack((sec, nanosec, v, 0.0, 0.0, 0.0, 0.0, omega)))
-
-    def wheels(self, step: int, time: float, angles: tuple, speeds: tuple, torques: tuple) -> None:
-        """(left, right) wheel angles (rad), speeds (rad/s) and motor torques (N m): /joint_states, and each wheel's
-        link on /tf (turning about its axle, base_link's y)."""
-        sec, nanosec = _stamp(time)
-        self._raw("/joint_states", time, self.packers["/joint_states"].pack((sec, nanosec, *angles, *speeds, *torques)))
-        w, values, packer = self.world, [], self.packers["wheels"]
-        if self.base is not None and self.base[0] == time:
-            values, packer = self.base[1], self.packers["base and wheels"]
-        for side, angle in zip((1.0, -1.0), angles):
-            half = 0.5 * angle
-            values += [sec, nanosec, 0.0, side * w.half_track, w.wheel_radius, 0.0, math.sin(half), 0.0, math.cos(half)]
-        self._raw("/tf", time, packer.pack(values))
+    def clock(self, time: float) -> None:
+        """A control step begins: /clock, once a step however many robots' lanes say so."""
+        if time > self.last_clock:
+            self.last_clock = time
+            self._raw("/clock", time, self.clock_packer.pack(_stamp(time)))
 
     @_timed
     def frame(
@@ -292,9 +239,6 @@ class BagLog(NullLog):
         self._raw("/camera/image_raw", time, self.image_heads[key].pack(_stamp(time)) + pixels.tobytes())
         self.camera_info.header = self._header(time, FRAMES["camera"])
         self._write("/camera/camera_info", time, self.camera_info)
-
-    def plan_version(self, step: int, time: float, path: np.ndarray) -> None:
-        self.plan(time, path)
 
     @_timed
     def movers(
@@ -342,7 +286,7 @@ class BagLog(NullLog):
         if self.writer is None:
             return
         try:
-            data = self.store.serialize_cdr(message, TOPICS[topic])
+            data = self.store.serialize_cdr(message, TOPICS[self.kind(topic)])
             self.writer.write(self.connections[topic], _nanoseconds(time), data)
         except Exception as error:
             raise self._failed(error) from None
@@ -446,6 +390,147 @@ class BagLog(NullLog):
         )
 
 
+class RobotBag(NullLog):
+    """One robot's messages in its bag, fed by its lane's log calls (the RunLog's names; those with no ROS topic
+    are the NullLog's, dropped): /odom, /ground_truth/odom, /cmd_vel, /joint_states, /plan and its frames on /tf,
+    under its name in a fleet. The world's calls (/clock, the camera's frames, the movers) go to the bag."""
+
+    motors_logged = False  # the wheels go in at the control rate (/joint_states), not at every physics step
+    control_logged = True  # the truth, the command and the wheels at each control step
+
+    def __init__(self, bag: BagLog, name: str | None) -> None:
+        self.bag, self.name, self.types = bag, name, bag.types
+        self.topic = {topic: robot_topic(name, topic) for topic in ROBOT_TOPICS}
+        odom, base = robot_frame(name, FRAMES["odom"]), robot_frame(name, FRAMES["base"])
+        links = [robot_frame(name, link) for link in WHEEL_LINKS]
+        self.base_frame = base
+        # The per-step topics, packed directly (sim/outputs/cdr.py); the rest through rosbags' serializer.
+        self.packers = {
+            "/odom": cdr.odometry(odom, base),
+            "/ground_truth/odom": cdr.odometry(FRAMES["map"], base),
+            "/cmd_vel": cdr.twist_stamped(base),
+            "/joint_states": cdr.joint_state(WHEEL_JOINTS),
+            "wheels": cdr.transforms([(base, link) for link in links]),
+            "base and wheels": cdr.transforms([(odom, base)] + [(base, link) for link in links]),
+        }
+        # The estimate's transform at this control step, sent on /tf with the wheels' (one message a step).
+        self.base: tuple[float, list] | None = None
+
+    @property
+    def frames_logged(self) -> bool:
+        return self.bag.frames_logged
+
+    def opened(self, world: BagWorld) -> None:
+        """The bag is open (a new run): nothing of a run before it carries over."""
+        self.base = None
+
+    def _raw(self, topic: str, time: float, data: bytes) -> None:
+        self.bag._raw(self.topic[topic], time, data)
+
+    @_timed
+    def plan(self, time: float, path: np.ndarray) -> None:
+        """The path in force from `time` on, as poses heading along it."""
+        T, bag = self.types, self.bag
+        header = bag._header(time, FRAMES["map"])
+        headings = np.arctan2(np.diff(path[:, 1]), np.diff(path[:, 0]))
+        headings = np.append(headings, headings[-1] if len(headings) else 0.0)
+        poses = [
+            T["geometry_msgs/msg/PoseStamped"](header=header, pose=bag._pose(x, y, theta))
+            for (x, y), theta in zip(path.tolist(), headings.tolist())
+        ]
+        bag._write(self.topic["/plan"], time, T["nav_msgs/msg/Path"](header=header, poses=poses))
+
+    # The loop's log calls (sim/loop/lane.py and frames.py), by the RunLog's names.
+
+    @_timed
+    def fused(self, step: int, time: float, pose, covariance, twist) -> None:
+        """The estimate the controller used: /odom, and odom -> base_link on /tf (with the wheels', which follow)."""
+        x, y, theta = pose
+        sec, nanosec = _stamp(time)
+        _, _, qz, qw = _yaw(theta)
+        v, omega = twist
+        values = [
+            sec,
+            nanosec,
+            x,
+            y,
+            0.0,
+            0.0,
+            0.0,
+            qz,
+            qw,
+            *_pose_covariance(covariance),
+            v,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            omega,
+        ]
+        self._raw("/odom", time, self.packers["/odom"].pack(values + ZEROS_36))
+        self.base = time, [sec, nanosec, x, y, 0.0, 0.0, 0.0, qz, qw]
+
+    def tick(self, step: int, time: float) -> None:
+        """A control step begins: /clock (the bag's, once a step)."""
+        self.bag.clock(time)
+
+    def ground_truth(self, step: int, time: float, pose, velocity) -> None:
+        """MuJoCo's pose and world velocity (xdot, ydot, thetadot) at a control step: /ground_truth/odom."""
+        sec, nanosec = _stamp(time)
+        x, y, theta = pose
+        xdot, ydot, yaw_rate = velocity
+        c, s = math.cos(theta), math.sin(theta)
+        _, _, qz, qw = _yaw(theta)
+        # The twist in base_link's axes, as Odometry's is.
+        values = [
+            sec,
+            nanosec,
+            x,
+            y,
+            0.0,
+            0.0,
+            0.0,
+            qz,
+            qw,
+            *ZEROS_36,
+            c * xdot + s * ydot,
+            -s * xdot + c * ydot,
+            0.0,
+            0.0,
+            0.0,
+            yaw_rate,
+            *ZEROS_36,
+        ]
+        self._raw("/ground_truth/odom", time, self.packers["/ground_truth/odom"].pack(values))
+
+    def command(self, step: int, time: float, v: float, omega: float) -> None:
+        """The forward speed (m/s) and yaw rate (rad/s) the wheel setpoints ask for."""
+        sec, nanosec = _stamp(time)
+        self._raw("/cmd_vel", time, self.packers["/cmd_vel"].pack((sec, nanosec, v, 0.0, 0.0, 0.0, 0.0, omega)))
+
+    def wheels(self, step: int, time: float, angles: tuple, speeds: tuple, torques: tuple) -> None:
+        """(left, right) wheel angles (rad), speeds (rad/s) and motor torques (N m): /joint_states, and each wheel's
+        link on /tf (turning about its axle, base_link's y)."""
+        sec, nanosec = _stamp(time)
+        self._raw("/joint_states", time, self.packers["/joint_states"].pack((sec, nanosec, *angles, *speeds, *torques)))
+        w, values, packer = self.bag.world, [], self.packers["wheels"]
+        if self.base is not None and self.base[0] == time:
+            values, packer = self.base[1], self.packers["base and wheels"]
+        for side, angle in zip((1.0, -1.0), angles):
+            half = 0.5 * angle
+            values += [sec, nanosec, 0.0, side * w.half_track, w.wheel_radius, 0.0, math.sin(half), 0.0, math.cos(half)]
+        self.bag._raw("/tf", time, packer.pack(values))
+
+    def frame(self, *args, **kwargs) -> None:
+        self.bag.frame(*args, **kwargs)
+
+    def plan_version(self, step: int, time: float, path: np.ndarray) -> None:
+        self.plan(time, path)
+
+    def movers(self, *args) -> None:
+        self.bag.movers(*args)
+
+
 class BagUnavailable(BadInput):
     """--rosbag without the rosbags extra (exit 2)."""
 
@@ -472,46 +557,10 @@ def _pose_covariance(covariance: np.ndarray | None) -> list[float]:
     the floor holds fixed given PLANAR_VARIANCE; unknown (all zero) without one."""
     if covariance is None:
         return ZEROS_36
-    (xx, xy, xt), (yx, yy, yt), (tx, ty, tt) = covariance.tolist()
-    p, z = PLANAR_VARIANCE, 0.0
-    return [
-        xx,
-        xy,
-        z,
-        z,
-        z,
-        xt,
-        yx,
-        yy,
-        z,
-        z,
-        z,
-        yt,
-        z,
-        z,
-        p,
-        z,
-        z,
-        z,
-        z,
-        z,
-        z,
-        p,
-        z,
-        z,
-        z,
-        z,
-        z,
-        z,
-        p,
-        z,
-        tx,
-        ty,
-        z,
-        z,
-        z,
-        tt,
-    ]
+    full = np.zeros((6, 6))
+    full[np.ix_(PLANAR_AXES, PLANAR_AXES)] = covariance
+    full[(2, 3, 4), (2, 3, 4)] = PLANAR_VARIANCE
+    return full.reshape(-1).tolist()
 
 
 def _yaw(theta: float) -> tuple[float, float, float, float]:
