@@ -250,3 +250,19 @@ def test_run_takes_one_value_per_set_and_suite_checks_its_junit_path_first(short
     )
     assert suite.returncode == 2 and "--junit" in suite.stderr.strip().splitlines()[-1]
     assert time.monotonic() - started < 10  # refused before the run, not after it
+
+
+@pytest.mark.slow
+def test_a_sweep_on_a_cluster_that_shares_nothing_survives_a_node_killed_mid_run():
+    """scripts/ray_cluster_bench.py's fault figure, smaller: a head and three 1-CPU nodes (`ray start`, each in a
+    folder of its own), the driver's folder a tmpfs no node sees, node 2 killed while it runs a run; every row once,
+    every summary the local engine's (the script checks, exit 0)."""
+    pytest.importorskip("ray")
+    if shutil.which("unshare") is None or subprocess.run(["unshare", "-n", "true"]).returncode != 0:
+        pytest.skip("no network namespaces here")
+    script = Path(__file__).resolve().parent.parent / "scripts" / "ray_cluster_bench.py"
+    done = subprocess.run(
+        [sys.executable, str(script), "--runs", "12", "--no-speed"], capture_output=True, text=True, timeout=900
+    )
+    assert done.returncode == 0, done.stdout + done.stderr[-3000:]
+    assert "while running a run" in done.stdout and "12 of 12" in done.stdout

@@ -8,6 +8,7 @@ import json
 import os
 import platform
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -21,6 +22,7 @@ from sim.experiments.bench_dynamic import bench_dynamic
 from sim.experiments.bench_fleet import bench_fleet
 from sim.experiments.bench_planner import bench_planner
 from sim.experiments.bench_rosbag import bench_rosbag
+from sim.experiments.progress import ProgressLine
 from sim.experiments.random_scenarios import benchmark_scenarios
 from sim.experiments.tables import Table
 from sim.loop.experiment import run
@@ -270,13 +272,19 @@ def run_benchmarks(
 ) -> None:
     """Run the parts asked for (all by default) and print their tables; also as JSON and as BENCHMARKS.md if asked."""
     done: list[tuple[str, list[Table], float]] = []
-    for name in only or list(PARTS):
+    names = only or list(PARTS)
+    report = ProgressLine("bench", len(names), unit="parts")
+    for name in names:
         started = time.perf_counter()
         tables = PARTS[name](quick)
         seconds = time.perf_counter() - started
+        if report.live:  # the live line, out of the tables' way
+            sys.stderr.write("\r\033[K")
         print("\n\n".join(t.text() for t in tables))
         print(f"({name}: {seconds:.0f} s)\n", flush=True)
         done.append((name, tables, seconds))
+        report.tick(note=name)
+    report.close()
     if json_path is not None:
         document = [t.json() for _, tables, _ in done for t in tables]
         json_path.write_text(json.dumps(document, indent=1, allow_nan=False) + "\n")

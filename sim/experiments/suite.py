@@ -8,11 +8,12 @@ import sys
 import tempfile
 import time
 import xml.etree.ElementTree as ET
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
 from sim.errors import BadInput
+from sim.experiments.progress import ProgressLine
 from sim.experiments.runner import RunRecord, RunSpec, run_name, run_one
 from sim.loop.experiment import check_rosbag
 from sim.loop.summary import figures
@@ -127,9 +128,14 @@ def run_suite(
         # order): a fleet's robots each cost about a run, a world that moves about half a run more.
         order = sorted(range(len(specs)), key=lambda k: -_weight(specs[k][0]))
         records: list = [None] * len(specs)
+        report = ProgressLine("suite", len(specs))
         with ThreadPoolExecutor(max_workers=jobs) as pool:
-            for k, record in zip(order, pool.map(lambda k: run_one(specs[k][1]), order)):
-                records[k] = record
+            futures = {pool.submit(run_one, specs[k][1]): k for k in order}
+            for future in as_completed(futures):
+                k = futures[future]
+                records[k] = future.result()
+                report.tick(failed=not judge(specs[k][0], records[k]).passed, note=specs[k][0].name)
+        report.close()
     verdicts = [judge(scenario, record) for (scenario, _), record in zip(specs, records)]
     print(verdict_table(verdicts))
     passed = sum(v.passed for v in verdicts)

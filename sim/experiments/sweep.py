@@ -11,9 +11,9 @@ import csv
 import itertools
 import math
 import os
+import shutil
 import socket
 import sys
-import time
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,9 +23,11 @@ import numpy as np
 
 from sim.env import run_env
 from sim.errors import BadInput
+from sim.experiments.progress import ProgressLine
 from sim.experiments.runner import Children, Interrupted, RunRecord, RunSpec, run_name, run_one
+from sim.experiments.shipping import Returned, deliver, pack, run_shipped
 from sim.experiments.sweep_plot import plot_aggregate
-from sim.loop.experiment import check_rosbag
+from sim.loop.experiment import check_rosbag, hold_signals, release_signals
 from sim.loop.summary import figures
 from sim.outputs.folder import FolderLock
 from sim.scenario.model import ScenarioError
@@ -33,6 +35,8 @@ from sim.scenario.parse import load_scenario, resolve_path
 
 RESULTS, AGGREGATE, PLOT = "results.csv", "aggregate.csv", "aggregate.png"
 SWEEP_LOCK = ".diffbot-sweep.lock"
+# How many times Ray runs a task again elsewhere when its node or worker process dies under it.
+RAY_RETRIES = 3
 # A sweep of more runs than this is a mistake of its --set lists (each combination is checked before any runs).
 MAX_RUNS = 20_000
 FIGURES = (
@@ -161,13 +165,13 @@ def execute(sweep: Sweep, out: Path, jobs: int, engine: str, address: str | None
                 writer.writeheader()
                 handle.flush()
                 os.fsync(handle.fileno())
-            report = Progress(len(sweep.specs), len(done), progress)
+            report = ProgressLine("sweep", len(sweep.specs), done=len(done), live=progress)
 
             def finished(record: RunRecord) -> None:
                 writer.writerow(row(record, sweep))
                 handle.flush()
                 os.fsync(handle.fileno())
-                report.tick(record)
+                report.tick(failed=record.status != "ok", note=record.spec.id)
 
             runner = run_local if engine == "local" else run_ray
             runner(todo, jobs, address, finished)
@@ -206,16 +210,38 @@ def run_local(todo: list[RunSpec], jobs: int, address: str | None, finished) -> 
 
 
 def run_ray(todo: list[RunSpec], jobs: int, address: str | None, finished) -> None:
-    """Each run a Ray task of one CPU on the cluster (ray.init(address)); the driver writes the rows."""
+    """Each run a Ray task of one CPU on the cluster (ray.init(address)), its input shipped as data and its outputs
+    back the same way (sim/experiments/shipping.py): no node needs the driver's files. A task whose node dies is
+    retried elsewhere, RAY_RETRIES times, then is an error row naming what happened; the driver writes each run's
+    files, then its row, with Ctrl-C and SIGTERM held in between."""
     import ray
 
-    remote = ray.remote(num_cpus=1, max_retries=0)(run_one)
-    pending = [remote.remote(spec) for spec in todo]
+    remote = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(run_shipped)
+    for spec in todo:  # what a driver stopped before a run's row left of it (its row is to come, with it whole)
+        shutil.rmtree(spec.out, ignore_errors=True)
+    specs = {}
+    for spec in todo:
+        specs[remote.remote(pack(spec))] = spec
+    pending = list(specs)
     try:
         while pending:
             ready, pending = ray.wait(pending, num_returns=1, timeout=0.5)
             for ref in ready:
-                finished(ray.get(ref))
+                try:
+                    returned = ray.get(ref)
+                except ray.exceptions.RayError as error:  # its node lost more often than the retries allow
+                    reason = f"lost on the cluster after {RAY_RETRIES} retries ({type(error).__name__})"
+                    returned = Returned(
+                        record=RunRecord(spec=specs[ref], status="error", summary=None, reason=reason, wall_s=0.0),
+                        files={},
+                    )
+                held = hold_signals()
+                try:
+                    deliver(returned)
+                    finished(returned.record)
+                finally:
+                    if held is not None:
+                        release_signals(held)
     finally:
         for ref in pending:
             ray.cancel(ref, force=True)
@@ -253,33 +279,6 @@ def _probe(address: str | None, timeout_s: float = 5.0) -> None:
         socket.create_connection((host, int(port)), timeout=timeout_s).close()
     except OSError as error:
         raise BadInput(f"--address {address}: no Ray cluster answers there ({error.strerror or error})") from None
-
-
-class Progress:
-    """runs done / left and an ETA on one stderr line (a terminal only), from the runs this command has finished."""
-
-    def __init__(self, total: int, done: int, show: bool) -> None:
-        self.total, self.done, self.fresh, self.show = total, done, 0, show
-        self.started = time.perf_counter()
-        self._draw()
-
-    def tick(self, record: RunRecord) -> None:
-        self.done += 1
-        self.fresh += 1
-        self._draw()
-
-    def _draw(self) -> None:
-        if not self.show:
-            return
-        elapsed = time.perf_counter() - self.started
-        left = self.total - self.done
-        eta = f"{elapsed / self.fresh * left:5.0f} s" if self.fresh else "    ?"
-        sys.stderr.write(f"\r  sweep: {self.done}/{self.total} runs done, {left} left, ETA {eta}   ")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.show:
-            sys.stderr.write("\n")
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:

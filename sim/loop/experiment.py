@@ -133,7 +133,7 @@ def run(
             folder.commit()
             # The outputs are whole: releasing the folder, the renderers and the capture process is not to be cut
             # short (a GL context half freed fails again at exit), so a Ctrl-C or SIGTERM waits until it is done.
-            held = _hold_signals()
+            held = hold_signals()
             return result
     finally:
         try:
@@ -148,7 +148,7 @@ def run(
             # (the recording stream's) is swallowed there, and the run would end as if no signal had come.
             simulation = log = bag = rec = memory = recording = None
             if held is not None:
-                _release_signals(held)
+                release_signals(held)
 
 
 def _refuse_for_fleet(scenario: Scenario, planner, controller, control: str | None, ros2_control: bool) -> None:
@@ -274,8 +274,8 @@ class Links:
 HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-def _hold_signals() -> tuple[dict, list] | None:
-    """Hold HELD_SIGNALS back: each is noted, not handled, until _release_signals. Python runs its handlers in the
+def hold_signals() -> tuple[dict, list] | None:
+    """Hold HELD_SIGNALS back: each is noted, not handled, until release_signals. Python runs its handlers in the
     main thread only (blocking the signals there would not do: the kernel hands a process's signal to any of its
     threads, the recording's among them); None off it."""
     if threading.current_thread() is not threading.main_thread():
@@ -285,7 +285,7 @@ def _hold_signals() -> tuple[dict, list] | None:
     return previous, arrived
 
 
-def _release_signals(held: tuple[dict, list]) -> None:
+def release_signals(held: tuple[dict, list]) -> None:
     """Put the handlers back, then deliver the first signal held back to them, as if it came now."""
     previous, arrived = held
     for sig, handler in previous.items():
