@@ -11,7 +11,7 @@ the ray extra):
 Everything runs in a network namespace where only loopback exists: the script re-runs itself under `unshare -n`
 unless it is in one already. Exit 1 if a check fails.
 
-    .venv/bin/python scripts/ray_cluster_bench.py [--runs 24] [--kill-after 5] [--no-speed]
+    .venv/bin/python scripts/ray_cluster_bench.py [--runs 24] [--kill-after 5] [--no-speed | --no-faults]
 """
 
 import argparse
@@ -20,6 +20,7 @@ import json
 import os
 import shlex
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -58,7 +59,7 @@ def ray(*args: str, cwd: Path) -> None:
     subprocess.run([str(BIN / "ray"), *args], cwd=cwd, check=True, capture_output=True, env={**os.environ, **RAY_ENV})
 
 
-def start_cluster(folder: Path, workers: int) -> None:
+def start_cluster(folder: Path, workers: int, head_cpus: int = 0) -> None:
     """A head with no CPUs and `workers` 1-CPU nodes, each started in a folder of its own (its workers' cwd). Ray's
     session files go under the folder too, not /tmp/ray, where a plain ray.init() elsewhere would find this cluster."""
     for name in ["head", *(f"node{i}" for i in range(1, workers + 1))]:
@@ -198,20 +199,31 @@ def faults(scratch: Path, runs: int, kill_after: float) -> tuple[list[str], bool
     return lines, ok
 
 
-def speed(scratch: Path, runs: int) -> list[str]:
-    """Figure 2: two 1-CPU nodes against --jobs 2 here, the same sweep, interleaved once each."""
-    local_wall, local = driver(scratch / "s_local", [*sweep_args(runs), "--jobs", "2"], scratch / "s_local_out", False)
+def speed(scratch: Path, runs: int, repeats: int) -> list[str]:
+    """Figure 2: two 1-CPU nodes against --jobs 2 here, the same sweep, interleaved `repeats` times (one cluster,
+    started before: each Ray sweep's wall has its driver's connection in it)."""
+    walls: dict[str, list[float]] = {"here": [], "ray": []}
+    own: dict[str, list[float]] = {"here": [], "ray": []}
     start_cluster(scratch / "s_cluster", 2)
     try:
-        args = [*sweep_args(runs), "--engine", "ray", "--address", f"127.0.0.1:{HEAD_PORT}"]
-        ray_wall, on_ray = driver(scratch / "s_driver", args, scratch / "s_ray_out", True)
+        for i in range(repeats):
+            wall, local = driver(scratch / f"s_local{i}", [*sweep_args(runs), "--jobs", "2"], scratch / f"l{i}", False)
+            args = [*sweep_args(runs), "--engine", "ray", "--address", f"127.0.0.1:{HEAD_PORT}"]
+            ray_wall, on_ray = driver(scratch / f"s_driver{i}", args, scratch / f"r{i}", True)
+            if local.returncode or on_ray.returncode:
+                return [f"speed: a sweep failed ({local.stderr.strip()[-300:]} {on_ray.stderr.strip()[-300:]})"]
+            walls["here"].append(wall)
+            walls["ray"].append(ray_wall)
+            for name, out in (("here", scratch / f"l{i}"), ("ray", scratch / f"r{i}")):
+                own[name].append(sum(float(r["wall_time_s"]) for r in rows(out)))
     finally:
         stop_cluster(scratch / "s_cluster")
-    if local.returncode or on_ray.returncode:
-        return [f"speed: a sweep failed ({local.stderr.strip()[-300:]} {on_ray.stderr.strip()[-300:]})"]
+    here, there = statistics.median(walls["here"]), statistics.median(walls["ray"])
     return [
-        f"{runs} runs: --jobs 2 here {local_wall:.1f} s; two 1-CPU Ray nodes {ray_wall:.1f} s "
-        f"({ray_wall / local_wall:.2f} of local; the Ray wall includes the driver's connection)"
+        f"{runs} runs, median of {repeats} interleaved: --jobs 2 here {here:.1f} s, two 1-CPU Ray nodes {there:.1f} s "
+        f"({there / here:.2f} of here; each: {', '.join(f'{r / h:.2f}' for h, r in zip(walls['here'], walls['ray']))})",
+        f"  the runs' own process times summed: {statistics.median(own['here']):.1f} s here, "
+        f"{statistics.median(own['ray']):.1f} s on the nodes",
     ]
 
 
@@ -220,6 +232,8 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=24)
     parser.add_argument("--kill-after", type=float, default=5.0)
     parser.add_argument("--no-speed", action="store_true", help="the fault figure alone")
+    parser.add_argument("--no-faults", action="store_true", help="the speed figure alone")
+    parser.add_argument("--repeats", type=int, default=3, help="the speed figure's sweeps, each way")
     args = parser.parse_args()
     if not isolated() and not os.environ.get("DIFFBOT_ISOLATED"):
         if shutil.which("unshare") is None:
@@ -229,9 +243,9 @@ def main() -> int:
         env = {**os.environ, "DIFFBOT_ISOLATED": "1"}  # once in, never again (whatever `ip` says)
         return subprocess.run(["unshare", "-n", "sh", "-c", script], cwd=ROOT, env=env).returncode
     with tempfile.TemporaryDirectory(prefix="ray-cluster-") as tmp:
-        lines, ok = faults(Path(tmp), args.runs, args.kill_after)
+        lines, ok = faults(Path(tmp), args.runs, args.kill_after) if not args.no_faults else ([], True)
         if not args.no_speed:
-            lines += speed(Path(tmp), args.runs)
+            lines += speed(Path(tmp), args.runs, args.repeats)
     print("\n".join(lines))
     return 0 if ok else 1
 

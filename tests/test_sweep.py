@@ -138,7 +138,7 @@ def test_a_ray_address_that_is_bad_is_exit_2_before_any_run(short, tmp_path, arg
 
 
 def test_the_same_sweep_on_a_local_ray_cluster_gives_the_same_rows(short, tmp_path):
-    """--engine ray on a local Ray instance, inside a network namespace where only loopback exists."""
+    """--engine ray on a local Ray instance, inside a network namespace where only loopback exists; and resumed."""
     pytest.importorskip("ray")
     if shutil.which("unshare") is None or subprocess.run(["unshare", "-n", "true"]).returncode != 0:
         pytest.skip("no network namespaces here")
@@ -156,6 +156,22 @@ def test_the_same_sweep_on_a_local_ray_cluster_gives_the_same_rows(short, tmp_pa
     )
     assert on_ray.returncode == 0, on_ray.stderr[-3000:]
     assert without_timings(rows(tmp_path / "ray")) == without_timings(rows(tmp_path / "local"))
+    # A driver stopped after a run's files but before its row: started again, it runs that one alone, anew.
+    results = tmp_path / "ray" / "results.csv"
+    lines = results.read_text().splitlines(keepends=True)
+    results.write_text("".join(lines[:-1]))
+    last = lines[-1].split(",")[0]
+    (tmp_path / "ray" / "runs" / last / "stale.txt").write_text("from the stopped driver")
+    again = subprocess.run(
+        ["unshare", "-n", "sh", "-c", f"ip link set lo up && {command}"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert without_timings(rows(tmp_path / "ray")) == without_timings(rows(tmp_path / "local"))
+    assert sorted(p.name for p in (tmp_path / "ray" / "runs" / last).iterdir()) == ["summary.json"]
 
 
 def test_a_run_that_hangs_or_crashes_is_one_error_row_not_the_sweeps_end(tmp_path):
