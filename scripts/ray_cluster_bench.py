@@ -192,10 +192,22 @@ def faults(scratch: Path, runs: int, kill_after: float) -> tuple[list[str], bool
     lines.append(
         f"  rows: {len(got)} ({len(set(ids))} ids, each once: {once}); statuses {sorted({r['status'] for r in got})}"
     )
+    attempts = [int(r["attempts"]) for r in got]
+    moved = [r["id"] for r in got if int(r["attempts"]) > 1]
+    lines.append(
+        f"  attempts: {attempts.count(1)} runs once, {len(moved)} again after the node died: {', '.join(moved)}"
+    )
     lines.append(f"  summaries equal to the local engine's (timings aside): {equal} of {len(theirs)}")
     leaked = [p for p in (scratch / "cluster").rglob("*") if p.name in ("short.toml", "mine.py", "results.csv")]
     lines.append(f"  files of the driver's found in the nodes' folders: {len(leaked)}")
-    ok = busy and once and equal == len(theirs) == runs and not leaked and all(r["status"] == "ok" for r in got)
+    ok = (
+        busy
+        and moved
+        and once
+        and equal == len(theirs) == runs
+        and not leaked
+        and all(r["status"] == "ok" for r in got)
+    )
     return lines, ok
 
 

@@ -42,6 +42,7 @@ class RunRecord:
     summary: dict | None
     reason: str
     wall_s: float
+    attempts: int = 1  # how many times it was started: more than 1 where a cluster's node died under it
 
 
 def run_name(scenario: str, seed: int, overrides: dict[str, Any]) -> str:

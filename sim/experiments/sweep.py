@@ -15,7 +15,7 @@ import shutil
 import socket
 import sys
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +35,7 @@ from sim.scenario.parse import load_scenario, resolve_path
 
 RESULTS, AGGREGATE, PLOT = "results.csv", "aggregate.csv", "aggregate.png"
 SWEEP_LOCK = ".diffbot-sweep.lock"
-# How many times Ray runs a task again elsewhere when its node or worker process dies under it.
+# How many times a run is started again when its node or worker process dies under it.
 RAY_RETRIES = 3
 # A sweep of more runs than this is a mistake of its --set lists (each combination is checked before any runs).
 MAX_RUNS = 20_000
@@ -132,11 +132,12 @@ def row(record: RunRecord, sweep: Sweep) -> dict[str, Any]:
         "wall_time_s": round(record.wall_s, 3),
         "out": os.path.relpath(spec.out, Path(spec.out).parent.parent),
         "reason": record.reason,
+        "attempts": record.attempts,
     }
 
 
 def columns(sweep: Sweep) -> list[str]:
-    return ["id", "scenario", "seed", "status", *sweep.keys, *FIGURES, "out", "reason"]
+    return ["id", "scenario", "seed", "status", *sweep.keys, *FIGURES, "out", "reason", "attempts"]
 
 
 def done_ids(path: Path, header: list[str]) -> set[str]:
@@ -146,6 +147,8 @@ def done_ids(path: Path, header: list[str]) -> set[str]:
         return set()
     with open(path, newline="") as handle:
         reader = csv.DictReader(handle)
+        if reader.fieldnames == [column for column in header if column != "attempts"]:
+            raise BadInput(f"{path}: written before results.csv had an attempts column; use another --out")
         if reader.fieldnames != header:
             raise BadInput(f"{path}: written by a sweep with other --set keys; use another --out")
         return {r["id"] for r in reader}
@@ -211,30 +214,40 @@ def run_local(todo: list[RunSpec], jobs: int, address: str | None, finished) -> 
 
 def run_ray(todo: list[RunSpec], jobs: int, address: str | None, finished) -> None:
     """Each run a Ray task of one CPU on the cluster (ray.init(address)), its input shipped as data and its outputs
-    back the same way (sim/experiments/shipping.py): no node needs the driver's files. A task whose node dies is
-    retried elsewhere, RAY_RETRIES times, then is an error row naming what happened; the driver writes each run's
-    files, then its row, with Ctrl-C and SIGTERM held in between."""
+    back the same way (sim/experiments/shipping.py): no node needs the driver's files. A task lost with its node or
+    its worker process is started again (elsewhere, where the node is gone), RAY_RETRIES times at most, then is an
+    error row saying so; its row counts the attempts. The driver writes each run's files, then its row, with Ctrl-C
+    and SIGTERM held in between."""
     import ray
 
-    remote = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(run_shipped)
+    remote = ray.remote(num_cpus=1, max_retries=0)(run_shipped)  # the driver retries, and so knows the attempts
     for spec in todo:  # what a driver stopped before a run's row left of it (its row is to come, with it whole)
         shutil.rmtree(spec.out, ignore_errors=True)
-    specs = {}
+    tasks: dict = {}  # ref -> (its shipment, its attempt)
+
+    def start(shipment, attempt: int) -> None:
+        tasks[remote.remote(shipment)] = (shipment, attempt)
+
     for spec in todo:
-        specs[remote.remote(pack(spec))] = spec
-    pending = list(specs)
+        start(pack(spec), 1)
     try:
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1, timeout=0.5)
+        while tasks:
+            ready, _ = ray.wait(list(tasks), num_returns=1, timeout=0.5)
             for ref in ready:
+                shipment, attempt = tasks.pop(ref)
                 try:
                     returned = ray.get(ref)
-                except ray.exceptions.RayError as error:  # its node lost more often than the retries allow
-                    reason = f"lost on the cluster after {RAY_RETRIES} retries ({type(error).__name__})"
-                    returned = Returned(
-                        record=RunRecord(spec=specs[ref], status="error", summary=None, reason=reason, wall_s=0.0),
-                        files={},
+                except ray.exceptions.RayTaskError as error:  # the task itself raised: again would do the same
+                    returned = _error(shipment.spec, f"the task failed ({error.cause!r})", attempt)
+                except ray.exceptions.RayError as error:  # lost with its node or its worker
+                    if attempt <= RAY_RETRIES:
+                        start(shipment, attempt + 1)
+                        continue
+                    returned = _error(
+                        shipment.spec, f"lost on the cluster {attempt} times ({type(error).__name__})", attempt
                     )
+                else:
+                    returned = Returned(record=replace(returned.record, attempts=attempt), files=returned.files)
                 held = hold_signals()
                 try:
                     deliver(returned)
@@ -243,8 +256,14 @@ def run_ray(todo: list[RunSpec], jobs: int, address: str | None, finished) -> No
                     if held is not None:
                         release_signals(held)
     finally:
-        for ref in pending:
+        for ref in tasks:
             ray.cancel(ref, force=True)
+
+
+def _error(spec: RunSpec, reason: str, attempts: int) -> Returned:
+    return Returned(
+        RunRecord(spec=spec, status="error", summary=None, reason=reason, wall_s=0.0, attempts=attempts), {}
+    )
 
 
 def connect_ray(address: str | None) -> None:

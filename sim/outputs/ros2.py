@@ -35,6 +35,8 @@ NODE = "diffbot"
 # for a subscriber that comes later, as a map's is: the static frames, the plan in force, the obstacles).
 SENSOR_TOPICS = ("/camera/image_raw", "/camera/camera_info")
 LATCHED_TOPICS = ("/tf_static", "/plan", "/obstacles")
+# How long a closing node waits for its subscribers to acknowledge what it sent (s of wall time, all topics).
+ACK_WAIT_S = 2.0
 # How many messages a reliable topic keeps for a subscriber that is slow to take them.
 RELIABLE_DEPTH = 1000
 
@@ -187,11 +189,23 @@ class LiveLog(BagLog):
             self.pending.put(None)
             self.thread.join()
             self.thread = None
+            self._await_acks()
         self.writer = None
         self.shutdown()
         if self.failure is not None:
             failure, self.failure = self.failure, None
             raise Ros2Unavailable(f"--ros2: publishing failed ({failure})")
+
+    def _await_acks(self) -> None:
+        """Until every subscriber has acknowledged what the reliable topics sent (ACK_WAIT_S at most in all): a node
+        destroyed at once drops its last messages on the way, the run's last /tf among them."""
+        from rclpy.duration import Duration
+
+        deadline = time.monotonic() + ACK_WAIT_S
+        for publisher in self.publishers.values():
+            left = deadline - time.monotonic()
+            if left <= 0 or not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                return
 
     def abort(self) -> None:
         self.close()
