@@ -109,9 +109,11 @@ def test_without_rclpy_ros2_is_one_line_saying_how_to_install_it():
     assert len(lines) == 1 and "--ros2" in lines[0] and "pip install -e '.[ros2]'" in lines[0]
 
 
+@pytest.mark.slow
 def test_a_fleets_node_publishes_each_robots_topics_under_its_name_and_every_one_is_heard(tmp_path):
     """corridor_swap live: a listener subscribed to the world's topics and each robot's under its name (/east/odom)
-    hears every message the summary counts, /clock once a control step, and the summary is the run's without it."""
+    hears every message the summary counts, /clock once a control step, and the summary is the run's without it.
+    Slow: the names are the bag's (tests/test_rosbag.py holds them), the delivery the robot alone's test above."""
     listened, log, out = tmp_path / "heard.json", tmp_path / "listener.log", tmp_path / "out"
     names = ["east", "west"]
     run = run_command("corridor_swap", "--ros2", "--set", "ros2.wait_subscribers=1", "--record", "summary")

@@ -445,30 +445,10 @@ class RobotBag(NullLog):
     @_timed
     def fused(self, step: int, time: float, pose, covariance, twist) -> None:
         """The estimate the controller used: /odom, and odom -> base_link on /tf (with the wheels', which follow)."""
-        x, y, theta = pose
-        sec, nanosec = _stamp(time)
-        _, _, qz, qw = _yaw(theta)
         v, omega = twist
-        values = [
-            sec,
-            nanosec,
-            x,
-            y,
-            0.0,
-            0.0,
-            0.0,
-            qz,
-            qw,
-            *_pose_covariance(covariance),
-            v,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            omega,
-        ]
-        self._raw("/odom", time, self.packers["/odom"].pack(values + ZEROS_36))
-        self.base = time, [sec, nanosec, x, y, 0.0, 0.0, 0.0, qz, qw]
+        values = _odometry(time, pose, _pose_covariance(covariance), (v, 0.0, omega), ZEROS_36)
+        self._raw("/odom", time, self.packers["/odom"].pack(values))
+        self.base = time, values[:9]  # the stamp and the pose: odom -> base_link
 
     def tick(self, step: int, time: float) -> None:
         """A control step begins: /clock (the bag's, once a step)."""
@@ -476,31 +456,12 @@ class RobotBag(NullLog):
 
     def ground_truth(self, step: int, time: float, pose, velocity) -> None:
         """MuJoCo's pose and world velocity (xdot, ydot, thetadot) at a control step: /ground_truth/odom."""
-        sec, nanosec = _stamp(time)
-        x, y, theta = pose
+        theta = pose[2]
         xdot, ydot, yaw_rate = velocity
         c, s = math.cos(theta), math.sin(theta)
-        _, _, qz, qw = _yaw(theta)
         # The twist in base_link's axes, as Odometry's is.
-        values = [
-            sec,
-            nanosec,
-            x,
-            y,
-            0.0,
-            0.0,
-            0.0,
-            qz,
-            qw,
-            *ZEROS_36,
-            c * xdot + s * ydot,
-            -s * xdot + c * ydot,
-            0.0,
-            0.0,
-            0.0,
-            yaw_rate,
-            *ZEROS_36,
-        ]
+        twist = (c * xdot + s * ydot, -s * xdot + c * ydot, yaw_rate)
+        values = _odometry(time, pose, ZEROS_36, twist, ZEROS_36)
         self._raw("/ground_truth/odom", time, self.packers["/ground_truth/odom"].pack(values))
 
     def command(self, step: int, time: float, v: float, omega: float) -> None:
@@ -561,6 +522,17 @@ def _pose_covariance(covariance: np.ndarray | None) -> list[float]:
     full[np.ix_(PLANAR_AXES, PLANAR_AXES)] = covariance
     full[(2, 3, 4), (2, 3, 4)] = PLANAR_VARIANCE
     return full.reshape(-1).tolist()
+
+
+def _odometry(time: float, pose, pose_covariance: list, twist: tuple, twist_covariance: list) -> list:
+    """nav_msgs/Odometry's numbers in cdr.odometry's order: the stamp, the planar pose (x, y, yaw) and its 6 x 6
+    covariance, the twist (vx, vy, yaw rate) in base_link and its covariance."""
+    sec, nanosec = _stamp(time)
+    x, y, theta = pose
+    _, _, qz, qw = _yaw(theta)
+    vx, vy, omega = twist
+    head = [sec, nanosec, x, y, 0.0, 0.0, 0.0, qz, qw]
+    return head + list(pose_covariance) + [vx, vy, 0.0, 0.0, 0.0, omega] + list(twist_covariance)
 
 
 def _yaw(theta: float) -> tuple[float, float, float, float]:
