@@ -137,41 +137,55 @@ def test_a_ray_address_that_is_bad_is_exit_2_before_any_run(short, tmp_path, arg
     assert not (out / "results.csv").exists()
 
 
-def test_the_same_sweep_on_a_local_ray_cluster_gives_the_same_rows(short, tmp_path):
-    """--engine ray on a local Ray instance, inside a network namespace where only loopback exists; and resumed."""
+def ray_sweep(args: list[str], out: Path) -> subprocess.CompletedProcess:
+    """`sweep ... --engine ray` on a local Ray instance, inside a network namespace where only loopback exists."""
+    command = " ".join([*DIFFBOT, "sweep", *args, "--engine", "ray", "--out", str(out)])
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    return subprocess.run(
+        ["unshare", "-n", "sh", "-c", f"ip link set lo up && {command}"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
+
+
+def needs_ray_and_namespaces() -> None:
     pytest.importorskip("ray")
     if shutil.which("unshare") is None or subprocess.run(["unshare", "-n", "true"]).returncode != 0:
         pytest.skip("no network namespaces here")
+
+
+def test_the_same_sweep_on_a_local_ray_cluster_gives_the_same_rows(short, tmp_path):
+    """--engine ray on a local Ray instance: the local engine's rows."""
+    needs_ray_and_namespaces()
     args = [str(short), "--seeds", "1", "--set", "controller.cruise_speed=0.25,0.35"]
     local = sweep(*args, "--jobs", "2", "--out", str(tmp_path / "local"))
     assert local.returncode == 0, local.stderr
-    command = " ".join([*DIFFBOT, "sweep", *args, "--engine", "ray", "--out", str(tmp_path / "ray")])
-    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
-    on_ray = subprocess.run(
-        ["unshare", "-n", "sh", "-c", f"ip link set lo up && {command}"],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=600,
-    )
+    on_ray = ray_sweep(args, tmp_path / "ray")
     assert on_ray.returncode == 0, on_ray.stderr[-3000:]
     assert without_timings(rows(tmp_path / "ray")) == without_timings(rows(tmp_path / "local"))
-    # A driver stopped after a run's files but before its row: started again, it runs that one alone, anew.
+
+
+@pytest.mark.slow
+def test_a_ray_sweep_stopped_between_a_runs_files_and_its_row_runs_that_one_again_alone(short, tmp_path):
+    """Started again, the driver reruns the run with no row, anew (what it left removed), and no other."""
+    needs_ray_and_namespaces()
+    args = [str(short), "--seeds", "1", "--set", "controller.cruise_speed=0.25,0.35"]
+    first = ray_sweep(args, tmp_path / "ray")
+    assert first.returncode == 0, first.stderr[-3000:]
+    before = without_timings(rows(tmp_path / "ray"))
     results = tmp_path / "ray" / "results.csv"
     lines = results.read_text().splitlines(keepends=True)
     results.write_text("".join(lines[:-1]))
-    last = lines[-1].split(",")[0]
+    last, kept = lines[-1].split(",")[0], lines[1].split(",")[0]
     (tmp_path / "ray" / "runs" / last / "stale.txt").write_text("from the stopped driver")
-    again = subprocess.run(
-        ["unshare", "-n", "sh", "-c", f"ip link set lo up && {command}"],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=600,
-    )
+    kept_summary = (tmp_path / "ray" / "runs" / kept / "summary.json").stat().st_mtime_ns
+    again = ray_sweep(args, tmp_path / "ray")
     assert again.returncode == 0, again.stderr[-3000:]
-    assert without_timings(rows(tmp_path / "ray")) == without_timings(rows(tmp_path / "local"))
+    assert without_timings(rows(tmp_path / "ray")) == before
     assert sorted(p.name for p in (tmp_path / "ray" / "runs" / last).iterdir()) == ["summary.json"]
+    assert (tmp_path / "ray" / "runs" / kept / "summary.json").stat().st_mtime_ns == kept_summary
 
 
 def test_a_run_that_hangs_or_crashes_is_one_error_row_not_the_sweeps_end(tmp_path):
