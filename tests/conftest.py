@@ -83,6 +83,13 @@ def timeless(document: dict) -> dict:
     return {k: _timeless(v) for k, v in document.items() if k not in TIMINGS}
 
 
+def fleet_numbers(summary: dict, *dropped: str) -> dict:
+    """A fleet's summary.json less its timings, its robots' replan times (wall clock too) and the keys named: what
+    two runs of the same fleet and seed agree on number for number."""
+    robots = [{k: v for k, v in timeless(r).items() if k != "replan_time_s"} for r in summary["robots"]]
+    return {**{k: v for k, v in timeless(summary).items() if k not in dropped}, "robots": robots}
+
+
 def _timeless(value):
     if isinstance(value, dict):
         return timeless(value)

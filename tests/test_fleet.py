@@ -14,7 +14,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
-from conftest import timeless
+from conftest import fleet_numbers
 from pythonosc.osc_server import BlockingOSCUDPServer
 from pythontuio import TuioClient
 from rrd import entities
@@ -158,12 +158,9 @@ def test_the_same_fleet_and_seed_give_the_same_numbers(streamed):
     """The same numbers recorded and streamed or not (the replans' budget leaves room, so that none is cut short by
     a busy machine)."""
 
-    def numbers(summary: dict) -> dict:
-        robots = [{k: v for k, v in timeless(r).items() if k != "replan_time_s"} for r in summary["robots"]]
-        return {**{k: v for k, v in timeless(summary).items() if k != "rrd"}, "robots": robots}
-
     _, result, _, _ = streamed
-    assert numbers(sim.run(parse_scenario(pair(), "pair.toml"), seed=0).summary) == numbers(result.summary)
+    plain = sim.run(parse_scenario(pair(), "pair.toml"), seed=0).summary
+    assert fleet_numbers(plain, "rrd") == fleet_numbers(result.summary, "rrd")
 
 
 def test_robots_after_the_first_yield_to_those_before_it_and_plan_round_their_paths():

@@ -13,7 +13,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
-from conftest import timeless
+from conftest import fleet_numbers, timeless
 from test_faults import SHORT_TOML
 
 import sim
@@ -43,6 +43,24 @@ def isolated(script: str, timeout: float = 300) -> subprocess.CompletedProcess:
     )
 
 
+def heard_run(tmp_path: Path, run: str, names: tuple[str, ...] = ()) -> tuple[dict, dict]:
+    """`run` (a shell command writing tmp_path/out) beside tests/ros2_listener.py subscribed to its topics (a
+    fleet's under the robots' names), in a namespace of their own: the run's summary and what the listener heard."""
+    listened, log, out = tmp_path / "heard.json", tmp_path / "listener.log", tmp_path / "out"
+    script = f"""
+{shlex.quote(sys.executable)} {shlex.quote(str(LISTENER))} {listened} {" ".join(names)} > {log} 2>&1 &
+LISTENER=$!
+for i in $(seq 200); do grep -q ready {log} && break; sleep 0.1; done
+{run} --out {out}
+sleep 1
+kill -INT $LISTENER
+wait $LISTENER
+"""
+    result = isolated(script)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return json.loads((out / "summary.json").read_text()), json.loads(listened.read_text())
+
+
 def run_command(*args: str) -> str:
     return " ".join(shlex.quote(part) for part in [*DIFFBOT, "run", *args])
 
@@ -51,23 +69,13 @@ def test_a_node_in_another_process_hears_every_message_stamped_as_the_bag_and_th
     """A run of the short scenario with --ros2 and --rosbag while a listener node in another process subscribes: it
     hears every per-step message the summary counts (and the latched plan, though it came first), stamped rising and
     as the bag stamps them; and publishing feeds nothing back: the summary is the same run's in memory."""
-    listened, log = tmp_path / "heard.json", tmp_path / "listener.log"
     scenario = tmp_path / "short.toml"
     scenario.write_text(SHORT_TOML)
     out = tmp_path / "out"
-    run = run_command(str(scenario), "--ros2", "--set", "ros2.wait_subscribers=1", "--rosbag", "--out", str(out))
-    script = f"""
-{shlex.quote(sys.executable)} {shlex.quote(str(LISTENER))} {listened} > {log} 2>&1 &
-LISTENER=$!
-for i in $(seq 200); do grep -q ready {log} && break; sleep 0.1; done
-{run} --record summary
-sleep 1
-kill -INT $LISTENER
-wait $LISTENER
-"""
-    result = isolated(script)
-    assert result.returncode == 0, result.stderr[-3000:]
-    summary, stamps = json.loads((out / "summary.json").read_text()), json.loads(listened.read_text())
+    summary, stamps = heard_run(
+        tmp_path,
+        run_command(str(scenario), "--ros2", "--set", "ros2.wait_subscribers=1", "--rosbag", "--record", "summary"),
+    )
     published = summary["ros2"]["published"]
     for topic in PER_STEP:
         assert len(stamps[topic]) == published[topic] > 300, topic
@@ -114,21 +122,9 @@ def test_a_fleets_node_publishes_each_robots_topics_under_its_name_and_every_one
     """corridor_swap live: a listener subscribed to the world's topics and each robot's under its name (/east/odom)
     hears every message the summary counts, /clock once a control step, and the summary is the run's without it.
     Slow: the names are the bag's (tests/test_rosbag.py holds them), the delivery the robot alone's test above."""
-    listened, log, out = tmp_path / "heard.json", tmp_path / "listener.log", tmp_path / "out"
-    names = ["east", "west"]
+    names = ("east", "west")
     run = run_command("corridor_swap", "--ros2", "--set", "ros2.wait_subscribers=1", "--record", "summary")
-    script = f"""
-{shlex.quote(sys.executable)} {shlex.quote(str(LISTENER))} {listened} {" ".join(names)} > {log} 2>&1 &
-LISTENER=$!
-for i in $(seq 200); do grep -q ready {log} && break; sleep 0.1; done
-{run} --out {out}
-sleep 1
-kill -INT $LISTENER
-wait $LISTENER
-"""
-    result = isolated(script)
-    assert result.returncode == 0, result.stderr[-3000:]
-    summary, stamps = json.loads((out / "summary.json").read_text()), json.loads(listened.read_text())
+    summary, stamps = heard_run(tmp_path, run, names)
     published = summary["ros2"]["published"]
     assert set(published) >= {f"/{name}/odom" for name in names} and "/odom" not in published
     for topic, count in published.items():
@@ -137,10 +133,7 @@ wait $LISTENER
     per_robot = [published[f"/{name}/ground_truth/odom"] for name in names]
     assert published["/clock"] == max(per_robot) > 300 and published["/tf"] == sum(per_robot)
     plain = sim.run(sim.load_scenario("corridor_swap"), seed=0).summary
-    robots = [[{k: v for k, v in r.items() if k != "replan_time_s"} for r in s["robots"]] for s in (summary, plain)]
-    assert timeless({**summary, "ros2": None, "rrd": None, "robots": robots[0]}) == timeless(
-        {**plain, "robots": robots[1]}
-    )
+    assert fleet_numbers(summary, "ros2", "rrd") == fleet_numbers(plain, "ros2", "rrd")
 
 
 def test_ros2_control_of_a_fleet_or_a_domain_out_of_range_is_bad_input():

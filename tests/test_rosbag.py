@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rrd
-from conftest import short_scenario, timeless
+from conftest import fleet_numbers, short_scenario, timeless
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader
@@ -425,5 +425,4 @@ def test_a_fleets_bag_has_each_robots_topics_and_frames_under_its_name_and_chang
         assert entry["name"] == name and abs(error - entry["final_error"]["position_m"]) < 1e-3
         assert topics[f"/{name}/plan"][0][1].header.frame_id == "map"
     plain = run(fleet, seed=0).summary
-    robots = [[{k: v for k, v in r.items() if k != "replan_time_s"} for r in s["robots"]] for s in (summary, plain)]
-    assert timeless({**summary, "rrd": None, "robots": robots[0]}) == timeless({**plain, "robots": robots[1]})
+    assert fleet_numbers(summary, "rrd") == fleet_numbers(plain, "rrd")

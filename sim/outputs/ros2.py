@@ -114,8 +114,9 @@ class LiveLog(BagLog):
             reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL,
         )
-        for topic, msgtype in self.topics().items():
-            kind, base = _message_type(msgtype), self.kind(topic)
+        kinds = {topic: _message_type(msgtype) for topic, msgtype in self.topics().items()}
+        for topic, kind in kinds.items():
+            base = self.kind(topic)
             unwanted = (self.controlled and base == "/cmd_vel") or (base in SENSOR_TOPICS and not self.config.images)
             if kind is None or unwanted:
                 continue
@@ -123,7 +124,7 @@ class LiveLog(BagLog):
             name = topic.lstrip("/") if self.config.namespace else topic
             self.publishers[topic] = self.node.create_publisher(kind, name, qos)
             self.published[topic] = 0
-        missing = sorted(topic for topic, msgtype in self.topics().items() if _message_type(msgtype) is None)
+        missing = sorted(topic for topic, kind in kinds.items() if kind is None)
         if missing:
             print(f"--ros2: {', '.join(missing)} not published: {UNPUBLISHED}", file=sys.stderr)
         self._await_subscribers()
