@@ -371,9 +371,11 @@ def main(argv: list[str] | None = None, *, exiting: bool = False) -> int:
         return _guarded(handler, args)
     except CliError as error:
         return _fail(str(error), error.code)
-    except Terminated:
-        return _fail("terminated (SIGTERM)", EXIT_TERMINATED)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as stop:
+        # Which signal came is the handler's record: a library between it and here (Ray's waits) may raise its own
+        # KeyboardInterrupt in place of the Terminated it caught.
+        if isinstance(stop, Terminated) or (_SIGNALLED and _SIGNALLED[0] is Terminated):
+            return _fail("terminated (SIGTERM)", EXIT_TERMINATED)
         return _fail("interrupted", EXIT_INTERRUPTED)
     finally:
         _restore_signals(sigint, exiting)

@@ -296,3 +296,24 @@ def test_a_sweep_on_a_cluster_that_shares_nothing_survives_a_node_killed_mid_run
     )
     assert done.returncode == 0, done.stdout + done.stderr[-3000:]
     assert "while running a run" in done.stdout and "12 of 12" in done.stdout
+
+
+@pytest.mark.slow
+def test_a_ray_sweep_told_to_stop_says_so_keeps_each_row_with_its_files_and_resumes(short, tmp_path):
+    """SIGTERM to a Ray sweep mid-way (ray.init puts in a SIGTERM handler of its own; the CLI's is put back): exit
+    143 in one line, a folder for each row and no other, and the same command finishes it, each run once."""
+    needs_ray_and_namespaces()
+    out = tmp_path / "ray"
+    command = " ".join([*DIFFBOT, "sweep", str(short), "--seeds", "0-29", "--engine", "ray", "--out", str(out)])
+    script = f"{command} 2> {tmp_path / 'err'} & P=$!; sleep 9; kill -TERM $P; wait $P; echo $? > {tmp_path / 'rc'}"
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    stopped = subprocess.run(["unshare", "-n", "sh", "-c", f"ip link set lo up && {script}"], env=env, timeout=600)
+    assert stopped.returncode == 0
+    assert (tmp_path / "rc").read_text().strip() == "143"
+    assert (tmp_path / "err").read_text().strip().splitlines()[-1] == "diffbot: terminated (SIGTERM)"
+    held = [r["id"] for r in rows(out)]
+    assert len(held) < 30 and sorted(held) == sorted(p.name for p in (out / "runs").iterdir())
+    again = ray_sweep([str(short), "--seeds", "0-29"], out)
+    assert again.returncode == 0, again.stderr[-3000:]
+    ids = [r["id"] for r in rows(out)]
+    assert len(ids) == len(set(ids)) == 30

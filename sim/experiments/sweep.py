@@ -12,8 +12,10 @@ import itertools
 import math
 import os
 import shutil
+import signal
 import socket
 import sys
+import threading
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -273,6 +275,8 @@ def connect_ray(address: str | None) -> None:
     except ImportError:
         raise BadInput("--engine ray needs Ray, an optional extra: pip install 'diffbot[ray]'") from None
     _probe(address)
+    # ray.init puts in a SIGTERM handler of its own (sys.exit, no line, no resume point said): the CLI's is put back.
+    on_sigterm = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
     try:
         ray.init(
             address=address,
@@ -285,6 +289,9 @@ def connect_ray(address: str | None) -> None:
         raise BadInput(
             f"--address {address}: cannot connect to a Ray cluster ({type(error).__name__}: {error})"
         ) from None
+    finally:
+        if on_sigterm is not None:
+            signal.signal(signal.SIGTERM, on_sigterm)
 
 
 def _probe(address: str | None, timeout_s: float = 5.0) -> None:
